@@ -7,7 +7,7 @@
   at most ``max_rate_hz`` transfers a second (a newer command replaces one not yet sent: "coalesced"),
   and publishes the bridge's own NodeStatus every second;
 * the *receiver* thread blocks in ``bus.recv`` and hands batches of frames to the event loop
-  (``call_soon_threadsafe``), where they are decoded and fed to :class:`~gcs_bridge.esc_health.EscHealth`.
+  (``call_soon_threadsafe``), where they are decoded and fed to :class:`~gcs_bridge.core.esc_health.EscHealth`.
 
 ``send_commands(commands_16, armed, now)`` only copies the values into the mailbox; it never blocks.
 While disarmed the command is all zeros. A send that fails (full buffer, bus-off, a broken socketcand
@@ -41,7 +41,7 @@ import can
 import numpy as np
 from can.interfaces.socketcand import SocketCanDaemonBus
 
-from gcs_bridge.esc_health import EscChange, EscHealth, EscHealthConfig
+from gcs_bridge.core.esc_health import EscChange, EscHealth, EscHealthConfig
 from protocols.dronecan import (
     ESC_STATUS,
     HEALTH_OK,

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from gcs_bridge.model import VehicleFileError, load_vehicle
 from gcs_bridge.model.vehicle_file import parse_override
-from gcs_bridge.transport import LinkError
+from gcs_bridge.transports.udp import LinkError
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 DEFAULT_PAPER_VEHICLE = CONFIG_DIR / "vehicles" / "as500.toml"
@@ -35,7 +35,7 @@ def _progress_bar(label: str):  # type: ignore[no-untyped-def]
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, object]:
-    from gcs_bridge.paper.simulation import AS_PRINTED_OVERRIDES
+    from gcs_bridge.paper.runs import AS_PRINTED_OVERRIDES
 
     overrides: dict[str, object] = dict(AS_PRINTED_OVERRIDES) if getattr(args, "as_printed", False) else {}
     for text in args.set or []:
@@ -46,7 +46,7 @@ def _overrides(args: argparse.Namespace) -> dict[str, object]:
 
 def cmd_paper(args: argparse.Namespace) -> int:
     from gcs_bridge.paper.report import metrics_table, write_report
-    from gcs_bridge.paper.simulation import PAPER_RUNS, simulate
+    from gcs_bridge.paper.runs import PAPER_RUNS, simulate
 
     if args.dt <= 0 or args.duration <= 0:
         raise UsageError("--dt and --duration must be positive")
@@ -79,9 +79,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     import asyncio
 
-    from gcs_bridge.bridge import BridgeConfig
+    from gcs_bridge.core.bridge import BridgeConfig
     from gcs_bridge.service import ServiceConfig, run_service
-    from gcs_bridge.transport import parse_link
+    from gcs_bridge.transports.udp import parse_link
 
     profile = _load_profile(args.profile) if args.profile else {}
 
@@ -107,7 +107,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not vehicle_path:
         raise UsageError("--vehicle is required (a file in configs/vehicles/)")
     params = load_vehicle(vehicle_path, _overrides(args))
-    from gcs_bridge.vehicle import build_vehicle
+    from gcs_bridge.core.assembly import build_vehicle
 
     build_vehicle(params)  # cross-section checks: one clear sentence before any socket opens
     can = _can_config(params, pick) if output == "dronecan" else None
@@ -173,7 +173,7 @@ def _zenoh_options(args: argparse.Namespace, params):  # type: ignore[no-untyped
     if not args.zenoh:
         return None
     from gcs_bridge.service import ZenohOptions
-    from gcs_bridge.zenoh_session import ZenohSessionError, settings_from_args
+    from gcs_bridge.transports.zenoh_session import ZenohSessionError, settings_from_args
     from protocols.zenoh_schema import vehicle_name_from
 
     try:
@@ -194,7 +194,7 @@ PROFILE_KEYS = {"vehicle", "gcs", "vehicle_link", "output", "floor_rate", "setpo
 def _can_config(params, pick):  # type: ignore[no-untyped-def]
     """--output dronecan: the CAN bus and the ESC slots of the vehicle's thrusters."""
     from gcs_bridge.can_link import CanConfigError, CanLinkConfig, parse_can_bus
-    from gcs_bridge.esc_health import EscHealthConfig
+    from gcs_bridge.core.esc_health import EscHealthConfig
 
     if not params.thrusters:
         raise UsageError(f"--output dronecan needs a vehicle with [[thrusters]]; {params.name} has a wrench box")
@@ -282,7 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--zenoh", action="store_true", help="publish state and take setpoints on zenoh (docs/zenoh.md)")
     run.add_argument("--zenoh-name", help="vehicle name in the zenoh key space (default: from the vehicle file)")
     run.add_argument("--zenoh-rate", type=float, default=50.0, help="zenoh publish rate, Hz (50)")
-    from gcs_bridge.zenoh_session import add_zenoh_arguments
+    from gcs_bridge.transports.zenoh_session import add_zenoh_arguments
 
     add_zenoh_arguments(run)
     run.set_defaults(func=cmd_run, as_printed=False)

@@ -13,9 +13,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
-from gcs_bridge.bridge import BridgeConfig, BridgeCore, Outputs
+from gcs_bridge.core.bridge import BridgeConfig, BridgeCore, Outputs
 from gcs_bridge.model import VehicleParams
-from gcs_bridge.transport import LinkSpec, UdpLink
+from gcs_bridge.transports.udp import LinkSpec, UdpLink
 from protocols.mavlink import events as ev
 from protocols.mavlink.codec import MavlinkCodec
 
@@ -26,7 +26,7 @@ if TYPE_CHECKING:
 @dataclass(frozen=True)
 class ZenohOptions:
     vehicle_name: str
-    settings: object                       # gcs_bridge.zenoh_session.ZenohSettings
+    settings: object                       # gcs_bridge.transports.zenoh_session.ZenohSettings
     publish_rate_hz: float = 50.0
 
 
@@ -187,7 +187,7 @@ async def _start_can(config: CanLinkConfig, core: BridgeCore, emit,  # type: ign
 
 def _start_zenoh(options: ZenohOptions, core: BridgeCore, emit, loop: asyncio.AbstractEventLoop):  # type: ignore[no-untyped-def]
     """The zenoh data plane: publishes the core's state, takes cmd/velocity through the arbiter."""
-    from gcs_bridge.arbitration import SetpointArbiter
+    from gcs_bridge.core.arbitration import SetpointArbiter
     from gcs_bridge.zenoh_link import ZenohLink
 
     arbiter = SetpointArbiter(timeout_s=core.settings.setpoint_timeout_s)

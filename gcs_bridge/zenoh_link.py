@@ -47,10 +47,10 @@ from dataclasses import dataclass
 
 import zenoh
 
-from gcs_bridge.arbitration import SequenceFilter, SetpointArbiter
-from gcs_bridge.bridge import BridgeCore
-from gcs_bridge.zenoh_payloads import Snapshotter, config_document
-from gcs_bridge.zenoh_session import ZenohSessionError, ZenohSettings, open_session
+from gcs_bridge.core.arbitration import SequenceFilter, SetpointArbiter
+from gcs_bridge.core.bridge import BridgeCore
+from gcs_bridge.core.zenoh_payloads import Snapshotter, config_document
+from gcs_bridge.transports.zenoh_session import ZenohSessionError, ZenohSettings, open_session
 from protocols import zenoh_schema as zs
 from protocols.mavlink import events as ev
 

@@ -132,7 +132,7 @@ class SetpointFlags:
     STREAM_LOST = 1 << 0        # the stream timed out; ν_d is the ramp to zero
 
 
-# Counters carried by Status, in wire order (names of gcs_bridge.bridge.Counters fields).
+# Counters carried by Status, in wire order (names of gcs_bridge.core.bridge.Counters fields).
 COUNTER_NAMES = ("setpoints_accepted", "setpoints_rejected", "setpoints_clamped", "foreign_target",
                  "non_finite_telemetry", "control_steps", "duplicate_telemetry", "commands_zeroed_nonfinite",
                  "telemetry_timeouts", "setpoint_timeouts", "foreign_source")

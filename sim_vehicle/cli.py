@@ -14,10 +14,10 @@ from typing import NoReturn, TextIO
 
 from gcs_bridge.model import VehicleFileError, VehicleParams, load_vehicle
 from gcs_bridge.model.vehicle_file import parse_override
-from gcs_bridge.transport import LinkError, LinkSpec, parse_link
+from gcs_bridge.transports.udp import LinkError, LinkSpec, parse_link
 from sim_vehicle.config import ScenarioError, SensorNoise, SimConfig, ThrusterFailure
 from sim_vehicle.node import RunSummary, VehicleNode
-from sim_vehicle.vehicle import PlantDiverged, SimulatedVehicle
+from sim_vehicle.simulator import PlantDiverged, SimulatedVehicle
 
 PROG = "sim-vehicle"
 DEFAULT_LINK = "udpout:127.0.0.1:14560"
@@ -78,7 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--zenoh-truth", action="store_true",
                    help="publish ground truth on zenoh key sim_vehicle/<name>/truth (never read by the bridge)")
     p.add_argument("--zenoh-name", help="vehicle name in the zenoh key space (default: from the vehicle file)")
-    from gcs_bridge.zenoh_session import add_zenoh_arguments
+    from gcs_bridge.transports.zenoh_session import add_zenoh_arguments
 
     add_zenoh_arguments(p)
     p.add_argument("--truth-log", default=None, metavar="FILE",

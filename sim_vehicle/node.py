@@ -21,10 +21,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, TextIO
 
-from gcs_bridge.transport import LinkError, LinkSpec, LinkStats, UdpLink
+from gcs_bridge.transports.udp import LinkError, LinkSpec, LinkStats, UdpLink
 from protocols.mavlink import HilActuatorControls, MavlinkCodec, MavlinkEvent, MavlinkStats
 from sim_vehicle.lockstep import LockstepGate, LockstepStats
-from sim_vehicle.vehicle import CommandStats, PlantDiverged, SimulatedVehicle
+from sim_vehicle.simulator import CommandStats, PlantDiverged, SimulatedVehicle
 
 if TYPE_CHECKING:
     from sim_vehicle.can_host import EscCanNode

@@ -22,10 +22,10 @@ import numpy as np
 import zenoh
 
 from gcs_bridge.model.plant import NU, P_N, Q_NB
-from gcs_bridge.zenoh_session import ZenohSessionError, ZenohSettings, open_session
+from gcs_bridge.transports.zenoh_session import ZenohSessionError, ZenohSettings, open_session
 from protocols import zenoh_schema as zs
 from sim_vehicle.telemetry import euler_zyx, time_usec_of_step
-from sim_vehicle.vehicle import StepRecord
+from sim_vehicle.simulator import StepRecord
 
 PAYLOAD_ENCODING = zenoh.Encoding.APPLICATION_OCTET_STREAM.with_schema(f"gcs_bridge/{zs.SCHEMA_VERSION}")
 

@@ -45,7 +45,7 @@ class FuzzResult:
 def run_fuzz(count: int, seed: int, tmp: Path, phase_frames: int = 2500) -> FuzzResult:
     result = FuzzResult()
     from gcs_bridge.model import load_vehicle
-    from gcs_bridge.vehicle import build_vehicle
+    from gcs_bridge.core.assembly import build_vehicle
 
     setup = build_vehicle(load_vehicle(ROOT / "configs" / "vehicles" / "bluerov2_heavy.toml"))
     surge_weights = [(t.esc_index, float(setup.actuation.B[0, i]) * t.direction)

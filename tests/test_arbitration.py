@@ -1,4 +1,4 @@
-"""gcs_bridge.arbitration: MAVLink priority while alive, one zenoh source at a time, sequence ordering;
+"""gcs_bridge.core.arbitration: MAVLink priority while alive, one zenoh source at a time, sequence ordering;
 and the arbiter in front of a real BridgeCore."""
 
 from __future__ import annotations
@@ -7,8 +7,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs_bridge.arbitration import SequenceFilter, SetpointArbiter
-from gcs_bridge.bridge import BridgeCore
+from gcs_bridge.core.arbitration import SequenceFilter, SetpointArbiter
+from gcs_bridge.core.bridge import BridgeCore
 from gcs_bridge.model import load_vehicle
 from protocols.mavlink import events as ev
 from protocols.zenoh_schema import SetpointSource

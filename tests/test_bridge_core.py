@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from gcs_bridge.bridge import (
+from gcs_bridge.core.bridge import (
     MAV_AUTOPILOT_PX4,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
@@ -256,7 +256,7 @@ def test_attitude_and_local_position_drive_the_loop_without_odometry(rov):
 
 
 def test_px4_do_set_actuator_output():
-    from gcs_bridge.bridge import MAV_CMD_DO_SET_ACTUATOR, BridgeConfig
+    from gcs_bridge.core.bridge import MAV_CMD_DO_SET_ACTUATOR, BridgeConfig
 
     core = BridgeCore(load_vehicle(VEHICLES / "bluerov2_heavy.toml"), BridgeConfig(output="do_set_actuator"))
     armed_core(core)
@@ -274,7 +274,7 @@ def test_px4_do_set_actuator_output():
 
 
 def test_gcs_allow_list_ignores_other_systems():
-    from gcs_bridge.bridge import BridgeConfig
+    from gcs_bridge.core.bridge import BridgeConfig
 
     core = BridgeCore(load_vehicle(VEHICLES / "bluerov2_heavy.toml"), BridgeConfig(gcs_allowed_systems=frozenset({245})))
     core.on_vehicle(odometry(0.0), 0.0)

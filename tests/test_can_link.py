@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from gcs_bridge.can_link import CanBusSpec, CanLink, CanLinkConfig, parse_can_bus
-from gcs_bridge.esc_health import EscHealthConfig
+from gcs_bridge.core.esc_health import EscHealthConfig
 from protocols.dronecan import CanFrame, DronecanDecoder, NodeStatus
 from sim_vehicle.can_host import CanHostSpec, EscCanNode
 from sim_vehicle.esc_emulation import EscBank, EscFailure

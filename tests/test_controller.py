@@ -10,7 +10,7 @@ import pytest
 
 from gcs_bridge.control import Gains, TransformedVelocityLaw, VelocityController, make_law
 from gcs_bridge.model.plant import NU, Q_NB, attitude_matrix, initial_state, step_plant
-from gcs_bridge.paper.simulation import desired_velocity
+from gcs_bridge.paper.runs import desired_velocity
 
 
 def _controller(p, kind="transformed", **kw):
@@ -116,7 +116,7 @@ def test_lyapunov_function_18_decreases_along_the_closed_loop(as500, kind):
 def test_batched_runs_equal_single_runs(as500):
     """StackedVelocityLaw and the batched paper simulation give exactly what one run at a time gives."""
     from gcs_bridge.control import StackedVelocityLaw
-    from gcs_bridge.paper.simulation import RunSpec, simulate
+    from gcs_bridge.paper.runs import RunSpec, simulate
 
     model = as500.model()
     laws = [make_law(k, model, Gains(**vars(as500.gains[k]))) for k in ("transformed", "classical")]

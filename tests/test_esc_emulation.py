@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcs_bridge.esc_health import EscHealth, EscHealthConfig
+from gcs_bridge.core.esc_health import EscHealth, EscHealthConfig
 from protocols.dronecan import (
     HEALTH_ERROR,
     HEALTH_OK,

@@ -18,7 +18,7 @@ PURE = {
     "gcs_bridge/control": {"forbidden": IO_MODULES | {"gcs_bridge.allocation", "sim_vehicle", "protocols"}},
     "gcs_bridge/allocation": {"forbidden": IO_MODULES | {"gcs_bridge.control", "sim_vehicle", "protocols"}},
     "sim_vehicle": {"forbidden": {"gcs_bridge.control", "gcs_bridge.allocation", "gcs_bridge.service",
-                                  "gcs_bridge.cli", "gcs_bridge.vehicle", "gcs_bridge.simulation"}},
+                                  "gcs_bridge.cli", "gcs_bridge.core.assembly", "gcs_bridge.core.closed_loop"}},
 }
 
 
@@ -57,7 +57,7 @@ def test_the_checker_sees_a_violation(tmp_path, monkeypatch):
     assert len(_violations("pkg", IO_MODULES | {"gcs_bridge.control"})) >= 2
 
 
-SIM_MAY_IMPORT = ("gcs_bridge.model", "gcs_bridge.transport", "gcs_bridge.zenoh_session")
+SIM_MAY_IMPORT = ("gcs_bridge.model", "gcs_bridge.transports")
 
 
 def test_the_simulator_knows_only_the_model_and_the_transports():

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from gcs_bridge.cli import main
-from gcs_bridge.paper.simulation import PAPER_RUNS, RunResult, RunSpec, desired_velocity, metrics, simulate
+from gcs_bridge.paper.runs import PAPER_RUNS, RunResult, RunSpec, desired_velocity, metrics, simulate
 
 
 @pytest.fixture(scope="module")

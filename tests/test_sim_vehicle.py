@@ -34,10 +34,10 @@ from sim_vehicle import telemetry as tm
 from sim_vehicle.cli import build_parser, main, scenario_from_args, vehicle_from_args
 from sim_vehicle.config import ScenarioError, SensorNoise, SimConfig, ThrusterFailure
 from sim_vehicle.lockstep import LockstepGate
-from sim_vehicle.plant import TruthPlant, truth_model
+from sim_vehicle.truth_plant import TruthPlant, truth_model
 from sim_vehicle.thrusters import FirstOrderLag, ThrusterBank, WrenchBox, actuator_command
 from sim_vehicle.truth_log import TruthLogFormat
-from sim_vehicle.vehicle import PlantDiverged, SimulatedVehicle
+from sim_vehicle.simulator import PlantDiverged, SimulatedVehicle
 from tests.conftest import ROOT, VEHICLES
 from tests.test_layering import IO_MODULES, _violations
 
@@ -308,7 +308,7 @@ def test_truth_log_rows_have_fixed_format():
 
 
 def test_pure_modules_do_no_io():
-    for name in ("config", "thrusters", "plant", "telemetry", "lockstep", "truth_log", "vehicle"):
+    for name in ("config", "thrusters", "truth_plant", "telemetry", "lockstep", "truth_log", "simulator"):
         assert (ROOT / "sim_vehicle" / f"{name}.py").exists()
     bad = [v for v in _violations("sim_vehicle", IO_MODULES) if not v.startswith(("sim_vehicle/node.py",
                                                                                  "sim_vehicle/cli.py",

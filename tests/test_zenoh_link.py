@@ -20,11 +20,11 @@ import numpy as np
 import pytest
 import zenoh
 
-from gcs_bridge.arbitration import SetpointArbiter
-from gcs_bridge.bridge import BridgeCore
+from gcs_bridge.core.arbitration import SetpointArbiter
+from gcs_bridge.core.bridge import BridgeCore
 from gcs_bridge.model import load_vehicle
 from gcs_bridge.zenoh_link import ZenohLink, ZenohLinkError
-from gcs_bridge.zenoh_session import ZenohSettings, open_session
+from gcs_bridge.transports.zenoh_session import ZenohSettings, open_session
 from protocols import zenoh_schema as zs
 from protocols.mavlink import events as ev
 from tests.conftest import ROOT, VEHICLES
@@ -347,7 +347,7 @@ def test_peer_mode_and_decimation_without_router():
     every 3rd call publishes."""
     from sim_vehicle.config import SimConfig
     from sim_vehicle.truth_zenoh import TruthPublisher
-    from sim_vehicle.vehicle import SimulatedVehicle
+    from sim_vehicle.simulator import SimulatedVehicle
 
     endpoint, consumer_endpoint = (f"tcp/127.0.0.1:{free_tcp_port()}" for _ in range(2))
     core = armed_core()

@@ -1,4 +1,4 @@
-"""gcs_bridge.zenoh_payloads: the five payloads built from a real BridgeCore (no network)."""
+"""gcs_bridge.core.zenoh_payloads: the five payloads built from a real BridgeCore (no network)."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from gcs_bridge.arbitration import SetpointArbiter
-from gcs_bridge.bridge import BridgeCore
+from gcs_bridge.core.arbitration import SetpointArbiter
+from gcs_bridge.core.bridge import BridgeCore
 from gcs_bridge.model import load_vehicle
 from gcs_bridge.model.kinematics import quaternion_from_euler, rotation_zyx
-from gcs_bridge.zenoh_payloads import (
+from gcs_bridge.core.zenoh_payloads import (
     Snapshotter,
     config_document,
     euler_zyx_from_rotation,
@@ -137,7 +137,7 @@ def test_config_document_is_json_ready():
 def test_truth_payload_of_a_simulated_step(vehicle):
     from sim_vehicle.config import SimConfig
     from sim_vehicle.truth_zenoh import truth_payload
-    from sim_vehicle.vehicle import SimulatedVehicle
+    from sim_vehicle.simulator import SimulatedVehicle
 
     params = load_vehicle(VEHICLES / f"{vehicle}.toml")
     sim = SimulatedVehicle(params, SimConfig(rate_hz=300.0))

@@ -219,7 +219,7 @@ def test_counters_saturate_at_u32():
 def test_counter_names_are_bridge_counters():
     from dataclasses import fields
 
-    from gcs_bridge.bridge import Counters
+    from gcs_bridge.core.bridge import Counters
 
     assert set(zs.COUNTER_NAMES) <= {f.name for f in fields(Counters)}
 

@@ -23,7 +23,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 from gcs_bridge.model import load_vehicle  # noqa: E402
 from gcs_bridge.model.kinematics import rotation_zyx  # noqa: E402
-from gcs_bridge.vehicle import build_vehicle  # noqa: E402
+from gcs_bridge.core.assembly import build_vehicle  # noqa: E402
 
 VEHICLES = ROOT / "configs" / "vehicles"
 
@@ -86,7 +86,7 @@ def control_step(n: int) -> list[tuple[str, float, float, float]]:
 
 
 def paper_wall_time() -> float:
-    from gcs_bridge.paper.simulation import PAPER_RUNS, simulate
+    from gcs_bridge.paper.runs import PAPER_RUNS, simulate
 
     params = load_vehicle(VEHICLES / "as500.toml")
     t0 = time.perf_counter()

@@ -154,7 +154,7 @@ def build_table(views: Iterable[VehicleView], now: float, stale_after_s: float =
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from gcs_bridge.zenoh_session import ZenohSessionError, add_zenoh_arguments, open_session, settings_from_args
+    from gcs_bridge.transports.zenoh_session import ZenohSessionError, add_zenoh_arguments, open_session, settings_from_args
 
     parser = argparse.ArgumentParser(prog="fleet", description=__doc__.splitlines()[0])
     add_zenoh_arguments(parser)

@@ -21,7 +21,7 @@ from gcs_bridge.control import Gains, TransformedVelocityLaw  # noqa: E402
 from gcs_bridge.model import load_vehicle  # noqa: E402
 from gcs_bridge.model.dynamics import coriolis_from_mass  # noqa: E402
 from gcs_bridge.model.vehicle_file import move_origin  # noqa: E402
-from gcs_bridge.paper.simulation import AS_PRINTED_OVERRIDES, PAPER_RUNS, desired_velocity, metrics, simulate  # noqa: E402
+from gcs_bridge.paper.runs import AS_PRINTED_OVERRIDES, PAPER_RUNS, desired_velocity, metrics, simulate  # noqa: E402
 
 VARIANTS = [
     ("baseline (A1–A5)", {}, False),

@@ -22,7 +22,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from gcs_bridge.transport import LinkError, UdpLink, parse_link  # noqa: E402
+from gcs_bridge.transports.udp import LinkError, UdpLink, parse_link  # noqa: E402
 from protocols.mavlink import events as ev  # noqa: E402
 from protocols.mavlink.codec import MavlinkCodec  # noqa: E402
 

@@ -124,7 +124,7 @@ def record(session, keys: Sequence[str], writer: RecordingWriter, stop: threadin
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from gcs_bridge.zenoh_session import ZenohSessionError, add_zenoh_arguments, open_session, settings_from_args
+    from gcs_bridge.transports.zenoh_session import ZenohSessionError, add_zenoh_arguments, open_session, settings_from_args
 
     parser = argparse.ArgumentParser(prog="zenoh_record", description=__doc__.splitlines()[0])
     add_zenoh_arguments(parser)

@@ -140,7 +140,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     mode.add_argument("--republish", action="store_true", help="put the samples back on zenoh")
     parser.add_argument("--speed", type=float, default=1.0, help="replay speed factor for --republish (1)")
     parser.add_argument("--include-commands", action="store_true", help="also re-publish cmd/velocity samples")
-    from gcs_bridge.zenoh_session import ZenohSessionError, add_zenoh_arguments, open_session, settings_from_args
+    from gcs_bridge.transports.zenoh_session import ZenohSessionError, add_zenoh_arguments, open_session, settings_from_args
 
     add_zenoh_arguments(parser)
     args = parser.parse_args(argv)

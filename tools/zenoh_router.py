@@ -21,7 +21,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from gcs_bridge.zenoh_session import ZenohSessionError, ZenohSettings, open_session  # noqa: E402
+from gcs_bridge.transports.zenoh_session import ZenohSessionError, ZenohSettings, open_session  # noqa: E402
 
 
 def run_router(listen: Sequence[str], connect: Sequence[str] = (), multicast: bool = False,

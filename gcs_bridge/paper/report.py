@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from gcs_bridge.model import DOF_NAMES, WRENCH_NAMES
-from gcs_bridge.paper.simulation import ERROR_THRESHOLD, METRICS_AFTER_S, RunMetrics, RunResult, metrics
+from gcs_bridge.paper.runs import ERROR_THRESHOLD, METRICS_AFTER_S, RunMetrics, RunResult, metrics
 
 LINEAR, ANGULAR = (0, 1, 2), (3, 4, 5)
 

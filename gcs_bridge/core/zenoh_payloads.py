@@ -20,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from gcs_bridge.arbitration import SetpointArbiter
-from gcs_bridge.bridge import BridgeCore
+from gcs_bridge.core.arbitration import SetpointArbiter
+from gcs_bridge.core.bridge import BridgeCore
 from protocols import zenoh_schema as zs
 
 _MODES = {"manual": zs.Mode.MANUAL, "position": zs.Mode.POSITION, "offboard": zs.Mode.OFFBOARD,

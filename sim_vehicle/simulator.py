@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 from gcs_bridge.model import VehicleParams
 from protocols.mavlink.events import HilActuatorControls, MavlinkEvent
 from sim_vehicle.config import SimConfig
-from sim_vehicle.plant import TruthPlant, truth_model
+from sim_vehicle.truth_plant import TruthPlant, truth_model
 from sim_vehicle.telemetry import (
     RateDivider,
     attitude,

@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 
 from gcs_bridge.model import VehicleModel
 from gcs_bridge.model.plant import NU, attitude_matrix, initial_state, step_plant
-from gcs_bridge.vehicle import VehicleSetup
+from gcs_bridge.core.assembly import VehicleSetup
 
 Array = NDArray[np.float64]
 Profile = Callable[[float], tuple[Array, Array | None]]   # t -> (ν_d, ν̇_d or None), reduced DOFs

@@ -20,8 +20,8 @@ from numpy.typing import NDArray
 from gcs_bridge.control import Gains, VelocityController, make_law
 from gcs_bridge.model import VehicleParams
 from gcs_bridge.model.kinematics import rotation_from_quaternion, rotation_zyx
-from gcs_bridge.params import PARAM_TYPE_REAL32, ParameterTable, Settings
-from gcs_bridge.vehicle import VehicleSetup, build_vehicle, check_gains
+from gcs_bridge.core.parameters import PARAM_TYPE_REAL32, ParameterTable, Settings
+from gcs_bridge.core.assembly import VehicleSetup, build_vehicle, check_gains
 from protocols.mavlink import events as ev
 from protocols.mavlink.codec import addressed_to_us, non_finite_fields
 from protocols.mavlink.ftp import ftp_nak
