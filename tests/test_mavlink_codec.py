@@ -451,12 +451,24 @@ def test_ftp_nak_unknown_command_and_seq_wrap():
 # --- our enums match the dialect -----------------------------------------------------------------
 
 def test_enums_match_pymavlink():
+    from protocols.mavlink.enums import (
+        MavAutopilot, MavCmd, MavEstimatorType, MavModeFlag, MavParamType, MavProtocolCapability, MavResult,
+        MavSeverity, MavState, MavType, MessageId,
+    )
+
     for flag in PositionTargetTypemask:
         assert getattr(pymav, f"POSITION_TARGET_TYPEMASK_{flag.name}") == flag
     for flag in AttitudeTargetTypemask:
         assert getattr(pymav, f"ATTITUDE_TARGET_TYPEMASK_{flag.name}") == flag
     for frame in MavFrame:
         assert getattr(pymav, f"MAV_FRAME_{frame.name}") == frame
+    for enum, prefix in ((MavType, "MAV_TYPE_"), (MavAutopilot, "MAV_AUTOPILOT_"), (MavModeFlag, "MAV_MODE_FLAG_"),
+                         (MavState, "MAV_STATE_"), (MavResult, "MAV_RESULT_"), (MavCmd, "MAV_CMD_"),
+                         (MavSeverity, "MAV_SEVERITY_"), (MavEstimatorType, "MAV_ESTIMATOR_TYPE_"),
+                         (MavParamType, "MAV_PARAM_TYPE_"), (MavProtocolCapability, "MAV_PROTOCOL_CAPABILITY_"),
+                         (MessageId, "MAVLINK_MSG_ID_")):
+        for member in enum:
+            assert getattr(pymav, f"{prefix}{member.name}") == member, f"{prefix}{member.name}"
     assert (ManualControlExtension.PITCH_S, ManualControlExtension.ROLL_T) == (1, 2)
     assert (FtpOpcode.OPEN_FILE_RO, FtpOpcode.ACK, FtpOpcode.NAK) == (mavftp_op.OP_OpenFileRO, mavftp_op.OP_Ack,
                                                                       mavftp_op.OP_Nack)

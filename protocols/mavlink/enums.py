@@ -1,4 +1,5 @@
-"""MAVLink enum values the bridge interprets (common.xml; checked against pymavlink in the tests)."""
+"""MAVLink enum values the bridge and the simulator use (common.xml; checked against pymavlink in the
+tests). Every MAVLink number in the packages comes from here: no module redefines one."""
 
 from __future__ import annotations
 
@@ -93,3 +94,115 @@ class FtpError(IntEnum):
     FILE_EXISTS = 8
     FILE_PROTECTED = 9
     FILE_NOT_FOUND = 10
+
+
+class MavType(IntEnum):
+    """MAV_TYPE of a HEARTBEAT: what kind of vehicle speaks."""
+
+    GCS = 6
+    AIRSHIP = 7
+    GROUND_ROVER = 10
+    SURFACE_BOAT = 11
+    SUBMARINE = 12
+
+
+#: the vehicle file's ``kind`` → the MAV_TYPE a GCS sees (a hovercraft is closest to a ground rover)
+MAV_TYPE_BY_KIND = {"rov": MavType.SUBMARINE, "surface_vessel": MavType.SURFACE_BOAT,
+                    "airship": MavType.AIRSHIP, "hovercraft": MavType.GROUND_ROVER}
+
+
+class MavAutopilot(IntEnum):
+    GENERIC = 0
+    ARDUPILOTMEGA = 3
+    INVALID = 8
+    PX4 = 12
+
+
+class MavModeFlag(IntFlag):
+    """HEARTBEAT.base_mode bits (also HIL_ACTUATOR_CONTROLS.mode)."""
+
+    CUSTOM_MODE_ENABLED = 1
+    TEST_ENABLED = 2
+    AUTO_ENABLED = 4
+    GUIDED_ENABLED = 8
+    STABILIZE_ENABLED = 16
+    HIL_ENABLED = 32
+    MANUAL_INPUT_ENABLED = 64
+    SAFETY_ARMED = 128
+
+
+class MavState(IntEnum):
+    UNINIT = 0
+    BOOT = 1
+    CALIBRATING = 2
+    STANDBY = 3
+    ACTIVE = 4
+    CRITICAL = 5
+    EMERGENCY = 6
+    POWEROFF = 7
+    FLIGHT_TERMINATION = 8
+
+
+class MavResult(IntEnum):
+    """COMMAND_ACK.result."""
+
+    ACCEPTED = 0
+    TEMPORARILY_REJECTED = 1
+    DENIED = 2
+    UNSUPPORTED = 3
+    FAILED = 4
+    IN_PROGRESS = 5
+
+
+class MavCmd(IntEnum):
+    """MAV_CMD values the bridge answers or sends."""
+
+    DO_SET_MODE = 176
+    DO_SET_ACTUATOR = 187
+    COMPONENT_ARM_DISARM = 400
+    GET_HOME_POSITION = 410
+    SET_MESSAGE_INTERVAL = 511
+    REQUEST_MESSAGE = 512
+    REQUEST_AUTOPILOT_CAPABILITIES = 520
+
+
+class MavSeverity(IntEnum):
+    """STATUSTEXT.severity (RFC 5424)."""
+
+    EMERGENCY = 0
+    ALERT = 1
+    CRITICAL = 2
+    ERROR = 3
+    WARNING = 4
+    NOTICE = 5
+    INFO = 6
+    DEBUG = 7
+
+
+class MavEstimatorType(IntEnum):
+    UNKNOWN = 0
+    AUTOPILOT = 8
+
+
+class MavParamType(IntEnum):
+    REAL32 = 9
+
+
+class MavProtocolCapability(IntFlag):
+    MAVLINK2 = 1 << 13
+
+
+class MessageId(IntEnum):
+    """Message ids that COMMANDs name (MAV_CMD_REQUEST_MESSAGE param 1, SET_MESSAGE_INTERVAL param 1)."""
+
+    HEARTBEAT = 0
+    SYS_STATUS = 1
+    ATTITUDE = 30
+    LOCAL_POSITION_NED = 32
+    ODOMETRY = 331
+    AUTOPILOT_VERSION = 148
+    HOME_POSITION = 242
+
+
+#: HIL_ACTUATOR_CONTROLS carries this many normalised channels (the PX4 simulator convention)
+HIL_CHANNELS = 16
