@@ -59,7 +59,7 @@ def check_invariants(alloc, tau, B, lo, hi, healthy):
     np.testing.assert_array_equal(r.wrench_achieved, B @ f)
     np.testing.assert_array_equal(r.wrench_unallocated, tau - r.wrench_achieved)
     if isinstance(alloc, ThrusterAllocator):  # the baseline's projection coefficient may leave [0, 1]
-        assert ((0 <= r.group_scale) & (r.group_scale <= 1)).all()
+        assert ((r.group_scale >= 0) & (r.group_scale <= 1)).all()
     return r
 
 

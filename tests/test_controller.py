@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from gcs_bridge.control import Gains, TransformedVelocityLaw, VelocityController, make_law
-from gcs_bridge.model.plant import NU, Q_NB, attitude_matrix, initial_state, step_plant
+from gcs_bridge.control import Gains, VelocityController, make_law
+from gcs_bridge.model.plant import NU, attitude_matrix, initial_state, step_plant
 from gcs_bridge.paper.runs import desired_velocity
 
 

@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gcs_bridge.core.assembly import VehicleSetup, build_vehicle
+from gcs_bridge.core.closed_loop import simulate_closed_loop
 from gcs_bridge.model import load_vehicle
 from gcs_bridge.model.kinematics import quaternion_rate, rotation_from_quaternion
-from gcs_bridge.core.closed_loop import simulate_closed_loop
-from gcs_bridge.core.assembly import VehicleSetup, build_vehicle
 from tests.conftest import VEHICLES
 
 PERIOD_S = 12.0

@@ -12,7 +12,6 @@ from hypothesis import strategies as st
 from gcs_bridge.control import ClassicalVelocityLaw, Gains, TransformedVelocityLaw, inertia_factor, make_law
 from gcs_bridge.control.decomposition import transformed_matrix, transformed_vector
 from gcs_bridge.model import parse_vehicle
-from gcs_bridge.model.dynamics import matvec
 from gcs_bridge.model.kinematics import rotation_zyx
 from tests.conftest import VEHICLES, random_spd
 

@@ -13,7 +13,6 @@ from hypothesis import strategies as st
 from pymavlink import mavftp_op
 from pymavlink.dialects.v20 import common as pymav
 
-from protocols.mavlink import events as ev
 from protocols.mavlink import (
     AttitudeTargetTypemask,
     FtpError,
@@ -30,6 +29,7 @@ from protocols.mavlink import (
     non_finite_fields,
     statustext_chunks,
 )
+from protocols.mavlink import events as ev
 
 GCS_IDS = (255, 190)
 VEHICLE_IDS = (1, 1)
@@ -452,8 +452,17 @@ def test_ftp_nak_unknown_command_and_seq_wrap():
 
 def test_enums_match_pymavlink():
     from protocols.mavlink.enums import (
-        MavAutopilot, MavCmd, MavEstimatorType, MavModeFlag, MavParamType, MavProtocolCapability, MavResult,
-        MavSeverity, MavState, MavType, MessageId,
+        MavAutopilot,
+        MavCmd,
+        MavEstimatorType,
+        MavModeFlag,
+        MavParamType,
+        MavProtocolCapability,
+        MavResult,
+        MavSeverity,
+        MavState,
+        MavType,
+        MessageId,
     )
 
     for flag in PositionTargetTypemask:
@@ -470,5 +479,5 @@ def test_enums_match_pymavlink():
         for member in enum:
             assert getattr(pymav, f"{prefix}{member.name}") == member, f"{prefix}{member.name}"
     assert (ManualControlExtension.PITCH_S, ManualControlExtension.ROLL_T) == (1, 2)
-    assert (FtpOpcode.OPEN_FILE_RO, FtpOpcode.ACK, FtpOpcode.NAK) == (mavftp_op.OP_OpenFileRO, mavftp_op.OP_Ack,
-                                                                      mavftp_op.OP_Nack)
+    pymavlink_ftp_opcodes = (mavftp_op.OP_OpenFileRO, mavftp_op.OP_Ack, mavftp_op.OP_Nack)
+    assert pymavlink_ftp_opcodes == (FtpOpcode.OPEN_FILE_RO, FtpOpcode.ACK, FtpOpcode.NAK)

@@ -39,10 +39,10 @@ from math import isfinite
 import numpy as np
 
 __all__ = [
-    "AllocationResult",
-    "PseudoInverseAllocator",
     "RANGE_ATOL",
     "RANK_RTOL",
+    "AllocationResult",
+    "PseudoInverseAllocator",
     "ThrusterAllocator",
     "WrenchBoxAllocator",
 ]
@@ -102,8 +102,20 @@ def _weighted_pinv(a: np.ndarray, sqrt_w: np.ndarray, cutoff: float):
 class _Geometry:
     """Everything that depends on (B, bounds, weights, groups) and the health mask; shared helpers."""
 
-    __slots__ = ("B", "lo", "hi", "sqrt_w", "groups", "members", "cutoff", "healthy", "P", "R", "rank",
-                 "unreachable")
+    __slots__ = (
+        "B",
+        "P",
+        "R",
+        "cutoff",
+        "groups",
+        "healthy",
+        "hi",
+        "lo",
+        "members",
+        "rank",
+        "sqrt_w",
+        "unreachable",
+    )
 
     def __init__(self, B, force_min_N, force_max_N, priority_groups, wrench_weights, healthy):
         B = np.array(B, dtype=float)
@@ -143,7 +155,7 @@ class _Geometry:
         dist = np.linalg.norm(np.eye(len(Bh)) - u @ u.T, axis=0)
         self.unreachable = tuple(int(i) for i in np.flatnonzero(dist > RANGE_ATOL))
 
-    def with_health(self, healthy) -> "_Geometry":
+    def with_health(self, healthy) -> _Geometry:
         ok = np.array(healthy, dtype=bool)
         if ok.shape != self.healthy.shape:
             raise ValueError(f"healthy must have shape {self.healthy.shape}; got {ok.shape}.")
@@ -207,15 +219,28 @@ class ThrusterAllocator(_HealthMixin):
         healthy: (N,) bool, False = failed thruster (its column is removed, its force is exactly 0).
     """
 
-    __slots__ = ("_g", "_cache", "_full", "_lo", "_hi", "_lo_l", "_hi_l", "_mid", "_half", "_dirs", "_bits",
-                 "_n_free", "_ones")
+    __slots__ = (
+        "_bits",
+        "_cache",
+        "_dirs",
+        "_full",
+        "_g",
+        "_half",
+        "_hi",
+        "_hi_l",
+        "_lo",
+        "_lo_l",
+        "_mid",
+        "_n_free",
+        "_ones",
+    )
 
     def __init__(self, B, force_min_N, force_max_N, *, priority_groups=None, wrench_weights=None,
                  healthy=None):
         g = _Geometry(B, force_min_N, force_max_N, priority_groups, wrench_weights, healthy)
         self._setup(g, {})
 
-    def with_health(self, healthy) -> "ThrusterAllocator":
+    def with_health(self, healthy) -> ThrusterAllocator:
         """New allocator for another failure mask; shares this one's free-set pseudo-inverse cache."""
         new = object.__new__(ThrusterAllocator)
         new._setup(self._g.with_health(healthy), self._cache)
@@ -337,7 +362,7 @@ class PseudoInverseAllocator(_HealthMixin):
     Same constructor as :class:`ThrusterAllocator`; ``priority_groups`` only shape ``group_scale``.
     """
 
-    __slots__ = ("_g", "_lo", "_hi")
+    __slots__ = ("_g", "_hi", "_lo")
 
     def __init__(self, B, force_min_N, force_max_N, *, priority_groups=None, wrench_weights=None,
                  healthy=None):
@@ -347,7 +372,7 @@ class PseudoInverseAllocator(_HealthMixin):
         self._g = g
         self._lo, self._hi = np.where(g.healthy, g.lo, 0.0), np.where(g.healthy, g.hi, 0.0)
 
-    def with_health(self, healthy) -> "PseudoInverseAllocator":
+    def with_health(self, healthy) -> PseudoInverseAllocator:
         new = object.__new__(PseudoInverseAllocator)
         new._setup(self._g.with_health(healthy))
         return new

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gcs_bridge.model.dynamics import VehicleModel, matvec
-from gcs_bridge.model.kinematics import quaternion_from_euler, quaternion_rate, rotation_from_quaternion
+from gcs_bridge.model.kinematics import quaternion_from_euler, quaternion_rate
 
 Array = NDArray[np.float64]
 

@@ -71,7 +71,7 @@ class ThrustCurve:
         set_(self, "_neg", (nf[keep], c[: i0 + 1][keep]))
 
     @classmethod
-    def from_table(cls, command, force_N) -> "ThrustCurve":
+    def from_table(cls, command, force_N) -> ThrustCurve:
         """Build from a (command, force_N) table; raises ValueError with the reason if it is invalid."""
         return cls(command, force_N)
 
@@ -115,7 +115,7 @@ class ThrustCurveSet:
     with identical thrusters costs one curve evaluation, not N.
     """
 
-    __slots__ = ("curves", "_groups", "force_min_N", "force_max_N")
+    __slots__ = ("_groups", "curves", "force_max_N", "force_min_N")
 
     def __init__(self, curves: Sequence[ThrustCurve]):
         self.curves = tuple(curves)

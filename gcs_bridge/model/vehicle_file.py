@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 

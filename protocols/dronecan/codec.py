@@ -14,8 +14,8 @@ from protocols.dronecan.frames import (
     TID_MASK,
     TRANSFER_TIMEOUT_S,
     CanFrame,
-    ReassemblyStats,
     Reassembler,
+    ReassemblyStats,
     message_can_id,
     segment,
 )

@@ -110,11 +110,11 @@ class _BitWriter:
 
     def to_bytes(self) -> bytes:
         pad = -self.n % 8
-        return ((self.acc << pad)).to_bytes((self.n + pad) // 8, "big")
+        return (self.acc << pad).to_bytes((self.n + pad) // 8, "big")
 
 
 class _BitReader:
-    __slots__ = ("value", "left")
+    __slots__ = ("left", "value")
 
     def __init__(self, data: bytes) -> None:
         self.value = int.from_bytes(data, "big")

@@ -19,7 +19,6 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from protocols.mavlink.enums import AttitudeTargetTypemask, PositionTargetTypemask
-from protocols.mavlink.signing import SignatureChecker, timestamp_from_unix
 from protocols.mavlink.events import (
     FTP_PAYLOAD_LEN,
     PARAM_ID_LEN,
@@ -51,6 +50,7 @@ from protocols.mavlink.events import (
     Timesync,
     UnknownMessage,
 )
+from protocols.mavlink.signing import SignatureChecker, timestamp_from_unix
 
 _MAVLINK1_MARKER = 0xFE
 _IFLAG_SIGNED = 0x01

@@ -108,7 +108,7 @@ def _heading(R: np.ndarray) -> np.ndarray:
 
 
 def _to_body(frame: int, vector: Sequence[float], used: Sequence[bool], R: np.ndarray,
-             what: str) -> OptVec3 | None | SetpointRejected:
+             what: str) -> OptVec3 | SetpointRejected | None:
     if not any(used):
         return None
     if frame in _BODY_FRAMES:
