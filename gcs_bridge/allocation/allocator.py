@@ -33,10 +33,16 @@ thruster off a bound. Each group takes at most (healthy thrusters + 1) steps.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from math import isfinite
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+Array = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+PriorityGroups = Sequence[Sequence[int]]
 
 __all__ = [
     "RANGE_ATOL",
@@ -72,14 +78,14 @@ class AllocationResult:
         ``<achieved_k, requested_k> / |requested_k|**2`` (per axis for :class:`WrenchBoxAllocator`).
     """
 
-    forces_N: np.ndarray
-    wrench_achieved: np.ndarray
-    wrench_unallocated: np.ndarray
-    saturated: np.ndarray
-    group_scale: np.ndarray
+    forces_N: Array
+    wrench_achieved: Array
+    wrench_unallocated: Array
+    saturated: BoolArray
+    group_scale: Array
 
 
-def _as_vector(x, size: int, name: str) -> np.ndarray:
+def _as_vector(x: ArrayLike, size: int, name: str) -> Array:
     v = np.asarray(x, dtype=float)
     if v.shape != (size,):
         raise ValueError(f"{name} must have shape ({size},); got {v.shape}.")
@@ -88,7 +94,7 @@ def _as_vector(x, size: int, name: str) -> np.ndarray:
     return v
 
 
-def _weighted_pinv(a: np.ndarray, sqrt_w: np.ndarray, cutoff: float):
+def _weighted_pinv(a: Array, sqrt_w: Array, cutoff: float) -> tuple[Array, NDArray[np.intp], Array, BoolArray]:
     """Weighted pseudo-inverse of an (..., n, N) stack: f = P tau minimises |f| among the minimisers of
     |W^1/2 (a f - tau)|. The cutoff on singular values is absolute so that a subset of thrusters with only
     negligible columns gets rank 0 rather than a huge inverse. Returns (P, rank, range basis, kept mask)."""
@@ -102,22 +108,25 @@ def _weighted_pinv(a: np.ndarray, sqrt_w: np.ndarray, cutoff: float):
 class _Geometry:
     """Everything that depends on (B, bounds, weights, groups) and the health mask; shared helpers."""
 
-    __slots__ = (
-        "B",
-        "P",
-        "R",
-        "cutoff",
-        "groups",
-        "healthy",
-        "hi",
-        "lo",
-        "members",
-        "rank",
-        "sqrt_w",
-        "unreachable",
-    )
+    __slots__ = ("B", "P", "R", "cutoff", "groups", "healthy", "hi", "lo", "members", "rank", "sqrt_w",
+                 "unreachable")
 
-    def __init__(self, B, force_min_N, force_max_N, priority_groups, wrench_weights, healthy):
+    B: Array
+    lo: Array
+    hi: Array
+    sqrt_w: Array
+    groups: tuple[tuple[int, ...], ...]
+    members: Array
+    cutoff: float
+    healthy: BoolArray
+    P: Array
+    R: Array
+    rank: int
+    unreachable: tuple[int, ...]
+
+    def __init__(self, B: ArrayLike, force_min_N: ArrayLike, force_max_N: ArrayLike,
+                 priority_groups: PriorityGroups | None, wrench_weights: ArrayLike | None,
+                 healthy: ArrayLike | None) -> None:
         B = np.array(B, dtype=float)
         if B.ndim != 2 or B.shape[0] == 0 or B.shape[1] == 0 or not np.isfinite(B).all():
             raise ValueError(f"B must be a finite (n, N) matrix; got shape {B.shape}.")
@@ -139,12 +148,12 @@ class _Geometry:
             raise ValueError(f"healthy must have shape ({N},); got {ok.shape}.")
         self.B, self.lo, self.hi, self.sqrt_w, self.groups = B, lo, hi, np.sqrt(w), groups
         self.members = np.array([np.isin(np.arange(n), g) for g in groups], dtype=float)  # (m, n)
-        self.cutoff = RANK_RTOL * np.linalg.norm(self.sqrt_w[:, None] * B, 2)
+        self.cutoff = float(RANK_RTOL * np.linalg.norm(self.sqrt_w[:, None] * B, 2))
         for a in (B, lo, hi, self.sqrt_w):
             a.setflags(write=False)
         self._set_health(ok)
 
-    def _set_health(self, ok: np.ndarray) -> None:
+    def _set_health(self, ok: BoolArray) -> None:
         self.healthy = ok
         Bh = self.B * ok  # failed columns zeroed
         P, rank, u, keep = _weighted_pinv(Bh, self.sqrt_w, self.cutoff)
@@ -155,7 +164,7 @@ class _Geometry:
         dist = np.linalg.norm(np.eye(len(Bh)) - u @ u.T, axis=0)
         self.unreachable = tuple(int(i) for i in np.flatnonzero(dist > RANGE_ATOL))
 
-    def with_health(self, healthy) -> _Geometry:
+    def with_health(self, healthy: ArrayLike) -> _Geometry:
         ok = np.array(healthy, dtype=bool)
         if ok.shape != self.healthy.shape:
             raise ValueError(f"healthy must have shape {self.healthy.shape}; got {ok.shape}.")
@@ -165,7 +174,7 @@ class _Geometry:
         g._set_health(ok)
         return g
 
-    def group_scale(self, tau: np.ndarray, achieved: np.ndarray) -> np.ndarray:
+    def group_scale(self, tau: Array, achieved: Array) -> Array:
         """(m,) projection coefficients <achieved_k, tau_k> / |tau_k|^2, 1 where tau_k = 0."""
         members = self.members
         den = members @ (tau * tau)
@@ -178,14 +187,15 @@ class _HealthMixin:
     """Read-only geometry properties shared by the thruster allocators."""
 
     __slots__ = ()
+    _g: _Geometry  # a slot of each concrete allocator
 
     @property
-    def B(self) -> np.ndarray:
+    def B(self) -> Array:
         """(n, N) effectiveness matrix, including failed thrusters' columns (read-only)."""
         return self._g.B
 
     @property
-    def healthy(self) -> np.ndarray:
+    def healthy(self) -> BoolArray:
         """(N,) bool health mask (a copy)."""
         return self._g.healthy.copy()
 
@@ -202,7 +212,7 @@ class _HealthMixin:
     @property
     def rank_deficit(self) -> int:
         """n - rank of the healthy columns."""
-        return self._g.B.shape[0] - self._g.rank
+        return int(self._g.B.shape[0]) - self._g.rank
 
 
 class ThrusterAllocator(_HealthMixin):
@@ -219,34 +229,22 @@ class ThrusterAllocator(_HealthMixin):
         healthy: (N,) bool, False = failed thruster (its column is removed, its force is exactly 0).
     """
 
-    __slots__ = (
-        "_bits",
-        "_cache",
-        "_dirs",
-        "_full",
-        "_g",
-        "_half",
-        "_hi",
-        "_hi_l",
-        "_lo",
-        "_lo_l",
-        "_mid",
-        "_n_free",
-        "_ones",
-    )
+    __slots__ = ("_bits", "_cache", "_dirs", "_full", "_g", "_half", "_hi", "_hi_l", "_lo", "_lo_l", "_mid",
+                 "_n_free", "_ones")
 
-    def __init__(self, B, force_min_N, force_max_N, *, priority_groups=None, wrench_weights=None,
-                 healthy=None):
+    def __init__(self, B: ArrayLike, force_min_N: ArrayLike, force_max_N: ArrayLike, *,
+                 priority_groups: PriorityGroups | None = None, wrench_weights: ArrayLike | None = None,
+                 healthy: ArrayLike | None = None) -> None:
         g = _Geometry(B, force_min_N, force_max_N, priority_groups, wrench_weights, healthy)
         self._setup(g, {})
 
-    def with_health(self, healthy) -> ThrusterAllocator:
+    def with_health(self, healthy: ArrayLike) -> ThrusterAllocator:
         """New allocator for another failure mask; shares this one's free-set pseudo-inverse cache."""
         new = object.__new__(ThrusterAllocator)
         new._setup(self._g.with_health(healthy), self._cache)
         return new
 
-    def _setup(self, g: _Geometry, cache: dict) -> None:
+    def _setup(self, g: _Geometry, cache: dict[int, tuple[Array, int]]) -> None:
         self._g, self._cache = g, cache
         ok = g.healthy
         self._bits = sum(1 << int(i) for i in np.flatnonzero(ok))
@@ -278,7 +276,7 @@ class ThrusterAllocator(_HealthMixin):
         for row, b in enumerate(todo):
             self._cache[b] = (P[row], int(ranks[row]))
 
-    def _free_set(self, bits: int) -> tuple[np.ndarray, int]:
+    def _free_set(self, bits: int) -> tuple[Array, int]:
         hit = self._cache.get(bits)
         if hit is None:  # only above _EAGER_MAX_THRUSTERS healthy thrusters
             cols = np.array([(bits >> i) & 1 for i in range(self._g.B.shape[1])], bool)
@@ -288,7 +286,7 @@ class ThrusterAllocator(_HealthMixin):
             self._cache[bits] = hit
         return hit
 
-    def allocate(self, tau) -> AllocationResult:
+    def allocate(self, tau: ArrayLike) -> AllocationResult:
         """Allocate a requested wrench tau (n,), body frame, N / N·m.
 
         Raises:
@@ -341,7 +339,7 @@ class ThrusterAllocator(_HealthMixin):
                     if r_i < du:
                         du, j = r_i, i
                 if du > 0.0:
-                    fl = [fi + du * si for fi, si in zip(fl, step)]
+                    fl = [fi + du * si for fi, si in zip(fl, step, strict=True)]
                     done += du
                 if j < 0:  # whole group delivered
                     done = 1.0
@@ -364,20 +362,21 @@ class PseudoInverseAllocator(_HealthMixin):
 
     __slots__ = ("_g", "_hi", "_lo")
 
-    def __init__(self, B, force_min_N, force_max_N, *, priority_groups=None, wrench_weights=None,
-                 healthy=None):
+    def __init__(self, B: ArrayLike, force_min_N: ArrayLike, force_max_N: ArrayLike, *,
+                 priority_groups: PriorityGroups | None = None, wrench_weights: ArrayLike | None = None,
+                 healthy: ArrayLike | None = None) -> None:
         self._setup(_Geometry(B, force_min_N, force_max_N, priority_groups, wrench_weights, healthy))
 
     def _setup(self, g: _Geometry) -> None:
         self._g = g
         self._lo, self._hi = np.where(g.healthy, g.lo, 0.0), np.where(g.healthy, g.hi, 0.0)
 
-    def with_health(self, healthy) -> PseudoInverseAllocator:
+    def with_health(self, healthy: ArrayLike) -> PseudoInverseAllocator:
         new = object.__new__(PseudoInverseAllocator)
         new._setup(self._g.with_health(healthy))
         return new
 
-    def allocate(self, tau) -> AllocationResult:
+    def allocate(self, tau: ArrayLike) -> AllocationResult:
         g = self._g
         tau = np.asarray(tau, dtype=float)
         if tau.shape != (g.B.shape[0],) or not np.isfinite(tau).all():
@@ -400,7 +399,7 @@ class WrenchBoxAllocator:
 
     __slots__ = ("_max", "_min")
 
-    def __init__(self, max_abs):
+    def __init__(self, max_abs: ArrayLike) -> None:
         m = np.array(max_abs, dtype=float)
         if m.ndim != 1 or m.size == 0 or not np.isfinite(m).all() or (m < 0).any():
             raise ValueError(f"max_abs must be a non-empty vector of finite values >= 0; got {max_abs!r}.")
@@ -408,7 +407,7 @@ class WrenchBoxAllocator:
         self._max, self._min = m, -m
 
     @property
-    def max_abs(self) -> np.ndarray:
+    def max_abs(self) -> Array:
         return self._max
 
     @property
@@ -419,7 +418,7 @@ class WrenchBoxAllocator:
     def rank_deficit(self) -> int:
         return len(self.unreachable_dofs)
 
-    def allocate(self, tau) -> AllocationResult:
+    def allocate(self, tau: ArrayLike) -> AllocationResult:
         tau = np.asarray(tau, dtype=float)
         if tau.shape != self._max.shape or not np.isfinite(tau).all():
             raise ValueError(f"tau must be a finite vector of shape {self._max.shape}; got {tau!r}.")
