@@ -21,9 +21,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
+from gcs_bridge.core.assembly import build_vehicle  # noqa: E402
 from gcs_bridge.model import load_vehicle  # noqa: E402
 from gcs_bridge.model.kinematics import rotation_zyx  # noqa: E402
-from gcs_bridge.core.assembly import build_vehicle  # noqa: E402
 
 VEHICLES = ROOT / "configs" / "vehicles"
 
@@ -62,10 +62,8 @@ def control_step(n: int) -> list[tuple[str, float, float, float]]:
         bool(np.isfinite(u).all())
 
     floor, _ = _median_us(floor_step, n)
-    rows = []
-    for label, nu_d in cases.items():
-        state = ctl.initial_state()
 
+    def steps_for(state, nu_d):  # the two timed steps of one case, bound to that case's state and setpoint
         def step() -> None:
             s = ctl.compute(state, nu, R, nu_d, None, 0.01)
             result = alloc.allocate(s.law.tau)
@@ -77,6 +75,11 @@ def control_step(n: int) -> list[tuple[str, float, float, float]]:
             curves.command_from_force(result.forces_N)
             ctl.advance(state, s, result.wrench_unallocated, 0.01)
 
+        return step, step_with_curves
+
+    rows = []
+    for label, nu_d in cases.items():
+        step, step_with_curves = steps_for(ctl.initial_state(), nu_d)
         med, p90 = _median_us(step, n)
         rows.append((f"control step, {label} (law + allocation)", med, p90, floor))
         med, p90 = _median_us(step_with_curves, n)
@@ -111,8 +114,9 @@ def lockstep_rate(sim_seconds: float = 30.0) -> str:
                                "--vehicle-link", f"udpin:127.0.0.1:{veh}"], cwd=ROOT, stderr=subprocess.DEVNULL)
     try:
         time.sleep(1.5)
-        sim = subprocess.run([sys.executable, "-m", "sim_vehicle.cli", "--vehicle", "configs/vehicles/bluerov2_heavy.toml",
-                              "--link", f"udpout:127.0.0.1:{veh}", "--lockstep", "--duration", str(sim_seconds)],
+        sim = subprocess.run([sys.executable, "-m", "sim_vehicle.cli",
+                              "--vehicle", "configs/vehicles/bluerov2_heavy.toml", "--link", f"udpout:127.0.0.1:{veh}",
+                              "--lockstep", "--duration", str(sim_seconds)],
                              cwd=ROOT, capture_output=True, text=True, timeout=600)
     finally:
         bridge.terminate()

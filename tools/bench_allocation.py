@@ -75,7 +75,7 @@ def measure(repeats: int = 20000, rounds: int = 5) -> list[dict]:
     forces = [ours.allocate(t).forces_N for t in sat]
 
     def loop_curves(f):
-        return np.array([c.command_from_force(x) for c, x in zip(mixed, f)])
+        return np.array([c.command_from_force(x) for c, x in zip(mixed, f, strict=True)])
 
     cases = [
         ("6x8 fast path (in bounds)", ours.allocate, fast, repeats),

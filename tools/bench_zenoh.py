@@ -33,9 +33,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from gcs_bridge.core.bridge import BridgeCore  # noqa: E402
+from gcs_bridge.core.zenoh_payloads import Snapshotter  # noqa: E402
 from gcs_bridge.model import load_vehicle  # noqa: E402
 from gcs_bridge.zenoh_link import ZenohLink  # noqa: E402
-from gcs_bridge.core.zenoh_payloads import Snapshotter  # noqa: E402
 from protocols.mavlink import events as ev  # noqa: E402
 
 SUBSCRIBER = """

@@ -21,6 +21,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 from plot_log import plot_bridge_log  # noqa: E402
 from process_group import free_port, stop_all  # noqa: E402
+
 PY = sys.executable
 YAW_FEASIBLE = "wrench_box.max_abs=[107.0, 13.0, 40.0, 27.0, 267.0, 60.0]"
 

@@ -98,7 +98,7 @@ def tracking_error(state: zs.State | None, setpoint: zs.Setpoint | None) -> floa
     if state is None or setpoint is None:
         return None
     mask = state.dof_mask & setpoint.dof_mask
-    terms = [(d - v) ** 2 for i, (d, v) in enumerate(zip(setpoint.nu_d, state.nu))
+    terms = [(d - v) ** 2 for i, (d, v) in enumerate(zip(setpoint.nu_d, state.nu, strict=False))
              if mask >> i & 1 and math.isfinite(d) and math.isfinite(v)]
     return math.sqrt(sum(terms)) if terms else None
 
@@ -154,7 +154,12 @@ def build_table(views: Iterable[VehicleView], now: float, stale_after_s: float =
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from gcs_bridge.transports.zenoh_session import ZenohSessionError, add_zenoh_arguments, open_session, settings_from_args
+    from gcs_bridge.transports.zenoh_session import (
+        ZenohSessionError,
+        add_zenoh_arguments,
+        open_session,
+        settings_from_args,
+    )
 
     parser = argparse.ArgumentParser(prog="fleet", description=__doc__.splitlines()[0])
     add_zenoh_arguments(parser)

@@ -19,6 +19,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))
 
 from process_group import free_port, stop_all  # noqa: E402
+
 PY = sys.executable
 FLEET = [  # name, vehicle file, simulator flags, zenoh setpoint (u v w p q r; '-' = not set)
     ("rov1", "bluerov2_heavy", [], ["0.3", "0", "0", "0", "0", "0.2"]),

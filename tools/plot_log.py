@@ -18,7 +18,8 @@ def plot_bridge_log(bridge_log: Path, path: Path, title: str = "gcs-bridge run")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = list(csv.DictReader(open(bridge_log)))
+    with open(bridge_log) as f:
+        rows = list(csv.DictReader(f))
     rows = [r for r in rows if r["armed"] == "1"]
     if not rows:
         raise SystemExit(f"plot-log: {bridge_log} has no armed steps")
@@ -55,7 +56,8 @@ def plot_columns(log: Path, path: Path, title: str) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = list(csv.reader(open(log)))
+    with open(log) as f:
+        rows = list(csv.reader(f))
     header, data = rows[0], [[float(x) for x in r] for r in rows[1:] if r]
     if not data:
         raise SystemExit(f"plot-log: {log} has no rows")

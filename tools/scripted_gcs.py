@@ -136,7 +136,8 @@ def main() -> int:
     parser.add_argument("--link", default="udpin:127.0.0.1:14550")
     parser.add_argument("--profile", choices=("paper", "constant", "steps", "none"), default="paper",
                         help="none: arm and keep the link alive, send no setpoints (zenoh drives)")
-    parser.add_argument("--twist", type=float, nargs=6, default=[0.3, 0, 0, 0, 0, 0], metavar=("U", "V", "W", "P", "Q", "R"))
+    parser.add_argument("--twist", type=float, nargs=6, default=[0.3, 0, 0, 0, 0, 0],
+                        metavar=("U", "V", "W", "P", "Q", "R"))
     parser.add_argument("--duration", type=float, default=60.0)
     parser.add_argument("--rate", type=float, default=20.0)
     parser.add_argument("--target-system", type=int, default=1)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import itertools
 import subprocess
 import sys
 import time
@@ -22,6 +23,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))
 
 from process_group import free_port, stop_all  # noqa: E402
+
 PY = sys.executable
 
 
@@ -71,17 +73,20 @@ def main() -> int:
         memory.append((time.monotonic() - t0, rss_kib(bridge.pid)))
     finally:
         stop_all(procs)
-    times = [float(r["t_s"]) for r in csv.DictReader(open(log)) if r["armed"] == "1"]
-    gaps = [b - a for a, b in zip(times, times[1:], strict=False)]
+    with open(log) as f:
+        times = [float(r["t_s"]) for r in csv.DictReader(f) if r["armed"] == "1"]
+    gaps = [b - a for a, b in itertools.pairwise(times)]
     period = 1.0 / args.rate
     missed = sum(g > 2 * period for g in gaps)
     print(f"soak: {args.minutes:g} min at {args.rate:g} Hz, {len(times)} armed control steps")
     print(f"missed deadlines (gap > 2 periods): {missed} ({100 * missed / max(len(gaps), 1):.2f} %); "
-          f"worst gap {max(gaps) * 1e3 if gaps else float('nan'):.1f} ms; median {sorted(gaps)[len(gaps) // 2] * 1e3:.2f} ms")
+          f"worst gap {max(gaps) * 1e3 if gaps else float('nan'):.1f} ms; "
+          f"median {sorted(gaps)[len(gaps) // 2] * 1e3:.2f} ms")
     first, last = memory[0][1], memory[-1][1]
     print(f"bridge RSS: first {first} KiB, last {last} KiB, max {max(m for _, m in memory)} KiB "
           f"(growth {last - first:+d} KiB over {memory[-1][0] / 60:.1f} min)")
-    print("RSS over time (min: KiB): " + ", ".join(f"{t / 60:.1f}: {m}" for t, m in memory[:: max(1, len(memory) // 12)]))
+    sampled = memory[:: max(1, len(memory) // 12)]
+    print("RSS over time (min: KiB): " + ", ".join(f"{t / 60:.1f}: {m}" for t, m in sampled))
     return 0
 
 

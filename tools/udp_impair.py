@@ -138,8 +138,8 @@ class ImpairmentProxy:
     def _from_client(self, data: bytes, addr) -> None:  # type: ignore[no-untyped-def]
         self._maybe_vary()
         self._client = addr
-        self._send_later(self._back, self.forward_stats, self._impair(self.forward, self._rng_f, self.forward_stats, data),
-                         self.target)
+        self._send_later(self._back, self.forward_stats,
+                         self._impair(self.forward, self._rng_f, self.forward_stats, data), self.target)
 
     def _from_target(self, data: bytes, addr) -> None:  # type: ignore[no-untyped-def]
         if self._client is None or addr[:2] != self.target:

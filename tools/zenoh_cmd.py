@@ -51,7 +51,12 @@ def _component(text: str) -> float | None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from gcs_bridge.transports.zenoh_session import ZenohSessionError, add_zenoh_arguments, open_session, settings_from_args
+    from gcs_bridge.transports.zenoh_session import (
+        ZenohSessionError,
+        add_zenoh_arguments,
+        open_session,
+        settings_from_args,
+    )
 
     parser = argparse.ArgumentParser(prog="zenoh_cmd", description=__doc__.splitlines()[0])
     add_zenoh_arguments(parser)

@@ -75,7 +75,8 @@ def read_recording(path: str | Path) -> tuple[dict, Iterator[Record]]:  # type: 
     """(header, records) of a recording; raises RecordingError for a file that is not one. A malformed
     line after the header (e.g. a truncated last line) ends the iteration."""
     try:
-        f = open(path, encoding="utf-8")
+        # not a `with`: the open file outlives this call, owned (and closed) by the records() generator below
+        f = open(path, encoding="utf-8")  # noqa: SIM115
     except OSError as exc:
         raise RecordingError(f"{path}: cannot open ({exc.strerror or exc})") from None
     try:
@@ -124,7 +125,12 @@ def record(session, keys: Sequence[str], writer: RecordingWriter, stop: threadin
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from gcs_bridge.transports.zenoh_session import ZenohSessionError, add_zenoh_arguments, open_session, settings_from_args
+    from gcs_bridge.transports.zenoh_session import (
+        ZenohSessionError,
+        add_zenoh_arguments,
+        open_session,
+        settings_from_args,
+    )
 
     parser = argparse.ArgumentParser(prog="zenoh_record", description=__doc__.splitlines()[0])
     add_zenoh_arguments(parser)

@@ -27,8 +27,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
-from protocols import zenoh_schema as zs  # noqa: E402
 from zenoh_record import Record, RecordingError, read_recording  # noqa: E402
+
+from protocols import zenoh_schema as zs  # noqa: E402
 
 
 def summary(records: Iterable[Record]) -> list[str]:
@@ -71,7 +72,7 @@ def series(records: Iterable[Record]) -> dict[str, VehicleSeries]:
     out: dict[str, VehicleSeries] = defaultdict(VehicleSeries)
     for r in records:
         try:
-            _, vehicle, topic = zs.parse_key(r.key)
+            _, vehicle, _ = zs.parse_key(r.key)
             payload = zs.decode(r.payload)
         except zs.SchemaError:
             continue
@@ -140,7 +141,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     mode.add_argument("--republish", action="store_true", help="put the samples back on zenoh")
     parser.add_argument("--speed", type=float, default=1.0, help="replay speed factor for --republish (1)")
     parser.add_argument("--include-commands", action="store_true", help="also re-publish cmd/velocity samples")
-    from gcs_bridge.transports.zenoh_session import ZenohSessionError, add_zenoh_arguments, open_session, settings_from_args
+    from gcs_bridge.transports.zenoh_session import (
+        ZenohSessionError,
+        add_zenoh_arguments,
+        open_session,
+        settings_from_args,
+    )
 
     add_zenoh_arguments(parser)
     args = parser.parse_args(argv)
