@@ -20,7 +20,7 @@ from protocols.mavlink import events as ev
 from tests.sitl import PY, ROOT, TestGcs, arm, bridge_args, free_udp_port, processes, sim_args
 
 sys.path.insert(0, str(ROOT / "tools"))
-from fleet import FleetModel  # noqa: E402
+from fleet import FleetModel
 
 # real processes on loopback: one at a time, so their timing claims do not fight each other for the cores
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("processes")]
@@ -64,7 +64,7 @@ def test_fleet_through_one_router(tmp_path):
     lock = threading.Lock()
     states: dict[str, list[zs.State]] = {}
 
-    def on_sample(sample) -> None:  # type: ignore[no-untyped-def]
+    def on_sample(sample) -> None:
         key, data = str(sample.key_expr), bytes(sample.payload.to_bytes())
         with lock:
             fleet.ingest(key, data, time.monotonic())
@@ -154,7 +154,8 @@ def test_simulator_ground_truth_on_zenoh(tmp_path):
     got: list[zs.Truth] = []
     try:
         session = client_session(zport)
-        sub = session.declare_subscriber("sim_vehicle/*/truth", lambda s: got.append(zs.decode(bytes(s.payload.to_bytes()))))
+        sub = session.declare_subscriber("sim_vehicle/*/truth",
+                                         lambda s: got.append(zs.decode(bytes(s.payload.to_bytes()))))
         vport = free_udp_port()
         with processes(("sim", sim_args("bluerov2_heavy", vport, "--zenoh-truth", "--zenoh-name", "rovT",
                                         "--zenoh-mode", "client", "--zenoh-connect", f"tcp/127.0.0.1:{zport}",

@@ -14,25 +14,25 @@ from tests.conftest import ROOT
 
 sys.path.insert(0, str(ROOT / "tools"))
 
-from fleet import FleetModel, build_table, tracking_error  # noqa: E402
-from zenoh_record import RecordingError, RecordingWriter, read_recording  # noqa: E402
-from zenoh_replay import plot, series, summary  # noqa: E402
+from fleet import FleetModel, build_table, tracking_error
+from zenoh_record import RecordingError, RecordingWriter, read_recording
+from zenoh_replay import plot, series, summary
 
 NAN = math.nan
 COUNTERS = (0,) * len(zs.COUNTER_NAMES)
 
 
 def status(armed=True, mode=zs.Mode.OFFBOARD, failsafe=0, link=zs.LinkFlags.VEHICLE,
-           source=zs.SetpointSource.ZENOH, failed=0, age=0.012) -> zs.Status:  # type: ignore[no-untyped-def]
+           source=zs.SetpointSource.ZENOH, failed=0, age=0.012) -> zs.Status:
     return zs.Status(1, 1000, armed, mode, failsafe, link, source, zs.Controller.TRANSFORMED, 8, failed, age, 0.05,
                      COUNTERS)
 
 
-def state(nu=(0.1, 0.0, 0.0, 0.0, 0.0, 0.0), mask=63) -> zs.State:  # type: ignore[no-untyped-def]
+def state(nu=(0.1, 0.0, 0.0, 0.0, 0.0, 0.0), mask=63) -> zs.State:
     return zs.State(1, 1000, mask, nu, (0.0,) * 6, (1.0, 0.0, 0.0, 0.0))
 
 
-def setpoint(nu_d=(0.4, 0.0, 0.0, 0.0, 0.0, 0.0), mask=63, source_id="planner") -> zs.Setpoint:  # type: ignore[no-untyped-def]
+def setpoint(nu_d=(0.4, 0.0, 0.0, 0.0, 0.0, 0.0), mask=63, source_id="planner") -> zs.Setpoint:
     return zs.Setpoint(1, 1000, mask, zs.SetpointSource.ZENOH, source_id, 0, nu_d)
 
 
@@ -98,7 +98,7 @@ def test_vehicle_seen_only_by_state_has_placeholders():
 
 # ---------------------------------------------------------------------------------------------- recordings
 
-def _recording(tmp_path, n=20):  # type: ignore[no-untyped-def]
+def _recording(tmp_path, n=20):
     path = tmp_path / "r.zrec"
     with open(path, "w") as f:
         w = RecordingWriter(f, ["gcs_bridge/**"])
