@@ -18,8 +18,10 @@ ESC health changes call ``on_health(mask)`` with one bool per thruster (vehicle-
 
 Why not the ``dronecan`` package's node: its python-can driver flushes the TX buffer after every send
 (NotImplementedError on virtual/socketcand) and passes ms where python-can wants s (DESIGN.md §5).
-Why not ``can.Notifier``: tearing a reader down on a bus loss joins its thread (it would block the loop)
-and a closed socketcand connection makes python-can's reader spin; the own reader thread handles both.
+Why not ``can.Notifier``: tearing a reader down on a bus loss joins its thread (it would block the loop).
+The bus itself comes from ``gcs_bridge.transports.can_bus`` (shared with the simulator): frame conversion,
+``open_bus``, and for socketcand its own client, which sends with a timeout and raises on a closed
+connection instead of spinning (python-can's stock client does neither).
 """
 
 from __future__ import annotations
@@ -28,8 +30,6 @@ import asyncio
 import contextlib
 import errno
 import math
-import select
-import socket
 import sys
 import threading
 import time
@@ -39,9 +39,17 @@ from typing import Any
 
 import can
 import numpy as np
-from can.interfaces.socketcand import SocketCanDaemonBus
+from numpy.typing import NDArray
 
 from gcs_bridge.core.esc_health import EscChange, EscHealth, EscHealthConfig
+from gcs_bridge.transports.can_bus import (
+    CanBusSpec,
+    CanConfigError,
+    frame_from_message,
+    message_from_frame,
+    open_bus,
+    parse_can_bus,
+)
 from protocols.dronecan import (
     ESC_STATUS,
     HEALTH_OK,
@@ -59,99 +67,9 @@ from protocols.dronecan import (
     RawCommand,
     raw_command_values,
 )
+from protocols.mavlink.enums import MavSeverity
 
-MAV_SEVERITY_CRITICAL, MAV_SEVERITY_WARNING, MAV_SEVERITY_NOTICE, MAV_SEVERITY_INFO = 2, 4, 5, 6
-SOCKETCAND_DEFAULT_CHANNEL = "can0"
-SOCKETCAND_SEND_TIMEOUT_S = 0.5
-
-
-class CanConfigError(ValueError):
-    """A CAN setting a person gave is unusable; the message is one sentence."""
-
-
-@dataclass(frozen=True, slots=True)
-class CanBusSpec:
-    """A python-can bus: ``interface`` (socketcan, slcan, socketcand, virtual, …), ``channel`` (can0,
-    /dev/ttyACM0, a virtual channel name; for socketcand the server's CAN interface), ``bitrate`` where
-    the interface sets it, and socketcand's server ``host``/``port``."""
-
-    interface: str
-    channel: str
-    bitrate: int | None = None
-    host: str | None = None
-    port: int | None = None
-
-    def __str__(self) -> str:
-        where = f"{self.host}:{self.port}/{self.channel}" if self.interface == "socketcand" else self.channel
-        return f"{self.interface}:{where}"
-
-
-def parse_can_bus(interface: str, channel: str | None, bitrate: int | None = None) -> CanBusSpec:
-    """Validate the CLI/profile values; socketcand takes ``HOST:PORT[:CHANNEL]`` as its channel."""
-    if interface not in can.VALID_INTERFACES:
-        raise CanConfigError(f"--can-interface {interface!r} is not a python-can interface "
-                             f"(e.g. socketcan, slcan, socketcand, virtual)")
-    if bitrate is not None and not 10_000 <= bitrate <= 8_000_000:
-        raise CanConfigError(f"--can-bitrate must be between 10000 and 8000000 bit/s, got {bitrate}")
-    if interface == "socketcand":
-        parts = (channel or "").split(":")
-        if len(parts) not in (2, 3) or not parts[0]:
-            raise CanConfigError(f"--can-channel {channel!r}: socketcand needs HOST:PORT[:CHANNEL], "
-                                 "e.g. 127.0.0.1:29536")
-        try:
-            port = int(parts[1])
-        except ValueError:
-            raise CanConfigError(f"--can-channel {channel!r}: port {parts[1]!r} is not a number") from None
-        if not 1 <= port <= 65535:
-            raise CanConfigError(f"--can-channel {channel!r}: port {port} is out of range")
-        name = parts[2] if len(parts) == 3 and parts[2] else SOCKETCAND_DEFAULT_CHANNEL
-        return CanBusSpec(interface, name, bitrate, parts[0], port)
-    if not channel:
-        raise CanConfigError(f"--can-channel is required for {interface} (e.g. can0, vcan0, /dev/ttyACM0)")
-    return CanBusSpec(interface, channel, bitrate)
-
-
-class _SocketcandBus(SocketCanDaemonBus):
-    """python-can's socketcand client with two repairs: a closed connection raises CanOperationError
-    (the stock client returns "no message" at once, forever, so its reader spins), and a send that
-    cannot go out within SOCKETCAND_SEND_TIMEOUT_S raises instead of blocking the sender for ever."""
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self._sock: socket.socket | None = getattr(self, "_SocketCanDaemonBus__socket", None)
-        self._pending = getattr(self, "_SocketCanDaemonBus__message_buffer", None)
-        if self._sock is not None:
-            self._sock.settimeout(SOCKETCAND_SEND_TIMEOUT_S)
-
-    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        sock = self._sock
-        if sock is None or self._pending is None or self._pending:
-            return super()._recv_internal(timeout)
-        ready, _, _ = select.select([sock], [], [], timeout)
-        if not ready:
-            return None, False
-        try:
-            peek = sock.recv(1, socket.MSG_PEEK)
-        except OSError as exc:
-            raise can.CanOperationError(f"socketcand connection failed: {exc}") from exc
-        if not peek:
-            raise can.CanOperationError("the socketcand server closed the connection")
-        return super()._recv_internal(0)
-
-
-def open_bus(spec: CanBusSpec) -> can.BusABC:
-    """Open the bus a spec names (blocking: call it off the event loop)."""
-    if spec.interface == "socketcand":
-        assert spec.host is not None and spec.port is not None
-        # python-can retries a refused connect for 10 s without pausing; fail fast instead and let the
-        # caller retry at its own pace
-        with socket.create_connection((spec.host, spec.port), timeout=0.5):
-            pass
-        return _SocketcandBus(channel=spec.channel, host=spec.host, port=spec.port, tcp_tune=True)
-    kwargs: dict[str, Any] = {"interface": spec.interface, "channel": spec.channel}
-    if spec.bitrate is not None:
-        kwargs["bitrate"] = spec.bitrate
-    return can.Bus(**kwargs)
+__all__ = ["CanBusSpec", "CanConfigError", "CanLink", "CanLinkConfig", "CanLinkStats", "parse_can_bus"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -229,7 +147,7 @@ def _failure_kind(exc: BaseException) -> str:
         return "connection"          # socketcand: broken pipe, reset, a send that timed out half-way
     code = getattr(exc, "error_code", None)
     text = str(exc).lower()
-    if code in (errno.ENETDOWN, errno.ENETUNREACH) or "bus-off" in text or "bus off" in text or "network is down" in text:
+    if code in (errno.ENETDOWN, errno.ENETUNREACH) or any(w in text for w in ("bus-off", "bus off", "network is down")):
         return "bus-off"
     if code in (errno.ENOBUFS, errno.EAGAIN) or "buffer" in text or "timed out" in text:
         return "buffer full"
@@ -250,7 +168,7 @@ class _Session:
 class CanLink:
     """See the module docstring. ``clock`` is the monotonic clock the sender thread paces itself on."""
 
-    def __init__(self, config: CanLinkConfig, *, on_health: Callable[[np.ndarray], None] | None = None,
+    def __init__(self, config: CanLinkConfig, *, on_health: Callable[[NDArray[np.bool_]], None] | None = None,
                  on_report: Callable[[int, str], None] | None = None,
                  bus_factory: Callable[[], can.BusABC] | None = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
@@ -386,13 +304,13 @@ class CanLink:
                 self.stats.transfers_sent += 1
                 self.last_values = values
                 if consecutive_failures:
-                    self._report_from_thread("send_ok", MAV_SEVERITY_INFO,
+                    self._report_from_thread("send_ok", MavSeverity.INFO,
                                              f"CAN sends OK again after {consecutive_failures} failures", force=True)
                 consecutive_failures = 0
                 continue
             consecutive_failures += 1
             kind = _failure_kind(error)
-            self._report_from_thread("send_fail", MAV_SEVERITY_WARNING, f"CAN send failing ({kind})",
+            self._report_from_thread("send_fail", MavSeverity.WARNING, f"CAN send failing ({kind})",
                                      force=consecutive_failures == 1)
             if kind == "connection" or consecutive_failures >= cfg.reopen_after_failures:
                 self._lose_session(session, f"{kind}: {error}")
@@ -402,7 +320,7 @@ class CanLink:
         """Send the frames of one transfer; the error that stopped it, or None."""
         bus, timeout, stats = session.bus, self.config.send_timeout_s, self.stats
         for frame in frames:
-            msg = can.Message(arbitration_id=frame.id, is_extended_id=frame.extended, data=frame.data)
+            msg = message_from_frame(frame)
             t0 = time.perf_counter()
             try:
                 bus.send(msg, timeout=timeout)
@@ -421,7 +339,7 @@ class CanLink:
             bus = self._bus_factory()
         except Exception as exc:  # noqa: BLE001 - a missing adapter / server is retried, not fatal
             self.stats.bus_open_failures += 1
-            self._report_from_thread("open", MAV_SEVERITY_WARNING, f"CAN bus {self.config.bus} not open",
+            self._report_from_thread("open", MavSeverity.WARNING, f"CAN bus {self.config.bus} not open",
                                      detail=str(exc), force=self.stats.bus_open_failures == 1)
             return
         session = _Session(bus)
@@ -431,7 +349,7 @@ class CanLink:
         self.stats.bus_opens += 1
         session.rx_thread.start()
         if self._was_lost or self.stats.bus_open_failures:
-            self._report_from_thread("open_ok", MAV_SEVERITY_INFO, "CAN bus open again", force=True)
+            self._report_from_thread("open_ok", MavSeverity.INFO, "CAN bus open again", force=True)
         self._was_lost = False
 
     def _lose_session(self, session: _Session, why: str) -> None:
@@ -442,7 +360,7 @@ class CanLink:
         self.stats.bus_losses += 1
         self._was_lost = True
         self._reopen_at = self._clock() + self.config.reopen_period_s
-        self._report_from_thread("lost", MAV_SEVERITY_CRITICAL, "CAN bus lost: re-opening", detail=why, force=True)
+        self._report_from_thread("lost", MavSeverity.CRITICAL, "CAN bus lost: re-opening", detail=why, force=True)
         self._shutdown_session(session)
 
     @staticmethod
@@ -484,14 +402,15 @@ class CanLink:
         now = self._loop.time()
         stats, decoder, health = self.stats, self._decoder, self.health
         for msg in batch:
-            if msg.is_error_frame:
-                stats.rx_error_frames += 1
-                continue
-            if msg.is_remote_frame:
-                stats.rx_other += 1
+            frame = frame_from_message(msg)
+            if frame is None:
+                if msg.is_error_frame:
+                    stats.rx_error_frames += 1
+                else:
+                    stats.rx_other += 1             # a remote frame
                 continue
             stats.rx_frames += 1
-            message = decoder.feed(CanFrame(msg.arbitration_id, bytes(msg.data), msg.is_extended_id), now)
+            message = decoder.feed(frame, now)
             if isinstance(message, EscStatus):
                 health.on_status(message, now)
                 self._last_status[message.esc_index] = message
@@ -500,7 +419,7 @@ class CanLink:
             elif isinstance(message, RawCommand) and message.source_node_id != self.config.node_id:
                 stats.foreign_raw_commands += 1
                 if stats.foreign_raw_commands == 1:
-                    self._report(MAV_SEVERITY_CRITICAL, f"node {message.source_node_id} also sends RawCommand")
+                    self._report(MavSeverity.CRITICAL, f"node {message.source_node_id} also sends RawCommand")
 
     async def _health_main(self) -> None:
         assert self._loop is not None
@@ -516,10 +435,10 @@ class CanLink:
         for c in changes:
             if c.healthy:
                 self.stats.esc_recoveries += 1
-                self._report(MAV_SEVERITY_INFO, f"ESC {c.esc_index} back: {c.reason}")
+                self._report(MavSeverity.INFO, f"ESC {c.esc_index} back: {c.reason}")
             else:
                 self.stats.esc_failures += 1
-                self._report(MAV_SEVERITY_CRITICAL, f"ESC {c.esc_index} failed: {c.reason}")
+                self._report(MavSeverity.CRITICAL, f"ESC {c.esc_index} failed: {c.reason}")
         if self._on_health is not None:
             self._on_health(self.health.thruster_mask(self.config.esc_of_thruster))
         return changes
@@ -529,13 +448,14 @@ class CanLink:
         return self._last_status.get(esc_index)
 
     # ------------------------------------------------------------------ reports
-    def _report(self, severity: int, text: str) -> None:
+    def _report(self, severity: MavSeverity, text: str) -> None:
         if self._on_report is not None:
             self._on_report(severity, text)
         else:
             print(f"gcs-bridge: {text}", file=sys.stderr)
 
-    def _report_from_thread(self, key: str, severity: int, text: str, *, detail: str = "", force: bool = False) -> None:
+    def _report_from_thread(self, key: str, severity: MavSeverity, text: str, *, detail: str = "",
+                            force: bool = False) -> None:
         now = self._clock()
         if not force and now - self._last_report_s.get(key, -math.inf) < self.config.report_min_interval_s:
             return

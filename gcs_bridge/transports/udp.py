@@ -11,6 +11,7 @@ import asyncio
 import ipaddress
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import cast
 
 LINK_MODES = ("udpin", "udpout")
 
@@ -81,10 +82,12 @@ class UdpLink(asyncio.DatagramProtocol):
     @property
     def local_address(self) -> tuple[str, int]:
         assert self._transport is not None
-        return self._transport.get_extra_info("sockname")[:2]
+        host, port = self._transport.get_extra_info("sockname")[:2]
+        return str(host), int(port)
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        self._transport = transport  # type: ignore[assignment]
+        # create_datagram_endpoint hands its protocol a datagram transport
+        self._transport = cast(asyncio.DatagramTransport, transport)
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
         if self.spec.mode == "udpout" and addr[:2] != self.peer:

@@ -59,7 +59,8 @@ class ZenohSettings:
             raise ZenohSessionError("zenoh client mode needs a --zenoh-connect router endpoint "
                                     "(multicast scouting is off)")
         if not 0.01 <= self.reconnect_period_s <= 60.0:
-            raise ZenohSessionError(f"zenoh reconnect period must be between 0.01 and 60 s, got {self.reconnect_period_s}")
+            raise ZenohSessionError("zenoh reconnect period must be between 0.01 and 60 s, "
+                                    f"got {self.reconnect_period_s}")
         if self.mode == "router" and not self.listen:
             raise ZenohSessionError("zenoh router mode needs a --zenoh-listen endpoint, e.g. tcp/0.0.0.0:7447")
 
@@ -68,7 +69,7 @@ class ZenohSettings:
         scouting: dict[str, Any] = {"multicast": {"enabled": self.multicast_scouting}}
         if not self.multicast_scouting:
             scouting["delay"] = 0      # nothing to wait for: open returns at once instead of after 500 ms
-        period_ms = int(round(self.reconnect_period_s * 1000))
+        period_ms = round(self.reconnect_period_s * 1000)
         retry = {"period_init_ms": min(100, period_ms), "period_max_ms": period_ms, "period_increase_factor": 2}
         return {"mode": self.mode, "connect": {"endpoints": list(self.connect), "retry": retry},
                 "listen": {"endpoints": list(self.listen)}, "scouting": scouting}
