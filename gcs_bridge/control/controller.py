@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from gcs_bridge.control.law import LawOutput, VelocityLaw
 
 Array = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 ANTI_WINDUP_MODES = ("conditional", "none")
 
@@ -39,7 +40,7 @@ class ControllerState:
     """Controller memory between periods; reduced-DOF vectors (..., n)."""
 
     z: Array                       # ∫ ν̃ dt (eq. 12)
-    integrating: Array             # bool: DOFs whose integrator runs (anti-windup)
+    integrating: BoolArray         # DOFs whose integrator runs (anti-windup)
     setpoint_filtered: Array | None  # low-pass state of ν_d for its derivative; None before the first sample
     setpoint_rate: Array           # last ν̇_d estimate (held when dt <= 0)
 
@@ -66,13 +67,13 @@ class VelocityController:
         self.derivative_cutoff_hz = derivative_cutoff_hz
         self.anti_windup = anti_windup
         self.unallocated_tolerance = unallocated_tolerance
-        self._masks: dict[tuple[int, ...], Array] = {}
+        self._masks: dict[tuple[int, ...], BoolArray] = {}
 
     @property
     def n_dof(self) -> int:
         return self.law.model.n_dof
 
-    def _all_true(self, shape: tuple[int, ...]) -> Array:
+    def _all_true(self, shape: tuple[int, ...]) -> BoolArray:
         """A shared read-only all-True mask (states are never mutated, so one array serves all)."""
         cached = self._masks.get(shape)
         if cached is None:
@@ -114,7 +115,7 @@ class VelocityController:
         law_out = self.law.wrench(nu, R_NB, nu_d, nu_d_dot, state.z, z_dot)
         return ControlStep(law=law_out, nu_d_dot=np.asarray(nu_d_dot, dtype=float), setpoint_filtered=filtered)
 
-    def integration_mask(self, step: ControlStep, unallocated: Array | None) -> Array:
+    def integration_mask(self, step: ControlStep, unallocated: Array | None) -> BoolArray:
         """Which DOFs integrate given the wrench the allocator could not deliver (see module docstring)."""
         nu_error = step.law.nu_error
         if self.anti_windup == "none" or unallocated is None:
@@ -123,7 +124,8 @@ class VelocityController:
         if not short.any():
             return self._all_true(nu_error.shape)
         tau_push = self.law.integral_push(step.law.nu, nu_error)
-        return ~(short & (np.sign(unallocated) == np.sign(tau_push)))
+        pushes_further: BoolArray = np.sign(unallocated) == np.sign(tau_push)
+        return ~(short & pushes_further)
 
     def advance(self, state: ControllerState, step: ControlStep, unallocated: Array | None,
                 dt: float) -> ControllerState:

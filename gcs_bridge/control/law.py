@@ -75,6 +75,7 @@ class VelocityLaw:
     gains: Gains
     K_D: Array = field(init=False)
     name: str = field(init=False, default="velocity law")
+    _linear: Array = field(init=False, repr=False)  # [M, K_D, k_I] acting on [ν̇_r; s; z]
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "K_D", self.gain_matrix())

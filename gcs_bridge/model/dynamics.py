@@ -100,7 +100,8 @@ def damping_matrix(nu: ArrayLike, D_L: ArrayLike, Q: ArrayLike, K: ArrayLike) ->
     Q = np.asarray(Q, dtype=float)
     K = np.asarray(K, dtype=float)
     flat = np.abs(nu) @ Q.reshape(6, 36) + (nu * nu) @ K.reshape(6, 36)
-    return np.asarray(D_L, dtype=float) + flat.reshape(*nu.shape[:-1], 6, 6)
+    D: Array = np.asarray(D_L, dtype=float) + flat.reshape(*nu.shape[:-1], 6, 6)
+    return D
 
 
 def restoring_forces(R_NB: ArrayLike, weight_N: ArrayLike, buoyancy_N: ArrayLike, r_G_m: ArrayLike,
@@ -139,6 +140,15 @@ class VehicleModel:
     r_B_m: Array                # (..., 3)
     M: Array = field(init=False)      # (..., n, n) reduced M_RB + M_A
     M_inv: Array = field(init=False)  # (..., n, n)
+    # precomputed in __post_init__ for the hot path
+    _sel: NDArray[np.intp] = field(init=False, repr=False)
+    _M_full: Array = field(init=False, repr=False)
+    _has_nonlinear_damping: bool = field(init=False, repr=False)
+    _has_damping: bool = field(init=False, repr=False)
+    _coriolis_tensor: Array = field(init=False, repr=False)    # (..., n, n*n)
+    _restoring_matrix: Array = field(init=False, repr=False)   # (..., n, 3)
+    _velocity_tensor: Array = field(init=False, repr=False)    # (..., n, basis*n)
+    _D_L: Array = field(init=False, repr=False)                # (n, n)
 
     def __post_init__(self) -> None:
         sel = np.asarray(self.dof_indices)
@@ -204,7 +214,8 @@ class VehicleModel:
         nu = np.asarray(nu, dtype=float)
         n = self.n_dof
         T = self._coriolis_tensor.reshape(*self._coriolis_tensor.shape[:-2], n, n, n)
-        return (np.swapaxes(T, -1, -2) @ nu[..., None, :, None])[..., 0]
+        C: Array = (np.swapaxes(T, -1, -2) @ nu[..., None, :, None])[..., 0]
+        return C
 
     def damping(self, nu: ArrayLike) -> Array:
         """D(ν) (..., n, n) for reduced ν (..., n)."""

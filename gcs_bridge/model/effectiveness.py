@@ -8,11 +8,13 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["effectiveness_matrix"]
 
 
-def effectiveness_matrix(positions_m, axes, dof_indices: Iterable[int] = range(6)) -> np.ndarray:
+def effectiveness_matrix(positions_m: ArrayLike, axes: ArrayLike,
+                         dof_indices: Iterable[int] = range(6)) -> NDArray[np.float64]:
     """Map thruster forces to the body wrench: ``tau = B @ f``.
 
     Args:

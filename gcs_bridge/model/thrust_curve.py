@@ -2,22 +2,27 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any, overload
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["ThrustCurve", "ThrustCurveSet"]
 
+Array = NDArray[np.float64]
+ArrayInput = NDArray[Any] | Sequence[float]  # what the array overloads accept; a 0-d array still gives a float
 
-def _finite_input(x, name: str) -> np.ndarray:
+
+def _finite_input(x: ArrayLike, name: str) -> Array:
     a = np.asarray(x, dtype=float)
     if not np.isfinite(a).all():
         raise ValueError(f"{name} must be finite; got {x!r}.")
     return a
 
 
-def _out(x: np.ndarray):
+def _out(x: Array) -> float | Array:
     return float(x) if x.ndim == 0 else x
 
 
@@ -34,11 +39,11 @@ class ThrustCurve:
     arrays of the same shape out. Equality and hashing go by the table values.
     """
 
-    command: np.ndarray
-    force_N: np.ndarray
+    command: Array
+    force_N: Array
     _zero_command: float = field(init=False, repr=False)
-    _pos: tuple[np.ndarray, np.ndarray] = field(init=False, repr=False)  # (forces >= 0, commands)
-    _neg: tuple[np.ndarray, np.ndarray] = field(init=False, repr=False)  # (forces <= 0, commands)
+    _pos: tuple[Array, Array] = field(init=False, repr=False)  # (forces >= 0, commands)
+    _neg: tuple[Array, Array] = field(init=False, repr=False)  # (forces <= 0, commands)
 
     def __post_init__(self) -> None:
         c = np.array(self.command, dtype=float)
@@ -71,9 +76,9 @@ class ThrustCurve:
         set_(self, "_neg", (nf[keep], c[: i0 + 1][keep]))
 
     @classmethod
-    def from_table(cls, command, force_N) -> ThrustCurve:
+    def from_table(cls, command: ArrayLike, force_N: ArrayLike) -> ThrustCurve:
         """Build from a (command, force_N) table; raises ValueError with the reason if it is invalid."""
-        return cls(command, force_N)
+        return cls(np.asarray(command, dtype=float), np.asarray(force_N, dtype=float))
 
     @property
     def force_min_N(self) -> float:
@@ -83,12 +88,22 @@ class ThrustCurve:
     def force_max_N(self) -> float:
         return float(self.force_N[-1])
 
-    def force_from_command(self, command):
+    @overload
+    def force_from_command(self, command: float) -> float: ...
+    @overload
+    def force_from_command(self, command: ArrayInput) -> Array: ...
+
+    def force_from_command(self, command: float | ArrayInput) -> float | Array:
         """Thrust (N) for normalised command(s); commands are clamped to [-1, 1]."""
         c = _finite_input(command, "command")
         return _out(np.interp(c, self.command, self.force_N))  # np.interp clamps at the table ends
 
-    def command_from_force(self, force_N):
+    @overload
+    def command_from_force(self, force_N: float) -> float: ...
+    @overload
+    def command_from_force(self, force_N: ArrayInput) -> Array: ...
+
+    def command_from_force(self, force_N: float | ArrayInput) -> float | Array:
         """Normalised command(s) for thrust(s) in N; forces are clamped to [force_min_N, force_max_N].
 
         0 N maps to command 0 if it lies in the deadband, else to the deadband edge nearest 0. A positive
@@ -101,7 +116,7 @@ class ThrustCurve:
     def _key(self) -> tuple[bytes, bytes]:
         return self.command.tobytes(), self.force_N.tobytes()
 
-    def __eq__(self, other) -> bool:
+    def __eq__(self, other: object) -> bool:
         return isinstance(other, ThrustCurve) and self._key() == other._key()
 
     def __hash__(self) -> int:
@@ -116,8 +131,9 @@ class ThrustCurveSet:
     """
 
     __slots__ = ("_groups", "curves", "force_max_N", "force_min_N")
+    _groups: tuple[tuple[ThrustCurve, NDArray[np.intp] | None], ...]  # (curve, its thrusters or None for all)
 
-    def __init__(self, curves: Sequence[ThrustCurve]):
+    def __init__(self, curves: Sequence[ThrustCurve]) -> None:
         self.curves = tuple(curves)
         if not self.curves or not all(isinstance(c, ThrustCurve) for c in self.curves):
             raise ValueError("ThrustCurveSet needs a non-empty sequence of ThrustCurve.")
@@ -135,21 +151,21 @@ class ThrustCurveSet:
     def __len__(self) -> int:
         return len(self.curves)
 
-    def _apply(self, x, method: str) -> np.ndarray:
+    def _apply(self, x: ArrayLike, method: Callable[[ThrustCurve, Array], Array]) -> Array:
         x = np.asarray(x, dtype=float)
         if x.shape != (len(self.curves),):
             raise ValueError(f"expected shape ({len(self.curves)},); got {x.shape}.")
         if self._groups[0][1] is None:
-            return getattr(self._groups[0][0], method)(x)
+            return method(self._groups[0][0], x)
         out = np.empty_like(x)
         for curve, ix in self._groups:
-            out[ix] = getattr(curve, method)(x[ix])
+            out[ix] = method(curve, x[ix])
         return out
 
-    def force_from_command(self, commands) -> np.ndarray:
+    def force_from_command(self, commands: ArrayLike) -> Array:
         """(N,) thrust, N, for (N,) normalised commands."""
-        return self._apply(commands, "force_from_command")
+        return self._apply(commands, ThrustCurve.force_from_command)
 
-    def command_from_force(self, forces_N) -> np.ndarray:
+    def command_from_force(self, forces_N: ArrayLike) -> Array:
         """(N,) normalised commands for (N,) thrusts, N."""
-        return self._apply(forces_N, "command_from_force")
+        return self._apply(forces_N, ThrustCurve.command_from_force)

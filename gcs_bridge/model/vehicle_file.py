@@ -10,7 +10,7 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, NoReturn, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -115,7 +115,7 @@ class _Table:
     def key(self, key: str) -> str:
         return f"{self.prefix}.{key}" if self.prefix and key else (self.prefix or key)
 
-    def fail(self, key: str, message: str) -> None:
+    def fail(self, key: str, message: str) -> NoReturn:
         raise VehicleFileError(f"{self.path}: {self.key(key)}: {message}")
 
     def has(self, key: str) -> bool:
@@ -128,6 +128,11 @@ class _Table:
             return default
         self.used.add(key)
         return self.data[key]
+
+    @overload
+    def table(self, key: str, required: Literal[True] = True) -> _Table: ...
+    @overload
+    def table(self, key: str, required: bool) -> _Table | None: ...
 
     def table(self, key: str, required: bool = True) -> _Table | None:
         if key not in self.data and not required:
@@ -267,8 +272,8 @@ def parse_vehicle(data: dict[str, Any], path: str = "<vehicle>") -> VehicleParam
     moments = [rb.number(k, positive=True) for k in ("Ix_kg_m2", "Iy_kg_m2", "Iz_kg_m2")]
     products = [rb.number(k, default=0.0) for k in ("Ixy_kg_m2", "Ixz_kg_m2", "Iyz_kg_m2")]
     about = rb.string("inertia_about", ("origin", "cg"), default="origin")
-    I = inertia_tensor(*moments, *products)
-    I_O = I if about == "origin" else inertia_about_origin(I, mass, r_G)
+    I_given = inertia_tensor(*moments, *products)  # about the point `inertia_about` names
+    I_O = I_given if about == "origin" else inertia_about_origin(I_given, mass, r_G)
     rb.finish()
 
     am = root.table("added_mass")
