@@ -49,6 +49,7 @@ from protocols.mavlink.events import (
     SysStatus,
     Timesync,
     UnknownMessage,
+    Vec3,
 )
 from protocols.mavlink.signing import SignatureChecker, timestamp_from_unix
 
@@ -174,7 +175,7 @@ class MavlinkCodec:
             if self._signing is not None:
                 stamp = timestamp_from_unix(now_unix_s) if now_unix_s is not None else 0
                 self._tx.signing.timestamp = max(stamp, self._tx.signing.timestamp + 1)
-            frame = message.pack(self._tx)
+            frame: bytes = message.pack(self._tx)  # pymavlink is untyped; pack returns bytes
         except (struct.error, OverflowError, TypeError) as exc:
             raise ValueError(f"cannot encode {type(event).__name__}: {exc}") from exc
         self._tx_seq = (self._tx_seq + 1) % 256
@@ -208,8 +209,9 @@ class MavlinkCodec:
         self._track_sequence(source, message.get_seq())
         raw = message.get_msgbuf()
         if self._signing is not None:
-            reason = self._signing.checker.check(bytes(raw))
-            if reason is not None and not (reason == "unsigned" and message.get_msgId() in self._signing.allow_unsigned):
+            rejection = self._signing.checker.check(bytes(raw))
+            exempt = rejection == "unsigned" and message.get_msgId() in self._signing.allow_unsigned
+            if rejection is not None and not exempt:
                 stats.signature_rejected += 1
                 return None
         if raw[0] == _MAVLINK1_MARKER:
@@ -322,6 +324,17 @@ def _f(values: Any) -> tuple[float, ...]:
     return tuple(float(v) for v in values)
 
 
+# fixed-size vectors: pymavlink's float[N] fields always carry their declared N values
+def _f3(values: Any) -> Vec3:
+    x, y, z = values
+    return float(x), float(y), float(z)
+
+
+def _f4(values: Any) -> tuple[float, float, float, float]:
+    a, b, c, d = values
+    return float(a), float(b), float(c), float(d)
+
+
 def _text(value: Any) -> str:
     """pymavlink hands char[] fields over as str (NUL-terminated, ASCII with replacement)."""
     if isinstance(value, (bytes, bytearray)):
@@ -381,19 +394,19 @@ def _d_param_set(m: Any, s: int, c: int) -> MavlinkEvent:
 
 def _d_attitude(m: Any, s: int, c: int) -> MavlinkEvent:
     return Attitude(time_boot_ms=m.time_boot_ms, roll_rad=float(m.roll), pitch_rad=float(m.pitch),
-                    yaw_rad=float(m.yaw), body_rates_rad_s=_f((m.rollspeed, m.pitchspeed, m.yawspeed)),
+                    yaw_rad=float(m.yaw), body_rates_rad_s=_f3((m.rollspeed, m.pitchspeed, m.yawspeed)),
                     source_system=s, source_component=c)
 
 
 def _d_attitude_quaternion(m: Any, s: int, c: int) -> MavlinkEvent:
-    return AttitudeQuaternion(time_boot_ms=m.time_boot_ms, q=_f((m.q1, m.q2, m.q3, m.q4)),
-                              body_rates_rad_s=_f((m.rollspeed, m.pitchspeed, m.yawspeed)),
-                              repr_offset_q=_f(m.repr_offset_q), source_system=s, source_component=c)
+    return AttitudeQuaternion(time_boot_ms=m.time_boot_ms, q=_f4((m.q1, m.q2, m.q3, m.q4)),
+                              body_rates_rad_s=_f3((m.rollspeed, m.pitchspeed, m.yawspeed)),
+                              repr_offset_q=_f4(m.repr_offset_q), source_system=s, source_component=c)
 
 
 def _d_local_position_ned(m: Any, s: int, c: int) -> MavlinkEvent:
-    return LocalPositionNed(time_boot_ms=m.time_boot_ms, position_m=_f((m.x, m.y, m.z)),
-                            velocity_m_s=_f((m.vx, m.vy, m.vz)), source_system=s, source_component=c)
+    return LocalPositionNed(time_boot_ms=m.time_boot_ms, position_m=_f3((m.x, m.y, m.z)),
+                            velocity_m_s=_f3((m.vx, m.vy, m.vz)), source_system=s, source_component=c)
 
 
 def _d_manual_control(m: Any, s: int, c: int) -> MavlinkEvent:
@@ -404,14 +417,15 @@ def _d_manual_control(m: Any, s: int, c: int) -> MavlinkEvent:
 
 def _d_command_int(m: Any, s: int, c: int) -> MavlinkEvent:
     return CommandInt(command=m.command, frame=m.frame, current=m.current, autocontinue=m.autocontinue,
-                      params=_f((m.param1, m.param2, m.param3, m.param4)), x=m.x, y=m.y, z=float(m.z),
+                      params=_f4((m.param1, m.param2, m.param3, m.param4)), x=m.x, y=m.y, z=float(m.z),
                       target_system=m.target_system, target_component=m.target_component,
                       source_system=s, source_component=c)
 
 
 def _d_command_long(m: Any, s: int, c: int) -> MavlinkEvent:
     return CommandLong(command=m.command, confirmation=m.confirmation,
-                       params=_f((m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)),
+                       params=(float(m.param1), float(m.param2), float(m.param3), float(m.param4),
+                               float(m.param5), float(m.param6), float(m.param7)),
                        target_system=m.target_system, target_component=m.target_component,
                        source_system=s, source_component=c)
 
@@ -423,8 +437,8 @@ def _d_command_ack(m: Any, s: int, c: int) -> MavlinkEvent:
 
 
 def _d_set_attitude_target(m: Any, s: int, c: int) -> MavlinkEvent:
-    return SetAttitudeTarget(time_boot_ms=m.time_boot_ms, type_mask=m.type_mask, q=_f(m.q),
-                             body_rates_rad_s=_f((m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate)),
+    return SetAttitudeTarget(time_boot_ms=m.time_boot_ms, type_mask=m.type_mask, q=_f4(m.q),
+                             body_rates_rad_s=_f3((m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate)),
                              thrust=float(m.thrust), target_system=m.target_system,
                              target_component=m.target_component, source_system=s, source_component=c)
 
@@ -432,8 +446,8 @@ def _d_set_attitude_target(m: Any, s: int, c: int) -> MavlinkEvent:
 def _d_set_position_target_local_ned(m: Any, s: int, c: int) -> MavlinkEvent:
     return SetPositionTargetLocalNed(
         time_boot_ms=m.time_boot_ms, coordinate_frame=m.coordinate_frame, type_mask=m.type_mask,
-        position_m=_f((m.x, m.y, m.z)), velocity_m_s=_f((m.vx, m.vy, m.vz)),
-        acceleration_m_s2=_f((m.afx, m.afy, m.afz)), yaw_rad=float(m.yaw), yaw_rate_rad_s=float(m.yaw_rate),
+        position_m=_f3((m.x, m.y, m.z)), velocity_m_s=_f3((m.vx, m.vy, m.vz)),
+        acceleration_m_s2=_f3((m.afx, m.afy, m.afz)), yaw_rad=float(m.yaw), yaw_rate_rad_s=float(m.yaw_rate),
         target_system=m.target_system, target_component=m.target_component, source_system=s, source_component=c)
 
 
@@ -464,8 +478,8 @@ def _d_autopilot_version(m: Any, s: int, c: int) -> MavlinkEvent:
 
 def _d_home_position(m: Any, s: int, c: int) -> MavlinkEvent:
     return HomePosition(latitude_deg=m.latitude / 1e7, longitude_deg=m.longitude / 1e7, altitude_m=m.altitude / 1e3,
-                        position_m=_f((m.x, m.y, m.z)), q=_f(m.q),
-                        approach_m=_f((m.approach_x, m.approach_y, m.approach_z)), time_usec=m.time_usec,
+                        position_m=_f3((m.x, m.y, m.z)), q=_f4(m.q),
+                        approach_m=_f3((m.approach_x, m.approach_y, m.approach_z)), time_usec=m.time_usec,
                         source_system=s, source_component=c)
 
 
@@ -476,8 +490,8 @@ def _d_statustext(m: Any, s: int, c: int) -> MavlinkEvent:
 
 def _d_odometry(m: Any, s: int, c: int) -> MavlinkEvent:
     return Odometry(time_usec=m.time_usec, frame_id=m.frame_id, child_frame_id=m.child_frame_id,
-                    position_m=_f((m.x, m.y, m.z)), q=_f(m.q), velocity_m_s=_f((m.vx, m.vy, m.vz)),
-                    angular_velocity_rad_s=_f((m.rollspeed, m.pitchspeed, m.yawspeed)),
+                    position_m=_f3((m.x, m.y, m.z)), q=_f4(m.q), velocity_m_s=_f3((m.vx, m.vy, m.vz)),
+                    angular_velocity_rad_s=_f3((m.rollspeed, m.pitchspeed, m.yawspeed)),
                     pose_covariance=_f(m.pose_covariance), velocity_covariance=_f(m.velocity_covariance),
                     reset_counter=m.reset_counter, estimator_type=m.estimator_type, quality_pct=m.quality,
                     source_system=s, source_component=c)
@@ -552,7 +566,7 @@ def _param_id(event: ParamSet | ParamValue | ParamRequestRead) -> bytes:
 def _round_int(value: float, scale: float, name: str) -> int:
     if not math.isfinite(value):
         raise ValueError(f"{name} must be finite, got {value!r}")
-    return int(round(value * scale))
+    return round(value * scale)
 
 
 def _e_sys_status(e: SysStatus) -> Any:

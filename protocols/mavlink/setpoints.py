@@ -107,12 +107,18 @@ def _heading(R: np.ndarray) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def _masked(vector: Sequence[float], used: Sequence[bool]) -> OptVec3:
+    """A 3-vector with its ignored components replaced by None."""
+    x, y, z = (float(v) if u else None for v, u in zip(vector, used, strict=True))
+    return x, y, z
+
+
 def _to_body(frame: int, vector: Sequence[float], used: Sequence[bool], R: np.ndarray,
              what: str) -> OptVec3 | SetpointRejected | None:
     if not any(used):
         return None
     if frame in _BODY_FRAMES:
-        return tuple(float(x) if u else None for x, u in zip(vector, used))  # type: ignore[return-value]
+        return _masked(vector, used)
     if not all(used):
         return SetpointRejected(reason=f"{what} with ignored components cannot be rotated from frame "
                                        f"{frame} into body axes")
@@ -188,9 +194,8 @@ def body_rates_from_attitude_target(msg: SetAttitudeTarget) -> RatesCommand | Se
         if not norm > 1e-6:
             return SetpointRejected(reason=f"attitude q {msg.q} is not a usable quaternion but not ignored")
         q = (msg.q[0] / norm, msg.q[1] / norm, msg.q[2] / norm, msg.q[3] / norm)
-    rates = tuple(float(r) if u else None for r, u in zip(msg.body_rates_rad_s, rate_used))
-    return RatesCommand(body_rates_rad_s=rates, thrust=float(msg.thrust) if thrust_used else None,  # type: ignore[arg-type]
-                        q=q)
+    rates = _masked(msg.body_rates_rad_s, rate_used)
+    return RatesCommand(body_rates_rad_s=rates, thrust=float(msg.thrust) if thrust_used else None, q=q)
 
 
 def _axis(raw: int, *, centered_at_500: bool = False) -> float | None:

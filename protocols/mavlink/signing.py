@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 SIGNATURE_LEN = 13
 IFLAG_SIGNED = 0x01
@@ -101,10 +103,10 @@ class SignatureChecker:
         return {"newest": self.newest, "streams": [[*k, v] for k, v in sorted(self.timestamps.items())]}
 
     @classmethod
-    def from_state(cls, key: bytes, state: dict[str, object]) -> SignatureChecker:
-        """Restore `state()`; malformed state raises ValueError."""
+    def from_state(cls, key: bytes, state: Mapping[str, Any]) -> SignatureChecker:
+        """Restore `state()` (e.g. read back from JSON, shape unchecked); malformed state raises ValueError."""
         try:
-            streams = {(int(s), int(c), int(link)): int(ts) for s, c, link, ts in state.get("streams", [])}  # type: ignore[union-attr]
-            return cls(key=key, timestamps=streams, newest=int(state.get("newest", 0)))  # type: ignore[arg-type]
+            streams = {(int(s), int(c), int(link)): int(ts) for s, c, link, ts in state.get("streams", [])}
+            return cls(key=key, timestamps=streams, newest=int(state.get("newest", 0)))
         except (TypeError, ValueError) as exc:
             raise ValueError(f"malformed signing state: {exc}") from None
