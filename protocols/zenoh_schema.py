@@ -28,10 +28,12 @@ import json
 import math
 import re
 import struct
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Any
+from typing import Any, cast
+
+_OptTwist = tuple[float | None, float | None, float | None, float | None, float | None, float | None]
 
 SCHEMA_VERSION = 1
 SUPPORTED_VERSIONS = (1,)
@@ -219,7 +221,7 @@ class CmdVelocity:
     seq: int
     time_usec: int
     source_id: str
-    twist: tuple[float | None, float | None, float | None, float | None, float | None, float | None]
+    twist: _OptTwist
 
 
 @dataclass(frozen=True, slots=True)
@@ -276,7 +278,7 @@ def _source_bytes(source_id: str) -> bytes:
     return source_id.encode("ascii")
 
 
-def _fit(name: str, fn: Any, *args: Any) -> bytes:
+def _fit(name: str, fn: Callable[..., bytes], *args: Any) -> bytes:
     try:
         return fn(*args)
     except (struct.error, TypeError, OverflowError) as exc:
@@ -465,8 +467,9 @@ def _decode_body(kind: Kind, body: memoryview) -> Payload:
         mask = v[1]
         if mask > ALL_DOFS:
             raise SchemaError(f"CMD_VELOCITY validity mask {mask:#x} has bits beyond the 6 components")
-        twist = tuple(x if mask >> i & 1 else None for i, x in enumerate(v[3:9]))
-        return CmdVelocity(seq=v[0], time_usec=v[2], twist=twist, source_id=_source_str(v[9]))  # type: ignore[arg-type]
+        # the _CMD layout holds exactly six twist floats, v[3:9]
+        twist = cast(_OptTwist, tuple(x if mask >> i & 1 else None for i, x in enumerate(v[3:9])))
+        return CmdVelocity(seq=v[0], time_usec=v[2], twist=twist, source_id=_source_str(v[9]))
     # kind is Kind.TRUTH (peek_header admits only known kinds)
     if len(body) < _TRUTH.size:
         raise SchemaError(f"TRUTH body must be at least {_TRUTH.size} bytes, got {len(body)}")

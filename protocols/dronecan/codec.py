@@ -4,7 +4,7 @@ several nodes reassembled; anything malformed is dropped and counted, never rais
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 from protocols.dronecan.frames import (
@@ -94,7 +94,7 @@ class DecoderStats:
         return self.reassembly.dropped + self.malformed
 
 
-_DECODERS = {
+_DECODERS: dict[int, Callable[[bytes, int], DronecanMessage]] = {
     RAW_COMMAND.id: lambda payload, src: RawCommand(decode_raw_command(payload), src),
     ESC_STATUS.id: decode_esc_status,
     NODE_STATUS.id: decode_node_status,

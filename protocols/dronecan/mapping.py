@@ -23,7 +23,7 @@ def raw_from_normalised(u: float, reversible: bool = True) -> int:
     if not math.isfinite(u):
         return 0
     low = -1.0 if reversible else 0.0
-    return int(round(INT14_MAX * min(max(u, low), 1.0)))
+    return round(INT14_MAX * min(max(u, low), 1.0))
 
 
 def normalised_from_raw(raw: int) -> float:

@@ -141,11 +141,13 @@ def _f16_bits(value: float) -> int:
     if math.isnan(value):
         return 0x7E00
     value = min(max(value, -FLOAT16_MAX), FLOAT16_MAX)   # DSDL "saturated" float16
-    return struct.unpack("<H", struct.pack("<e", value))[0]
+    bits: int = struct.unpack("<H", struct.pack("<e", value))[0]
+    return bits
 
 
 def _f16(bits: int) -> float:
-    return struct.unpack("<e", struct.pack("<H", bits))[0]
+    value: float = struct.unpack("<e", struct.pack("<H", bits))[0]
+    return value
 
 
 def _uint(value: int, bits: int) -> int:
