@@ -399,7 +399,11 @@ class CanLink:
 
     def _on_messages(self, batch: list[can.Message]) -> None:
         assert self._loop is not None
-        now = self._loop.time()
+        self.receive_messages(batch, self._loop.time())
+
+    def receive_messages(self, batch: Sequence[can.Message], now: float) -> None:
+        """Decode frames received from the bus at ``now`` (event-loop time) and feed the ESC health. The
+        receiver thread's batches come here through the loop; a test may call it with its own clock."""
         stats, decoder, health = self.stats, self._decoder, self.health
         for msg in batch:
             frame = frame_from_message(msg)

@@ -1,14 +1,9 @@
 """The simulator's CAN bus, on which its emulated ESCs (``sim_vehicle.esc_emulation``) listen and talk.
 
 ``--can socketcand:HOST:PORT`` serves the bus over the socketcand TCP protocol (this machine has no
-SocketCAN; python-can's ``socketcand`` interface is the client). Only what python-can's client uses is
-implemented, rawmode (socketcand's own documentation, python-can 4.x ``socketcand.py``):
-
-    server: < hi >                    client: < open can0 >
-    server: < ok >                    client: < rawmode >
-    server: < ok >                    (from here on, both ways)
-    client: < send 0804060A 8 65 c5 0 3 a0 3d 1 80 >      hex id (8 digits = extended), dlc, data bytes
-    server: < frame 0804060A 1712.000100 65C50003A03D0180 >   hex id, seconds.microseconds, hex data
+SocketCAN; python-can's ``socketcand`` interface and ``gcs_bridge.transports.can_bus.SocketcandBus`` are
+clients). Only rawmode is implemented, whose text codec is shared with the client in
+``gcs_bridge.transports.can_bus`` (see its docstring for the exchange).
 
 python-can's client compares each handshake reply with a single ``recv``, so every reply is its own
 write and no frame goes to a client until HANDSHAKE_SETTLE_S after its ``< ok >`` to rawmode. The
@@ -26,14 +21,27 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import cast
 
+import can
+
+from gcs_bridge.transports.can_bus import (
+    SOCKETCAND_DEFAULT_CHANNEL,
+    CanBusSpec,
+    SocketcandMessages,
+    frame_from_message,
+    frame_text,
+    message_from_frame,
+    open_bus,
+    parse_send,
+)
 from protocols.dronecan import CanFrame
 from sim_vehicle.config import ScenarioError
 from sim_vehicle.esc_emulation import EscBank
+from sim_vehicle.thrusters import ActuatorCommand
 
 HANDSHAKE_SETTLE_S = 0.05
 MAX_CLIENT_BACKLOG_BYTES = 1 << 20       # a client that stops reading is dropped, not buffered for ever
-MAX_MESSAGE_CHARS = 200
 PUBLISH_PERIOD_S = 0.005
 
 
@@ -63,32 +71,11 @@ def parse_can_host(text: str) -> CanHostSpec:
             port = -1
         if not sep2 or not 0 <= port <= 65535:
             raise ScenarioError(f"--can {text!r} must look like socketcand:HOST:PORT with an IP address host")
-        return CanHostSpec("socketcand", "can0", host, port)
+        return CanHostSpec("socketcand", SOCKETCAND_DEFAULT_CHANNEL, host, port)
     if not sep or not kind or not rest:
         raise ScenarioError(f"--can {text!r} must look like socketcand:HOST:PORT or INTERFACE:CHANNEL "
                             "(e.g. socketcan:vcan0)")
     return CanHostSpec(kind, rest)
-
-
-def frame_text(frame: CanFrame, timestamp_s: float) -> bytes:
-    can_id = f"{frame.id & 0x1FFFFFFF:08X}" if frame.extended else f"{frame.id & 0x7FF:03X}"
-    return f"< frame {can_id} {timestamp_s:.6f} {frame.data.hex().upper()} >".encode("ascii")
-
-
-def parse_send(message: str) -> CanFrame | None:
-    """``< send ID DLC B0 B1 … >`` -> frame; None if malformed."""
-    parts = message[1:-1].split()
-    if len(parts) < 3 or parts[0] != "send":
-        return None
-    try:
-        can_id, dlc = int(parts[1], 16), int(parts[2], 16)
-        data = bytes(int(b, 16) for b in parts[3:])
-    except ValueError:
-        return None
-    extended = len(parts[1]) > 3
-    if dlc != len(data) or dlc > 8 or can_id > (0x1FFFFFFF if extended else 0x7FF):
-        return None
-    return CanFrame(can_id, data, extended)
 
 
 @dataclass
@@ -107,13 +94,14 @@ class _Client(asyncio.Protocol):
         self.transport: asyncio.Transport | None = None
         self.state = "hello"
         self.live = False
-        self._buffer = ""
+        self._messages = SocketcandMessages()
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        self.transport = transport  # type: ignore[assignment]
+        # a stream server hands its protocol a stream transport
+        self.transport = transport = cast(asyncio.Transport, transport)
         self.server.clients.add(self)
         self.server.stats.clients += 1
-        self.transport.write(b"< hi >")
+        transport.write(b"< hi >")
 
     def connection_lost(self, exc: Exception | None) -> None:
         self.server.clients.discard(self)
@@ -124,22 +112,10 @@ class _Client(asyncio.Protocol):
             self.live = True
 
     def data_received(self, data: bytes) -> None:
-        self._buffer += data.decode("ascii", "replace")
-        while True:
-            start = self._buffer.find("<")
-            end = self._buffer.find(">", start + 1)
-            if start < 0:
-                self._buffer = ""
-                return
-            if end < 0:
-                if len(self._buffer) - start > MAX_MESSAGE_CHARS:
-                    self.server.stats.bad_messages += 1
-                    self._buffer = ""
-                else:
-                    self._buffer = self._buffer[start:]
-                return
-            message = self._buffer[start:end + 1]
-            self._buffer = self._buffer[end + 1:]
+        garbage = self._messages.garbage
+        messages = self._messages.feed(data)
+        self.server.stats.bad_messages += self._messages.garbage - garbage
+        for message in messages:
             self._handle(message)
 
     def _handle(self, message: str) -> None:
@@ -173,7 +149,7 @@ class SocketcandServer:
         self.on_frame = on_frame
         self.clients: set[_Client] = set()
         self.stats = HostStats()
-        self._server: asyncio.AbstractServer | None = None
+        self._server: asyncio.Server | None = None
 
     async def start(self) -> None:
         loop = asyncio.get_running_loop()
@@ -182,7 +158,7 @@ class SocketcandServer:
     @property
     def port(self) -> int:
         assert self._server is not None
-        return self._server.sockets[0].getsockname()[1]
+        return int(self._server.sockets[0].getsockname()[1])
 
     def deliver(self, frame: CanFrame, source: _Client) -> None:
         """A frame a client sent: to the ESCs and to every other client."""
@@ -231,32 +207,30 @@ class PythonCanHost:
         self.interface, self.channel = interface, channel
         self.on_frame = on_frame
         self.stats = HostStats()
-        self._bus = None
+        self._bus: can.BusABC | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
     async def start(self) -> None:
-        import can
-
         loop = asyncio.get_running_loop()
+        spec = CanBusSpec(self.interface, self.channel)
         try:
-            self._bus = await loop.run_in_executor(None, lambda: can.Bus(interface=self.interface,
-                                                                          channel=self.channel))
+            bus = await loop.run_in_executor(None, open_bus, spec)
         except (can.CanError, ImportError, ValueError) as exc:
             raise OSError(f"cannot open the CAN bus {self.interface}:{self.channel} ({exc})") from None
-        self._thread = threading.Thread(target=self._reader, args=(loop,), daemon=True, name="sim-can-rx")
+        self._bus = bus
+        self._thread = threading.Thread(target=self._reader, args=(loop, bus), daemon=True, name="sim-can-rx")
         self._thread.start()
 
-    def _reader(self, loop: asyncio.AbstractEventLoop) -> None:
-        bus = self._bus
+    def _reader(self, loop: asyncio.AbstractEventLoop, bus: can.BusABC) -> None:
         while not self._stop.is_set():
             try:
-                msg = bus.recv(0.1)  # type: ignore[union-attr]
+                msg = bus.recv(0.1)
             except Exception:  # noqa: BLE001 - the bus went away; the ESCs time out on their own
                 return
-            if msg is None or msg.is_error_frame or msg.is_remote_frame:
+            frame = None if msg is None else frame_from_message(msg)
+            if frame is None:
                 continue
-            frame = CanFrame(msg.arbitration_id, bytes(msg.data), msg.is_extended_id)
             with contextlib.suppress(RuntimeError):
                 loop.call_soon_threadsafe(self._deliver, frame)
 
@@ -265,12 +239,12 @@ class PythonCanHost:
         self.on_frame(frame)
 
     def send(self, frames: Sequence[CanFrame]) -> None:
-        import can
-
+        bus = self._bus
+        if bus is None:
+            return
         for f in frames:
             try:
-                self._bus.send(can.Message(arbitration_id=f.id, is_extended_id=f.extended, data=f.data),  # type: ignore[union-attr]
-                               timeout=0.0)
+                bus.send(message_from_frame(f), timeout=0.0)
                 self.stats.frames_to_clients += 1
             except Exception:  # noqa: BLE001 - a full queue drops the frame, as an ESC's CAN driver would
                 self.stats.send_errors += 1
@@ -326,7 +300,8 @@ class EscCanNode:
             if frames:
                 self.host.send(frames)
 
-    def actuator_command(self):  # type: ignore[no-untyped-def]
+    def actuator_command(self) -> ActuatorCommand | None:
+        """What the ESCs run the thrusters on now (None: no live command)."""
         return self.bank.actuator_command(self.now())
 
     async def close(self) -> None:

@@ -1,22 +1,37 @@
 """CanLink over python-can's in-process `virtual` bus, against the simulator's emulated ESCs on the same
 bus: rate cap, zeros while disarmed, NodeStatus, ESC silence -> health callback -> recovery, and bus
-faults (send errors, bus-off, slow sends, a bus that will not open or dies) that never stall the loop."""
+faults (send errors, bus-off, a hung send, a bus that will not open or dies) that never stall the loop;
+the shared python-can adapter and its socketcand client against the simulator's socketcand server.
+
+No assertion here is a window on the wall clock: timing claims run on a simulated clock (ESC health) or
+are stated against the link's own clock, and real-time scenarios wait for conditions with generous
+deadlines (a loaded machine makes them slower, not wrong)."""
 
 from __future__ import annotations
 
 import asyncio
 import errno
 import itertools
+import threading
 import time
 
 import can
-import numpy as np
 import pytest
 
 from gcs_bridge.can_link import CanBusSpec, CanLink, CanLinkConfig, parse_can_bus
 from gcs_bridge.core.esc_health import EscHealthConfig
-from protocols.dronecan import CanFrame, DronecanDecoder, NodeStatus
-from sim_vehicle.can_host import CanHostSpec, EscCanNode
+from gcs_bridge.transports.can_bus import (
+    SocketcandBus,
+    frame_from_message,
+    frame_text,
+    message_from_frame,
+    open_bus,
+    parse_frame,
+    parse_send,
+    send_text,
+)
+from protocols.dronecan import CanFrame, DronecanDecoder, DronecanPublisher, NodeStatus
+from sim_vehicle.can_host import CanHostSpec, EscCanNode, SocketcandServer
 from sim_vehicle.esc_emulation import EscBank, EscFailure
 
 _channels = itertools.count()
@@ -33,12 +48,15 @@ def _config(channel: str, **kw) -> CanLinkConfig:  # type: ignore[no-untyped-def
 
 
 class FaultyBus(can.BusABC):
-    """A virtual bus whose sends can be made to fail (buffer full, bus-off), to be slow, or whose
-    receive can be made to fail (a dead adapter)."""
+    """A virtual bus whose sends can be made to fail (buffer full, bus-off), to hang until released
+    ("hung": ``in_send`` is set while a send waits for ``release``), or whose receive can be made to fail
+    (a dead adapter)."""
 
     def __init__(self, channel: str) -> None:
         self.inner = can.Bus(interface="virtual", channel=channel)
         self.mode: str | None = None
+        self.in_send = threading.Event()
+        self.release = threading.Event()
         self.channel_info = f"faulty virtual {channel}"
         super().__init__(channel=channel)
 
@@ -47,8 +65,9 @@ class FaultyBus(can.BusABC):
             raise can.CanOperationError("Transmit buffer full")
         if self.mode == "bus-off":
             raise can.CanOperationError("Failed to transmit: Network is down", error_code=errno.ENETDOWN)
-        if self.mode == "slow":
-            time.sleep(0.05)
+        if self.mode == "hung":
+            self.in_send.set()
+            self.release.wait(10.0)
         self.inner.send(msg, timeout)
 
     def _recv_internal(self, timeout: float | None):  # type: ignore[no-untyped-def]
@@ -65,6 +84,19 @@ async def _escs(channel: str, failures=()) -> EscCanNode:  # type: ignore[no-unt
     node = EscCanNode(EscBank(range(8), failures=failures), CanHostSpec("virtual", channel))
     await node.start()
     return node
+
+
+async def _until(condition, what: str, link: CanLink | None = None, limit_s: float = 20.0,
+                 commands=COMMANDS) -> None:  # type: ignore[no-untyped-def]
+    """Keep commanding (every 10 ms, when ``link`` is given) until ``condition()``; fail after ``limit_s``,
+    a deadline only a stuck link misses."""
+    loop = asyncio.get_running_loop()
+    end = loop.time() + limit_s
+    while not condition():
+        assert loop.time() < end, f"not within {limit_s} s: {what}"
+        if link is not None:
+            link.send_commands(commands, True, loop.time())
+        await asyncio.sleep(0.01)
 
 
 async def _control_loop(link: CanLink, seconds: float, period_s: float, armed: bool = True,
@@ -84,74 +116,120 @@ async def _control_loop(link: CanLink, seconds: float, period_s: float, armed: b
 
 
 def test_rate_cap_zero_while_disarmed_node_status_and_zero_on_close():
+    rate_hz = 200.0
+
     async def scenario():  # type: ignore[no-untyped-def]
         channel = _channel()
         escs = await _escs(channel)
         sniffer = can.Bus(interface="virtual", channel=channel)
-        link = CanLink(_config(channel, max_rate_hz=200.0), on_report=lambda s, t: None)
+        link = CanLink(_config(channel, max_rate_hz=rate_hz), on_report=lambda s, t: None)
+        t_start = time.monotonic()
         await link.start()
-        await _control_loop(link, 0.2, 0.005, armed=False)
+        link.send_commands(COMMANDS, False, 0.0)
+        await _until(lambda: escs.bank.last_command is not None, "a disarmed command arrives")
         disarmed = escs.bank.last_command
-        calls = len(await _control_loop(link, 1.0, 0.0005))           # asking at up to 2 kHz
-        sent = link.stats.transfers_sent
+        await _control_loop(link, 0.2, 0.005, armed=False)
+        sent_before, t_before = link.stats.transfers_sent, time.monotonic()   # the link's clock
+        calls = 0
+        for _ in range(200):                                   # asking 5 times between sender turns
+            for _ in range(5):
+                link.send_commands(COMMANDS, True, 0.0)
+                calls += 1
+            await asyncio.sleep(0.0005)
+        sent, elapsed = link.stats.transfers_sent - sent_before, time.monotonic() - t_before
+        await _until(lambda: escs.bank.last_command is not None and escs.bank.last_command.cmd == EXPECTED,
+                     "an armed command arrives", link)
         armed = escs.bank.last_command
         link.send_commands([0.0] * 16, False, 0.0)                   # what the core's shutdown sends
+        t_open = time.monotonic() - t_start
         await link.close()
-        await asyncio.sleep(0.05)
+        await _until(lambda: escs.bank.last_command is not None and escs.bank.last_command.cmd == (0,) * 8,
+                     "the zero command arrives")
         frames = []
         while (m := sniffer.recv(0.0)) is not None:
             frames.append(CanFrame(m.arbitration_id, bytes(m.data), m.is_extended_id))
         sniffer.shutdown()
         await escs.close()
-        return disarmed, calls, sent, armed, escs.bank.last_command, frames, link.stats
+        return disarmed, calls, sent, elapsed, armed, escs.bank.last_command, frames, link.stats, t_open
 
-    disarmed, calls, sent, armed, last, frames, stats = asyncio.run(scenario())
+    disarmed, calls, sent, elapsed, armed, last, frames, stats, t_open = asyncio.run(scenario())
     assert disarmed is not None and disarmed.cmd == (0,) * 8 and disarmed.source_node_id == 10
     assert armed is not None and armed.cmd == EXPECTED
-    assert calls > 400
-    # 0.2 s at 200 Hz of disarmed commands, then at most 200 transfers in the second asked at > 400 Hz
-    assert 150 <= sent <= 40 + 200 + 3, (calls, sent)
-    assert stats.commands_coalesced > 0 and stats.send_failures == 0
+    # asked 1000 times; never more than the cap on the link's clock (+1 for the first, +1 for rounding)
+    assert calls == 1000 and sent <= rate_hz * elapsed + 2, (sent, elapsed)
+    # every call was sent, replaced by a newer one, dropped as stale (a starved sender) or is the last one
+    assert stats.commands_coalesced >= calls - sent - stats.commands_stale - 1 and stats.send_failures == 0
     assert last is not None and last.cmd == (0,) * 8                 # the zero went out before close
     beats = [m for m in DronecanDecoder().feed_all(frames, 0.0) if isinstance(m, NodeStatus)]
-    assert [b.uptime_s for b in beats if b.source_node_id == 10] == [0, 1]      # the bridge's own, 1 Hz
+    uptimes = [b.uptime_s for b in beats if b.source_node_id == 10]  # the bridge's own, 1 Hz on its clock
+    assert uptimes[0] == 0 and len(uptimes) <= t_open + 1.5 and all(b - a >= 1 for a, b in itertools.pairwise(uptimes))
     assert {b.source_node_id for b in beats} == {10, *range(20, 28)}           # and the ESCs'
 
 
-def test_a_silent_esc_fails_its_thruster_and_comes_back():
-    timeout_s = 0.4
+class SimClock:
+    t = 0.0
 
-    async def scenario():  # type: ignore[no-untyped-def]
-        channel = _channel()
-        escs = await _escs(channel, failures=[EscFailure(2, 0.3, "silent", 1.0), EscFailure(5, 0.3, "errors", 0.6)])
-        loop = asyncio.get_running_loop()
-        masks, reports = [], []
-        t0 = loop.time()
-        link = CanLink(_config(channel, health=EscHealthConfig(silence_timeout_s=timeout_s, restore_hold_s=0.3)),
-                       on_health=lambda m: masks.append((loop.time() - t0, m.tolist())),
-                       on_report=lambda s, t: reports.append((loop.time() - t0, s, t)))
-        await link.start()
-        await _control_loop(link, 2.3, 0.01)
-        await link.close()
-        await escs.close()
-        return masks, reports, link
 
-    masks, reports, link = asyncio.run(scenario())
+ESC_FAILURES = [EscFailure(2, 0.3, "silent", 1.0), EscFailure(5, 0.3, "errors", 0.6)]
+
+
+def test_a_silent_esc_fails_its_thruster_and_comes_back_on_a_simulated_clock():
+    """The health path of CanLink (receive -> EscHealth -> on_health / reports) against the emulated ESCs,
+    both on one simulated clock: 5 ms steps, RawCommands at 100 Hz, health checks every 20 ms."""
+    timeout_s, hold_s, check_s = 0.4, 0.3, 0.02
+    clock = SimClock()
+    masks, reports = [], []
+    link = CanLink(_config("not opened", health=EscHealthConfig(silence_timeout_s=timeout_s, restore_hold_s=hold_s)),
+                   on_health=lambda m: masks.append((clock.t, m.tolist())),
+                   on_report=lambda s, t: reports.append((clock.t, s, t)))
+    bank = EscBank(range(8), failures=ESC_FAILURES)
+    bridge = DronecanPublisher(10)
+    for k in range(461):                                       # 0 .. 2.3 s
+        clock.t = t = k * 0.005
+        if k % 2 == 0:
+            for frame in bridge.raw_command(EXPECTED):
+                bank.receive(frame, t)
+        link.receive_messages([message_from_frame(f) for f in bank.frames_due(t)], t)
+        if k % 4 == 0:
+            link.check_health(t)
     texts = [t for _, _, t in reports]
     assert any(t.startswith("ESC 2 failed: silent") for t in texts), texts
     assert any(t.startswith("ESC 5 failed: errors") for t in texts), texts
     assert "ESC 2 back: reporting again" in texts and "ESC 5 back: reporting again" in texts
     down = next(t for t, m in masks if not m[2])
     up = next(t for t, m in masks if t > down and m[2])
-    assert 0.3 + timeout_s - 0.1 < down < 0.3 + timeout_s + 0.25        # last Status just before 0.3 s
-    assert 1.0 + 0.3 - 0.05 < up < 1.0 + 0.3 + 0.3                      # back at 1.0 s, + the hold
+    # its last Status came in the 0.1 s before the failure at 0.3 s; noticed at the next check after timeout
+    assert 0.3 - 0.1 + timeout_s < down <= 0.3 + timeout_s + check_s
+    # reporting again from 1.0 s (the first Status within one period), healthy after the hold
+    assert 1.0 + hold_s <= up <= 1.0 + 0.1 + hold_s + check_s
     assert masks[-1][1] == [True] * 8 and link.stats.esc_failures == 2 and link.stats.esc_recoveries == 2
 
 
-@pytest.mark.parametrize("fault", ["buffer full", "bus-off", "slow"])
-def test_bus_faults_never_stall_the_control_loop(fault):
-    period_s = 0.01
+def test_a_silent_esc_fails_its_thruster_and_comes_back_over_the_bus():
+    """The same through the threads and the virtual bus, in real time: the order of events, no windows."""
 
+    async def scenario():  # type: ignore[no-untyped-def]
+        channel = _channel()
+        escs = await _escs(channel, failures=ESC_FAILURES)
+        masks, reports = [], []
+        link = CanLink(_config(channel, health=EscHealthConfig(silence_timeout_s=0.4, restore_hold_s=0.3)),
+                       on_health=lambda m: masks.append(m.tolist()), on_report=lambda s, t: reports.append(t))
+        await link.start()
+        await _until(lambda: any(not m[2] for m in masks), "ESC 2 fails", link)
+        await _until(lambda: link.stats.esc_recoveries == 2 and masks[-1] == [True] * 8, "both ESCs back", link)
+        await link.close()
+        await escs.close()
+        return masks, reports, link
+
+    masks, reports, link = asyncio.run(scenario())
+    assert any(t.startswith("ESC 2 failed: silent") for t in reports), reports
+    assert any(t.startswith("ESC 5 failed: errors") for t in reports), reports
+    assert "ESC 2 back: reporting again" in reports and "ESC 5 back: reporting again" in reports
+    assert link.stats.esc_failures == 2 and masks[-1] == [True] * 8
+
+
+@pytest.mark.parametrize("fault", ["buffer full", "bus-off"])
+def test_bus_faults_are_counted_reported_and_cleared(fault):
     async def scenario():  # type: ignore[no-untyped-def]
         channel = _channel()
         escs = await _escs(channel)
@@ -159,33 +237,51 @@ def test_bus_faults_never_stall_the_control_loop(fault):
         reports = []
         link = CanLink(_config(channel), bus_factory=lambda: bus, on_report=lambda s, t: reports.append(t))
         await link.start()
-        durations = await _control_loop(link, 0.3, period_s)
+        await _until(lambda: escs.bank.stats.raw_commands >= 10, "commands flow", link)
         bus.mode = fault
-        durations += await _control_loop(link, 0.5, period_s)
+        await _until(lambda: link.stats.failures_by_kind.get(fault, 0) >= 20, f"20 {fault} failures", link)
         during = escs.bank.stats.raw_commands
         bus.mode = None
-        durations += await _control_loop(link, 0.4, period_s)
-        after = escs.bank.stats.raw_commands
+        await _until(lambda: escs.bank.stats.raw_commands >= during + 25, "commands flow again", link)
         await link.close()
         await escs.close()
-        return durations, reports, link.stats, during, after
+        return reports, link.stats
 
-    durations, reports, stats, during, after = asyncio.run(scenario())
-    d = np.array(durations)
-    assert len(d) >= 0.9 * 1.2 / period_s                          # the loop kept its rate
-    # no call waits on the bus: a blocking design takes > 50 ms on every call of the "slow" phase. One
-    # or two calls may still lose the CPU to the OS on a loaded machine (seen: 46 ms once in 8 runs
-    # with the whole suite running beside it), which is not the bus's doing.
-    slow = int((d > period_s).sum())
-    assert slow <= 2, f"{slow} send_commands calls took longer than one period (max {d.max() * 1e3:.1f} ms)"
-    assert np.percentile(d, 95) < 2e-3 and np.median(d) < 2e-4
-    assert after - during >= 25                                    # commands flow again once the fault clears
-    if fault == "slow":
-        assert stats.max_send_s >= 0.05 and stats.commands_coalesced >= 20
-    else:
-        assert stats.failures_by_kind.get(fault, 0) >= 20, stats.failures_by_kind     # ~50 asked
-        assert f"CAN send failing ({fault})" in reports
-        assert any(r.startswith("CAN sends OK again") for r in reports), reports
+    reports, stats = asyncio.run(scenario())
+    assert f"CAN send failing ({fault})" in reports
+    assert any(r.startswith("CAN sends OK again") for r in reports), reports
+    assert stats.bus_losses == 0                                  # a full buffer or bus-off is not a lost bus
+
+
+def test_a_hung_bus_send_never_stalls_the_control_loop():
+    """While the sender thread is stuck inside bus.send, send_commands still returns at once: it only
+    fills the mailbox (a newer command replaces the waiting one), and the commands flow again after."""
+
+    async def scenario():  # type: ignore[no-untyped-def]
+        channel = _channel()
+        escs = await _escs(channel)
+        bus = FaultyBus(channel)
+        link = CanLink(_config(channel), bus_factory=lambda: bus, on_report=lambda s, t: None)
+        await link.start()
+        await _until(lambda: escs.bank.stats.raw_commands >= 10, "commands flow", link)
+        bus.mode = "hung"
+        await _until(bus.in_send.is_set, "the sender is inside a hung send", link)
+        coalesced = link.stats.commands_coalesced
+        for _ in range(50):                                      # the loop goes on while the send hangs
+            link.send_commands(COMMANDS, True, 0.0)
+        returned_while_hung = not bus.release.is_set()
+        coalesced = link.stats.commands_coalesced - coalesced
+        during = escs.bank.stats.raw_commands
+        bus.mode = None
+        bus.release.set()
+        await _until(lambda: escs.bank.stats.raw_commands >= during + 25, "commands flow again", link)
+        await link.close()
+        await escs.close()
+        return returned_while_hung, coalesced, link.stats
+
+    returned_while_hung, coalesced, stats = asyncio.run(scenario())
+    assert returned_while_hung
+    assert coalesced >= 49 and stats.send_failures == 0
 
 
 def test_a_bus_that_will_not_open_is_retried_and_a_dead_one_reopened():
@@ -265,3 +361,96 @@ def test_sim_can_flags_errors_are_one_sentence(argv, words, capsys):
     assert main(["--vehicle", "configs/vehicles/bluerov2_heavy.toml", *argv]) == 2
     err = capsys.readouterr().err
     assert words in err and len(err.strip().splitlines()) == 1
+
+
+# --- the shared python-can adapter and the socketcand client -------------------------------------------
+
+FRAMES = [CanFrame(0x1F04060A, bytes([0x65, 0xC5, 0, 3, 0xA0, 0x3D, 1, 0x85])), CanFrame(0x123, b"", False),
+          CanFrame(0x7FF, b"\x01\x0a", False), CanFrame(0, b"\xff")]
+
+
+def test_the_adapter_converts_frames_and_speaks_python_cans_socketcand_text():
+    from can.interfaces.socketcand.socketcand import (
+        convert_ascii_message_to_can_message,
+        convert_can_message_to_ascii_message,
+    )
+
+    for frame in FRAMES:
+        msg = message_from_frame(frame)
+        assert frame_from_message(msg) == frame
+        assert send_text(frame).decode() == convert_can_message_to_ascii_message(msg)   # the same bytes out
+        assert parse_send(send_text(frame).decode()) == frame
+        text = frame_text(frame, 12.5).decode()
+        theirs = convert_ascii_message_to_can_message(text)
+        assert parse_frame(text) == (frame, 12.5)
+        assert (theirs.arbitration_id, bytes(theirs.data), theirs.is_extended_id) == (frame.id, frame.data,
+                                                                                      frame.extended)
+    assert frame_from_message(can.Message(is_error_frame=True)) is None
+    assert frame_from_message(can.Message(arbitration_id=1, is_remote_frame=True)) is None
+    assert parse_frame("< frame 12 x 00 >") is None and parse_send("< send 123 2 1 >") is None
+
+
+def test_socketcand_client_against_the_simulators_server_and_python_cans_client():
+    async def scenario():  # type: ignore[no-untyped-def]
+        loop = asyncio.get_running_loop()
+        at_escs: list[CanFrame] = []
+        server = SocketcandServer("127.0.0.1", 0, at_escs.append)
+        await server.start()
+        spec = CanBusSpec("socketcand", "can0", None, "127.0.0.1", server.port)
+        ours = await loop.run_in_executor(None, open_bus, spec)
+        assert isinstance(ours, SocketcandBus) and ours.fileno() >= 0
+        theirs = await loop.run_in_executor(None, lambda: can.Bus(interface="socketcand", channel="can0",
+                                                                  host="127.0.0.1", port=server.port))
+        await _until(lambda: server.clients and all(c.live for c in server.clients), "both clients live")
+        for frame in FRAMES:
+            ours.send(message_from_frame(frame))
+        from_ours = [await loop.run_in_executor(None, theirs.recv, 5.0) for _ in FRAMES]
+        theirs.send(message_from_frame(FRAMES[0]))
+        server.send(FRAMES[1:3])                                  # the ESCs' frames go to every client
+        from_theirs = [await loop.run_in_executor(None, ours.recv, 5.0) for _ in range(3)]
+        await _until(lambda: len(at_escs) == len(FRAMES) + 1, "the ESCs heard every client frame")
+        theirs.shutdown()
+        await server.close()
+        t0 = time.monotonic()
+        with pytest.raises(can.CanOperationError, match="closed the connection"):
+            await loop.run_in_executor(None, ours.recv, 5.0)    # the stock client would return None for ever
+        closed_after_s = time.monotonic() - t0
+        ours.shutdown()
+        with pytest.raises(OSError):
+            open_bus(spec)                                        # refused: fails at once, no 10 s retry loop
+        return at_escs, from_ours, from_theirs, closed_after_s
+
+    at_escs, from_ours, from_theirs, closed_after_s = asyncio.run(scenario())
+    assert at_escs == [*FRAMES, FRAMES[0]]
+    assert [frame_from_message(m) for m in from_ours] == FRAMES
+    assert sorted(map(repr, map(frame_from_message, from_theirs))) == sorted(map(repr, FRAMES[:3]))
+    assert closed_after_s < 4.0                                   # raised on the close, not the 5 s timeout
+
+
+def test_can_link_over_socketcand_to_the_simulators_escs_survives_a_server_restart():
+    async def scenario():  # type: ignore[no-untyped-def]
+        escs = EscCanNode(EscBank(range(8)), CanHostSpec("socketcand", "can0", "127.0.0.1", 0))
+        await escs.start()
+        assert isinstance(escs.host, SocketcandServer)
+        port = escs.host.port
+        reports: list[str] = []
+        link = CanLink(CanLinkConfig(bus=parse_can_bus("socketcand", f"127.0.0.1:{port}"), n_esc=8,
+                                     esc_of_thruster=tuple(range(8)), reopen_period_s=0.1),
+                       on_report=lambda s, t: reports.append(t))
+        await link.start()
+        await _until(lambda: escs.bank.last_command is not None and escs.bank.last_command.cmd == EXPECTED,
+                     "commands reach the ESCs", link)
+        await _until(lambda: link.health.escs[0].statuses > 0, "ESC Status reaches the bridge", link)
+        await escs.close()                                           # the simulator goes away ...
+        await _until(lambda: link.stats.bus_losses == 1, "the loss is noticed", link)
+        escs = EscCanNode(EscBank(range(8)), CanHostSpec("socketcand", "can0", "127.0.0.1", port))
+        await escs.start()                                           # ... and comes back on the same port
+        await _until(lambda: escs.bank.last_command is not None and escs.bank.last_command.cmd == EXPECTED,
+                     "commands reach the new ESCs", link)
+        await link.close()
+        await escs.close()
+        return reports, link.stats
+
+    reports, stats = asyncio.run(scenario())
+    assert stats.bus_losses == 1 and stats.bus_opens == 2
+    assert "CAN bus lost: re-opening" in reports and "CAN bus open again" in reports
