@@ -51,7 +51,7 @@ import numpy as np
 import pytest
 from numpy.typing import ArrayLike, NDArray
 
-from gcs_bridge.core import BridgeConfig, BridgeCore, Outputs
+from gcs_bridge.core import BridgeConfig, BridgeCore, BridgeView, Outputs
 from gcs_bridge.model import VehicleParams, load_vehicle
 from gcs_bridge.model.plant import NU
 from protocols.mavlink import events as ev
@@ -77,7 +77,7 @@ VELOCITY_ONLY = 1479                # type_mask: velocities and yaw rate used, e
 PARAM_TYPE_REAL32 = 9
 ARMED_FLAG = 128                    # MAV_MODE_FLAG_SAFETY_ARMED
 
-__all__ = ["SERVICE_TICK_PERIOD_S", "UNIX_EPOCH_S", "VEHICLES_DIR", "BridgeSnapshot", "LinkImpairment",
+__all__ = ["SERVICE_TICK_PERIOD_S", "UNIX_EPOCH_S", "VEHICLES_DIR", "LinkImpairment",
            "MemoryGcs", "MemoryLink", "SystemPair", "system_pair", "system_pair_factory", "vehicle_params"]
 
 
@@ -151,17 +151,6 @@ class MemoryLink:
     @property
     def in_flight(self) -> int:
         return len(self._queue)
-
-
-@dataclass(frozen=True, slots=True)
-class BridgeSnapshot:
-    """What the bridge holds now, from its public attributes: armed, PX4 mode name, ν_d and τ achieved
-    over the controlled DOFs (the vehicle file's ``dofs`` order)."""
-
-    armed: bool
-    mode: str
-    nu_d: tuple[float, ...]
-    tau: tuple[float, ...]
 
 
 class MemoryGcs:
@@ -307,13 +296,11 @@ class SystemPair:
         self.sim_config = sim or SimConfig()
         truth = self.params if sim_vehicle is None else vehicle_params(sim_vehicle)
         self.vehicle = SimulatedVehicle(truth, self.sim_config, x0)
-        self.core = BridgeCore(self.params, bridge or BridgeConfig())
+        self.bridge_config = bridge or BridgeConfig()
         self.tick_period_s = tick_period_s
-        cfg = self.core.config
-        self.bridge_signing = (SigningConfig(SignatureChecker(signing_key), link_id=0)
-                               if signing_key is not None else None)
-        self.bridge_gcs_codec = MavlinkCodec(cfg.system_id, cfg.component_id, signing=self.bridge_signing)
-        self.bridge_vehicle_codec = MavlinkCodec(cfg.system_id, cfg.component_id)
+        self._signing_key = signing_key
+        self.bridge_alive = True
+        self._start_core(None)
         self.sim_codec = MavlinkCodec(self.sim_config.system_id, SIMULATOR_COMPONENT_ID)
         gcs_signing = (SigningConfig(SignatureChecker(signing_key), link_id=gcs_signing_link_id)
                        if signing_key is not None else None)
@@ -330,9 +317,10 @@ class SystemPair:
         self.last_record: StepRecord | None = None
         self.truth_rows: list[str] | None = [] if record_truth else None
         self._next_step_s = 0.0
+        self._step_base_s = 0.0              # steps run at base + n·dt (no drift from summing dt)
+        self._steps_since_base = 0
         self._tick_index = 0
         self._awaited_usec: int | None = None
-        self._stopped = False
 
     # --- the clock --------------------------------------------------------------------------------
 
@@ -352,10 +340,12 @@ class SystemPair:
 
     def run_until(self, predicate: Callable[[ev.MavlinkEvent], bool], timeout_s: float,
                   every: Callable[[SystemPair], None] | None = None,
-                  every_s: float = 0.05) -> tuple[float, ev.MavlinkEvent]:
-        """Run until the GCS receives an event for which ``predicate`` is true; returns (time, event).
+                  every_s: float = 0.05, since: float | None = None) -> tuple[float, ev.MavlinkEvent]:
+        """Run until the GCS has received, at or after ``since`` (default: now, so an answer that came
+        back at once counts), an event for which ``predicate`` is true; returns (time, event).
         Raises AssertionError if none arrives within ``timeout_s`` of pair time."""
-        seen = len(self.gcs.events)
+        start = self.now if since is None else since
+        seen = next((i for i, (t, _) in enumerate(self.gcs.events) if t >= start), len(self.gcs.events))
         end = self.now + timeout_s
         next_every = self.now
         while True:
@@ -391,7 +381,8 @@ class SystemPair:
                 self._simulator_step()
             if self._tick_index * self.tick_period_s <= self.now:
                 self._tick_index += 1
-                self._emit(self.core.tick(self.now))
+                if self.bridge_alive:
+                    self._emit(self.core.tick(self.now))
         self.now = max(self.now, t_end)
         self.deliver()
 
@@ -407,7 +398,9 @@ class SystemPair:
     def resume_vehicle(self) -> None:
         """The simulator goes on from where it stopped; its next step is now."""
         self.vehicle_paused = False
-        self._next_step_s = max(self._next_step_s, self.now)
+        if self._next_step_s < self.now:
+            self._next_step_s = self._step_base_s = self.now
+            self._steps_since_base = 0
 
     # --- the wire ---------------------------------------------------------------------------------
 
@@ -417,16 +410,16 @@ class SystemPair:
             moved = False
             for data in self.gcs_to_bridge.due(self.now):
                 moved = True
-                for event in self.bridge_gcs_codec.feed(data, self.now):
+                for event in self.bridge_gcs_codec.feed(data, self.now) if self.bridge_alive else ():
                     self._emit(self.core.on_gcs(event, self.now))
             for data in self.vehicle_to_bridge.due(self.now):
                 moved = True
-                for event in self.bridge_vehicle_codec.feed(data, self.now):
+                for event in self.bridge_vehicle_codec.feed(data, self.now) if self.bridge_alive else ():
                     self._emit(self.core.on_vehicle(event, self.now))
             for data in self.bridge_to_vehicle.due(self.now):
                 moved = True
                 for event in self.sim_codec.feed(data, self.now):
-                    if isinstance(event, ev.HilActuatorControls) and not self._stopped:
+                    if isinstance(event, ev.HilActuatorControls):
                         self.vehicle_commands.append((self.now, event))
                         self.vehicle.receive(event, self.now)
                         if event.time_usec == self._awaited_usec:
@@ -460,21 +453,47 @@ class SystemPair:
         self.last_record = record
         if self.truth_rows is not None:
             self.truth_rows.append(vehicle.truth_row(record))
-        self._next_step_s = self.now + self.dt_s
+        self._steps_since_base += 1
+        self._next_step_s = self._step_base_s + self._steps_since_base * self.dt_s
 
     # --- the bridge's lifecycle and state ------------------------------------------------------------
+
+    def _start_core(self, signing_state: dict[str, object] | None) -> None:
+        self.core = BridgeCore(self.params, self.bridge_config)
+        cfg = self.core.config
+        self.bridge_signing: SigningConfig | None = None
+        if self._signing_key is not None:
+            checker = (SignatureChecker(self._signing_key) if signing_state is None
+                       else SignatureChecker.from_state(self._signing_key, signing_state))
+            self.bridge_signing = SigningConfig(checker, link_id=0)
+        self.bridge_gcs_codec = MavlinkCodec(cfg.system_id, cfg.component_id, signing=self.bridge_signing)
+        self.bridge_vehicle_codec = MavlinkCodec(cfg.system_id, cfg.component_id)
+
+    def kill_bridge(self) -> None:
+        """The bridge dies at once (kill -9): no zero command, no more ticks; datagrams to it are lost."""
+        self.bridge_alive = False
+
+    def start_bridge(self, signing_state: dict[str, object] | None = None) -> None:
+        """A new bridge process takes over (fresh core and codecs, as a restart); with signing on,
+        ``signing_state`` is what ``--signing-state`` restored (`SignatureChecker.state`), else none."""
+        self._start_core(signing_state)
+        self.bridge_alive = True
+        self._tick_index = math.ceil(self.now / self.tick_period_s)
+
+    def signing_state(self) -> dict[str, object]:
+        """The bridge's replay state (what the service saves to ``--signing-state`` on exit)."""
+        if self.bridge_signing is None:
+            raise ValueError("the pair was made without a signing key")
+        return self.bridge_signing.checker.state()
 
     def shutdown(self) -> None:
         """The bridge stops (SIGTERM): its zero command and STATUSTEXT go out; the simulator runs on."""
         self._emit(self.core.shutdown())
         self.deliver()
 
-    def bridge_view(self) -> BridgeSnapshot:
-        """The bridge's state now (public attributes of the core)."""
-        core = self.core
-        return BridgeSnapshot(armed=bool(core.armed), mode=str(core.mode),
-                              nu_d=tuple(float(x) for x in core.last_nu_d),
-                              tau=tuple(float(x) for x in core.last_tau))
+    def bridge_view(self) -> BridgeView:
+        """The bridge's state now (`BridgeCore.view`: armed, mode, ν_d, τ, channels, counters ...)."""
+        return self.core.view()
 
     # --- the simulator's truth -------------------------------------------------------------------------
 

@@ -1,66 +1,62 @@
 """Each of the BlueROV2 Heavy's 8 thrusters failed in turn mid-run (the simulator zeroes it, the bridge
 is told through the THR_FAILED parameter): re-allocation keeps 6-DOF tracking within 3x the nominal
-RMS error."""
+RMS error. In memory (`gcs_bridge.testing.SystemPair`): the same MAVLink bytes as over UDP, the
+simulator's clock instead of the wall clock."""
 
 from __future__ import annotations
-
-import time
 
 import numpy as np
 import pytest
 
+from gcs_bridge.testing import SystemPair
 from protocols.mavlink import events as ev
-from tests.sitl import TestGcs, arm, bridge_args, free_udp_port, processes, sim_args
-
-# real processes on loopback: one at a time, so their timing claims do not fight each other for the cores
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("processes")]
+from sim_vehicle.config import SimConfig, ThrusterFailure
 
 SETPOINT = (0.25, 0.1, 0.1, 0.15)        # u, v, w, r  (p = q = 0 held)
 FAIL_AT_S, SETTLE_S, END_S = 4.0, 4.0, 20.0
+TARGET = np.array([SETPOINT[0], SETPOINT[1], SETPOINT[2], 0.0, 0.0, SETPOINT[3]])
 
 
-def _run(tmp_path, failed: int | None) -> float:
-    gcs_port, vehicle_port = free_udp_port(), free_udp_port()
-    gcs = TestGcs(gcs_port)
-    extra = ["--fail-thruster", f"{failed}@{FAIL_AT_S}"] if failed is not None else []
-    target = np.array([SETPOINT[0], SETPOINT[1], SETPOINT[2], 0.0, 0.0, SETPOINT[3]])
-    declared = False
-    errors = []
-    with processes((f"bridge{failed}", bridge_args("bluerov2_heavy", gcs_port, vehicle_port)),
-                   (f"sim{failed}", sim_args("bluerov2_heavy", vehicle_port, "--lockstep", "--start-when-armed",
-                                                     *extra)), tmp=tmp_path):
-        arm(gcs)
-        start = time.monotonic()
-        seen = 0
-        while time.monotonic() - start < 90:
-            u, v, w, r = SETPOINT
-            gcs.send(ev.SetPositionTargetLocalNed(time_boot_ms=0, coordinate_frame=12, type_mask=1479,
-                                                  velocity_m_s=(u, v, w), yaw_rate_rad_s=r, target_system=1,
-                                                  target_component=1))
-            gcs.pump(0.02)
-            odo = gcs.of_type(ev.Odometry)
-            for o in odo[seen:]:                      # simulation time starts at arming
-                if o.time_usec / 1e6 > FAIL_AT_S + SETTLE_S:
-                    errors.append(np.array([*o.velocity_m_s, *o.angular_velocity_rad_s]) - target)
-            seen = len(odo)
-            if odo and failed is not None and not declared and odo[-1].time_usec >= FAIL_AT_S * 1e6:
-                gcs.send(ev.ParamSet(param_id="THR_FAILED", value=float(1 << failed), param_type=9,
-                                     target_system=1, target_component=1))
-                declared = True
-            if odo and odo[-1].time_usec / 1e6 > END_S:
-                break
-        if failed is not None:
-            assert any(isinstance(e, ev.StatusText) and "thrusters out" in e.text for _, e in gcs.events)
-    gcs.close()
+def _errors(pair: SystemPair, t0: float, t1: float) -> list[np.ndarray]:
+    """ODOMETRY as the GCS saw it minus the target, for simulation times in (t0, t1)."""
+    return [np.array([*o.velocity_m_s, *o.angular_velocity_rad_s]) - TARGET
+            for o in pair.gcs.of_type(ev.Odometry) if t0 < o.time_usec / 1e6 < t1]
+
+
+def _run(failed: int | None) -> tuple[float, SystemPair]:
+    failures = (ThrusterFailure(failed, FAIL_AT_S),) if failed is not None else ()
+    pair = SystemPair("bluerov2_heavy", sim=SimConfig(rate_hz=100, failures=failures))
+    pair.gcs.arm_when_ready()
+    armed_at = pair.vehicle.t_s            # failure times are simulation times, as with --start-when-armed
+    pair.run(FAIL_AT_S - armed_at, every=lambda p: p.gcs.velocity(*SETPOINT))
+    if failed is not None:
+        pair.gcs.param_set("THR_FAILED", float(1 << failed))
+    pair.run(END_S - pair.vehicle.t_s, every=lambda p: p.gcs.velocity(*SETPOINT))
+    errors = _errors(pair, FAIL_AT_S + SETTLE_S, END_S + 1.0)
     assert len(errors) > 10
-    return float(np.sqrt(np.mean(np.square(errors))))
+    assert pair.unanswered_steps == 0
+    return float(np.sqrt(np.mean(np.square(errors)))), pair
 
 
-def test_each_single_thruster_failure_is_allocated_around(tmp_path):
-    nominal = _run(tmp_path, None)
-    results = {i: _run(tmp_path, i) for i in range(8)}
-    worst = max(results.values())
-    print(f"nominal RMS {nominal:.4f}; with one thruster failed: " +
-          ", ".join(f"T{i + 1} {v:.4f}" for i, v in results.items()))
-    # the nominal error is numerical noise (~1e-4 m/s); 3x is taken of a 5 mm/s floor (2 % of the setpoint)
-    assert worst <= 3.0 * max(nominal, 0.005), (nominal, results)
+@pytest.fixture(scope="module")
+def nominal() -> float:
+    rms, _ = _run(None)
+    return rms
+
+
+@pytest.mark.parametrize("failed", range(8), ids=[f"T{i + 1}" for i in range(8)])
+def test_each_single_thruster_failure_is_allocated_around(failed, nominal):
+    rms, pair = _run(failed)
+    print(f"nominal RMS {nominal:.5f}; T{failed + 1} failed: {rms:.5f}")
+    assert any("thrusters out" in t for t in pair.gcs.texts())
+    echo = [e for e in pair.gcs.of_type(ev.ParamValue) if e.param_id == "THR_FAILED"]
+    assert echo and echo[-1].value == float(1 << failed)
+    # the failed thruster gives nothing in the simulator, and the bridge no longer commands it
+    assert pair.last_record is not None and pair.last_record.output.forces_N[failed] == 0.0
+    assert not pair.bridge_view().healthy[failed] and pair.bridge_view().healthy.sum() == 7
+    # the failure was felt (a transient of centimetres per second) ...
+    assert max(np.abs(e).max() for e in _errors(pair, FAIL_AT_S, FAIL_AT_S + 1.0)) > 0.01
+    # ... and allocated around: the nominal error is numerical noise (~1e-5 m/s without sensor noise);
+    # 3x is taken of a 5 mm/s floor (2 % of the setpoint), and in memory it settles far below 1 mm/s
+    assert rms <= 3.0 * max(nominal, 0.005), (nominal, rms)
+    assert rms < 1e-3, rms
