@@ -79,7 +79,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     import asyncio
 
-    from gcs_bridge.core.bridge import BridgeConfig
+    from gcs_bridge.core import BridgeConfig
     from gcs_bridge.service import ServiceConfig, run_service
     from gcs_bridge.transports.udp import parse_link
 
@@ -111,9 +111,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     build_vehicle(params)  # cross-section checks: one clear sentence before any socket opens
     can = _can_config(params, pick) if output == "dronecan" else None
-    # with CAN output the core still produces HIL_ACTUATOR_CONTROLS events; the service sends them to the ESCs
     allowed = _allow_list(args.gcs_allow)
-    bridge = BridgeConfig(system_id=system_id, output="hil" if can else output, floor_rate_hz=floor_rate,
+    bridge = BridgeConfig(system_id=system_id, output=output, floor_rate_hz=floor_rate,
                           setpoint_timeout_s=sp_timeout, telemetry_timeout_s=tlm_timeout, gcs_allowed_systems=allowed)
     config = ServiceConfig(gcs_links=tuple(gcs), vehicle_link=vehicle_link, bridge=bridge,
                            duration_s=args.duration, log_path=Path(args.log) if args.log else None, can=can,

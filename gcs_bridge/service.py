@@ -13,11 +13,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
-from gcs_bridge.core.bridge import BridgeConfig, BridgeCore, Outputs
+from gcs_bridge.core import ActuatorCommand, BridgeConfig, BridgeCore, Outputs
 from gcs_bridge.model import VehicleParams
 from gcs_bridge.transports.udp import LinkSpec, UdpLink
 from protocols.mavlink import events as ev
 from protocols.mavlink.codec import MavlinkCodec
+from protocols.mavlink.enums import HIL_CHANNELS
 
 if TYPE_CHECKING:
     from gcs_bridge.can_link import CanLink, CanLinkConfig
@@ -54,19 +55,22 @@ class _StepLog:
     """CSV of the control: bridge time, telemetry time, ν, ν_d, τ delivered, actuator commands."""
 
     def __init__(self, path: Path, core: BridgeCore) -> None:
-        self._file: TextIO = open(path, "w", newline="", buffering=1)  # line-buffered: readable live
+        self._file: TextIO = open(path, "w", newline="", buffering=1)  # noqa: SIM115 - line-buffered: readable live
         self._writer = csv.writer(self._file)
         d = core.dofs
+        self._zero_tau = [0.0] * len(d)
         self._writer.writerow(["t_s", "time_usec", "armed", *[f"nu_{x}" for x in d], *[f"nu_d_{x}" for x in d],
-                               *[f"tau_{x}" for x in d], *[f"cmd_{i}" for i in range(16)]])
+                               *[f"tau_{x}" for x in d], *[f"cmd_{i}" for i in range(HIL_CHANNELS)]])
 
-    def write(self, now: float, core: BridgeCore, command: ev.HilActuatorControls) -> None:
-        tel = core._telemetry  # noqa: SLF001 - the log is the core's own view
+    def write(self, now: float, core: BridgeCore, command: ActuatorCommand) -> None:
+        view = core.view()
+        tel = view.telemetry
         if tel is None:
             return
-        self._writer.writerow([f"{now:.6f}", command.time_usec, int(core.armed),
-                               *(f"{v:.6g}" for v in tel.nu), *(f"{v:.6g}" for v in core.last_nu_d),
-                               *(f"{v:.6g}" for v in core.last_tau), *(f"{c:.5f}" for c in command.controls)])
+        tau = view.tau_achieved if view.tau_achieved is not None else self._zero_tau
+        self._writer.writerow([f"{now:.6f}", command.time_usec, int(view.armed),
+                               *(f"{v:.6g}" for v in tel.nu), *(f"{v:.6g}" for v in view.nu_d),
+                               *(f"{v:.6g}" for v in tau), *(f"{c:.5f}" for c in command.channels)])
 
     def close(self) -> None:
         self._file.close()
@@ -96,22 +100,21 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
             for link in gcs_links:
                 link.send(data)
         for event in out.to_vehicle:
-            if log is not None and isinstance(event, ev.HilActuatorControls):
-                log.write(now, core, event)
-            if can_link is not None and isinstance(event, ev.HilActuatorControls):
-                # the core's actuator events carry the commands; with CAN output they go to the ESCs only
-                can_link.send_commands(event.controls, bool(event.mode & 128), now)
-                continue
             data = vehicle_codec.encode(event)
             for link in vehicle_links:
                 link.send(data)
+        for command in out.actuator_commands:
+            if can_link is not None:
+                can_link.send_commands(command.channels.tolist(), command.armed, now)
+            if log is not None:
+                log.write(now, core, command)
 
     def on_gcs(data: bytes) -> None:
         now = loop.time()
         for event in gcs_codec.feed(data, now):
-            accepted = core.counters.setpoints_accepted
-            emit(core.on_gcs(event, now), now)
-            if arbiter is not None and core.counters.setpoints_accepted != accepted:
+            out = core.on_gcs(event, now)
+            emit(out, now)
+            if arbiter is not None and out.setpoint_accepted:
                 arbiter.mavlink_setpoint(now)   # a live MAVLink stream has priority over zenoh
 
     def on_vehicle(data: bytes) -> None:
@@ -148,7 +151,7 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
                 pass
     finally:
         now = loop.time()
-        emit(core.shutdown(), now)
+        emit(core.shutdown(now), now)
         if can_link is not None:
             await can_link.close()  # sends the zero command first
             print(f"gcs-bridge: {can_link.stats.summary()}", file=sys.stderr)

@@ -20,9 +20,9 @@ Wiring into the asyncio shell (the service calls these; nothing here decides abo
     if isinstance(event, ev.Odometry):                 # ... then, once per control step, the snapshot
         link.publish(core, now, arbiter)               #     (decimated by publish_every_n)
     # on_gcs, per decoded event:
-    n = core.counters.setpoints_accepted
-    emit(core.on_gcs(event, now), now)
-    if core.counters.setpoints_accepted != n:
+    out = core.on_gcs(event, now)
+    emit(out, now)
+    if out.setpoint_accepted:
         arbiter.mavlink_setpoint(now)
     # on exit:
     link.close()
@@ -53,6 +53,7 @@ from gcs_bridge.core.zenoh_payloads import Snapshotter, config_document
 from gcs_bridge.transports.zenoh_session import ZenohSessionError, ZenohSettings, open_session
 from protocols import zenoh_schema as zs
 from protocols.mavlink import events as ev
+from protocols.mavlink.enums import MavFrame
 
 log = logging.getLogger("gcs_bridge.zenoh")
 
@@ -60,7 +61,6 @@ Twist6 = tuple[float | None, float | None, float | None, float | None, float | N
 OnTwist = Callable[[Twist6, str, float], None]
 PAYLOAD_ENCODING = zenoh.Encoding.APPLICATION_OCTET_STREAM.with_schema(f"gcs_bridge/{zs.SCHEMA_VERSION}")
 LOG_INTERVAL_S = 5.0
-MAV_FRAME_LOCAL_NED = 1
 
 
 class ZenohLinkError(Exception):
@@ -168,20 +168,24 @@ class ZenohLink:
         except zenoh.ZError:
             return 0
 
+    @property
+    def next_seq(self) -> int:
+        """The sequence number the next publish will carry (one per snapshot, on all five keys)."""
+        return self._snapshotter.seq if self._snapshotter is not None else 0
+
     def _attach(self, core: BridgeCore) -> None:
         self._core = core
-        self._snapshotter = Snapshotter(core)
+        self._snapshotter = Snapshotter(core.params)
 
     # ------------------------------------------------------------------ publishing
     def observe_vehicle(self, event: ev.MavlinkEvent) -> None:
         """Keep the vehicle's latest NED position for the state's η (the core keeps only velocity and
         attitude). Give it every decoded vehicle event; it looks at ODOMETRY and LOCAL_POSITION_NED."""
-        if isinstance(event, ev.Odometry):
-            if event.frame_id == MAV_FRAME_LOCAL_NED and all(map(math.isfinite, event.position_m)):
-                self.position_m_N = tuple(event.position_m)  # type: ignore[assignment]
-        elif isinstance(event, ev.LocalPositionNed):
-            if all(map(math.isfinite, event.position_m)):
-                self.position_m_N = tuple(event.position_m)  # type: ignore[assignment]
+        if isinstance(event, ev.Odometry) and event.frame_id != MavFrame.LOCAL_NED:
+            return
+        if isinstance(event, ev.Odometry | ev.LocalPositionNed) and all(map(math.isfinite, event.position_m)):
+            x, y, z = event.position_m
+            self.position_m_N = (x, y, z)
 
     def publish(self, core: BridgeCore, now: float, arbiter: SetpointArbiter | None = None) -> bool:
         """Publish a snapshot of ``core`` on the five keys, on every ``publish_every_n``-th call.
@@ -189,10 +193,12 @@ class ZenohLink:
         self._calls += 1
         if (self._calls - 1) % self.publish_every_n or self._session is None:
             return False
-        if self._core is not core:
+        if self._core is not core or self._snapshotter is None:
             self._attach(core)
+        snapshotter = self._snapshotter
+        assert snapshotter is not None
         try:
-            payloads = self._snapshotter.encoded(core, now, arbiter, self.position_m_N)  # type: ignore[union-attr]
+            payloads = snapshotter.encoded(core.view(), now, arbiter, self.position_m_N)
             for (publisher, _), payload in zip(self._publishers, payloads, strict=True):
                 publisher.put(payload)
         except Exception as exc:   # noqa: BLE001 - the control loop must never see a zenoh error

@@ -121,12 +121,11 @@ def test_arbiter_in_front_of_a_core():
     arbiter = SetpointArbiter(timeout_s=core.settings.setpoint_timeout_s)
 
     def mavlink(u: float, now: float) -> None:
-        n = core.counters.setpoints_accepted
-        core.on_gcs(ev.SetPositionTargetLocalNed(time_boot_ms=0, target_system=1, target_component=1,
-                                                 coordinate_frame=12, type_mask=1479, position_m=(0, 0, 0),
-                                                 velocity_m_s=(u, 0, 0), acceleration_m_s2=(0, 0, 0),
-                                                 yaw_rad=0, yaw_rate_rad_s=0), now)
-        if core.counters.setpoints_accepted != n:
+        out = core.on_gcs(ev.SetPositionTargetLocalNed(time_boot_ms=0, target_system=1, target_component=1,
+                                                       coordinate_frame=12, type_mask=1479, position_m=(0, 0, 0),
+                                                       velocity_m_s=(u, 0, 0), acceleration_m_s2=(0, 0, 0),
+                                                       yaw_rad=0, yaw_rate_rad_s=0), now)
+        if out.setpoint_accepted:
             arbiter.mavlink_setpoint(now)
 
     def zenoh(u: float, now: float) -> bool:
@@ -136,11 +135,11 @@ def test_arbiter_in_front_of_a_core():
         return False
 
     assert zenoh(0.2, 0.0)
-    assert core._twist_cmd[0] == 0.2
+    assert core.view().twist_setpoint_B[0] == 0.2
     mavlink(0.5, 0.1)
     assert not zenoh(0.2, 0.2)
-    assert core._twist_cmd[0] == 0.5
+    assert core.view().twist_setpoint_B[0] == 0.5
     core.tick(1.2)                                      # the GCS went silent: the core starts its ramp
-    assert core._setpoint_lost_at is not None
+    assert core.view().state.setpoint_lost
     assert zenoh(0.3, 1.2)
-    np.testing.assert_allclose(core._twist_cmd, [0.3, 0, 0, 0, 0, 0])   # from zero, not the GCS's components
+    np.testing.assert_allclose(core.view().twist_setpoint_B, [0.3, 0, 0, 0, 0, 0])   # from zero, not the GCS's components

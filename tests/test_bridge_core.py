@@ -7,17 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from gcs_bridge.core.bridge import (
-    MAV_AUTOPILOT_PX4,
-    MAV_CMD_COMPONENT_ARM_DISARM,
-    MAV_CMD_DO_SET_MODE,
-    MAV_RESULT_ACCEPTED,
-    MAV_RESULT_TEMPORARILY_REJECTED,
-    MAV_RESULT_UNSUPPORTED,
-    BridgeCore,
-)
+from gcs_bridge.core import BridgeCore
 from gcs_bridge.model import load_vehicle
 from protocols.mavlink import events as ev
+from protocols.mavlink.enums import MavAutopilot, MavCmd, MavResult
+
+MAV_AUTOPILOT_PX4 = MavAutopilot.PX4
+MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE = MavCmd.COMPONENT_ARM_DISARM, MavCmd.DO_SET_MODE
+MAV_RESULT_ACCEPTED, MAV_RESULT_UNSUPPORTED = MavResult.ACCEPTED, MavResult.UNSUPPORTED
+MAV_RESULT_TEMPORARILY_REJECTED = MavResult.TEMPORARILY_REJECTED
 from tests.conftest import VEHICLES
 
 GCS = dict(source_system=245, source_component=190)
@@ -89,7 +87,7 @@ def test_setpoint_drives_thrusters_in_the_commanded_direction(rov):
     rov.on_gcs(velocity_body(0.5, 0.0, 0.0), 0.0)
     cmd = hil(rov.on_vehicle(odometry(0.01), 0.01))[0]
     assert cmd.mode & 128
-    assert rov.last_tau[0] > 1.0 and abs(rov.last_tau[1]) < 1e-6 * rov.last_tau[0] + 1e-9
+    assert rov.view().tau_achieved[0] > 1.0 and abs(rov.view().tau_achieved[1]) < 1e-6 * rov.view().tau_achieved[0] + 1e-9
     assert all(-1.0 <= c <= 1.0 for c in cmd.controls) and any(cmd.controls)
 
 
@@ -105,16 +103,16 @@ def test_setpoint_loss_ramps_to_zero_within_timeout_plus_ramp(rov):
     armed_core(rov)
     rov.on_gcs(velocity_body(0.4, 0.2, 0.0), 0.0)
     rov.on_vehicle(odometry(0.5), 0.5)
-    assert rov.last_nu_d[0] == pytest.approx(0.4)
+    assert rov.view().nu_d[0] == pytest.approx(0.4)
     out = rov.tick(1.2)                          # 1 s timeout passed
     assert any("setpoint stream lost" in t for t in texts(out))
     rov.on_vehicle(odometry(1.5), 1.5)           # 0.5 s into the 1 s ramp
-    assert rov.last_nu_d[0] == pytest.approx(0.2) and rov.last_nu_d[1] == pytest.approx(0.1)
+    assert rov.view().nu_d[0] == pytest.approx(0.2) and rov.view().nu_d[1] == pytest.approx(0.1)
     rov.on_vehicle(odometry(2.0), 2.0)
-    assert np.all(rov.last_nu_d == 0)
+    assert np.all(rov.view().nu_d == 0)
     rov.on_gcs(velocity_body(0.1, 0.0, 0.0), 2.1)   # a new stream takes over at once
     rov.on_vehicle(odometry(2.2), 2.2)
-    assert rov.last_nu_d[0] == pytest.approx(0.1)
+    assert rov.view().nu_d[0] == pytest.approx(0.1)
 
 
 def test_telemetry_loss_zeroes_thrusters_disarms_and_recovers_without_a_kick(rov):
@@ -123,14 +121,14 @@ def test_telemetry_loss_zeroes_thrusters_disarms_and_recovers_without_a_kick(rov
     for k in range(1, 50):
         rov.on_vehicle(odometry(k * 0.01), k * 0.01)
         rov.on_gcs(velocity_body(0.5, 0.0, 0.0), k * 0.01)
-    assert np.any(rov._ctrl_state.z != 0)
+    assert np.any(rov.view().integral_z != 0)
     out = rov.tick(0.49 + 0.31)
     zero = hil(out)
     assert zero and not any(zero[0].controls)
     assert any("telemetry lost" in t for t in texts(out))
     assert rov.heartbeat().system_status == 5                # CRITICAL while it lasts
     assert any("disarmed" in t for t in texts(out))
-    assert np.all(rov._ctrl_state.z == 0)                    # no wound-up integrator on return
+    assert np.all(rov.view().integral_z == 0)                    # no wound-up integrator on return
     assert not rov.armed                                     # disarmed: thrust again only after re-arming
     rov.on_gcs(velocity_body(0.5, 0.0, 0.0), 0.85)
     back = rov.on_vehicle(odometry(0.9), 0.9)
@@ -144,19 +142,19 @@ def test_telemetry_loss_zeroes_thrusters_disarms_and_recovers_without_a_kick(rov
 def test_parameters_list_set_and_refuse(rov):
     out = rov.on_gcs(ev.ParamRequestList(target_system=1, target_component=1, **GCS), 0.0)
     values = [e for e in out.to_gcs if isinstance(e, ev.ParamValue)]
-    assert len(values) == len(rov.param_table) and [v.param_index for v in values] == list(range(len(values)))
+    assert len(values) == len(rov.parameters.table) and [v.param_index for v in values] == list(range(len(values)))
     assert all(v.param_count == len(values) for v in values)
     names = {v.param_id: v.value for v in values}
     assert names["TR_KD_U"] == pytest.approx(float(rov.params.gains["transformed"].k_D[0]))
     out = rov.on_gcs(ev.ParamSet(param_id="TR_KD_U", value=7.5, param_type=9, target_system=1, **GCS), 0.0)
     echo = [e for e in out.to_gcs if isinstance(e, ev.ParamValue)]
     assert echo[0].value == pytest.approx(7.5)
-    assert rov.controller.law.gains.k_D[0] == pytest.approx(7.5)          # live, for the next step
+    assert rov.parameters.controller.law.gains.k_D[0] == pytest.approx(7.5)          # live, for the next step
     out = rov.on_gcs(ev.ParamSet(param_id="TR_KD_U", value=-1.0, param_type=9, target_system=1, **GCS), 0.0)
     echo = [e for e in out.to_gcs if isinstance(e, ev.ParamValue)]
     assert echo[0].value == pytest.approx(7.5) and "refused" in texts(out)[0]
     out = rov.on_gcs(ev.ParamSet(param_id="CTL_TYPE", value=1.0, param_type=9, target_system=1, **GCS), 0.0)
-    assert rov.controller.law.name == "classical"
+    assert rov.parameters.controller.law.name == "classical"
     read = rov.on_gcs(ev.ParamRequestRead(param_id="CTL_TYPE", target_system=1, **GCS), 0.0)
     assert [e.value for e in read.to_gcs if isinstance(e, ev.ParamValue)] == [1.0]
 
@@ -174,7 +172,7 @@ def test_bad_and_foreign_setpoints(rov):
     rov.on_gcs(velocity_body(50.0, 0.0, 0.0), 0.0)
     rov.on_vehicle(odometry(0.01), 0.01)
     assert rov.counters.setpoints_clamped == 1
-    assert rov.last_nu_d[0] == pytest.approx(rov.settings.max_twist[0])
+    assert rov.view().nu_d[0] == pytest.approx(rov.settings.max_twist[0])
 
 
 def test_ftp_is_refused_so_mavproxy_falls_back_to_param_list(rov):
@@ -213,7 +211,7 @@ def test_wrench_box_vehicle_outputs_normalised_wrench():
     core.on_gcs(velocity_body(1.0, 0.0, 0.0), 0.0)
     cmd = hil(core.on_vehicle(odometry(0.01), 0.01))[0]
     box = core.params.wrench_box_max_abs
-    assert np.allclose(np.array(cmd.controls[:6]) * box, core.last_tau)
+    assert np.allclose(np.array(cmd.controls[:6]) * box, core.view().tau_achieved)
 
 
 def test_thruster_failure_reallocates_and_reports(rov):
@@ -236,7 +234,7 @@ def test_external_twist_is_validated_like_mavlink(rov):
     armed_core(rov)
     rov.accept_twist((0.2, None, None, None, None, 0.1), 0.0)
     rov.on_vehicle(odometry(0.01), 0.01)
-    assert rov.last_nu_d[0] == pytest.approx(0.2) and rov.last_nu_d[5] == pytest.approx(0.1)
+    assert rov.view().nu_d[0] == pytest.approx(0.2) and rov.view().nu_d[5] == pytest.approx(0.1)
     out = rov.accept_twist((math.nan, 0, 0, 0, 0, 0), 0.02)
     assert rov.counters.setpoints_rejected == 1 and texts(out)
 
@@ -249,14 +247,16 @@ def test_attitude_and_local_position_drive_the_loop_without_odometry(rov):
                          0.0)
     (cmd,) = hil(out)
     assert cmd.time_usec == 10_000
-    assert rov._telemetry.nu[0] == pytest.approx(0.5) and rov._telemetry.nu[5] == pytest.approx(0.1)  # east = forward
+    nu = rov.view().telemetry.nu
+    assert nu[0] == pytest.approx(0.5) and nu[5] == pytest.approx(0.1)   # east = forward
     rov.on_vehicle(odometry(0.02), 0.02)           # once ODOMETRY flows, the fallback stops driving
     assert hil(rov.on_vehicle(ev.LocalPositionNed(time_boot_ms=30, position_m=(0, 0, 0),
                                                   velocity_m_s=(0, 0, 0)), 0.03)) == []
 
 
 def test_px4_do_set_actuator_output():
-    from gcs_bridge.core.bridge import MAV_CMD_DO_SET_ACTUATOR, BridgeConfig
+    from gcs_bridge.core import BridgeConfig
+    MAV_CMD_DO_SET_ACTUATOR = MavCmd.DO_SET_ACTUATOR
 
     core = BridgeCore(load_vehicle(VEHICLES / "bluerov2_heavy.toml"), BridgeConfig(output="do_set_actuator"))
     armed_core(core)
@@ -274,7 +274,7 @@ def test_px4_do_set_actuator_output():
 
 
 def test_gcs_allow_list_ignores_other_systems():
-    from gcs_bridge.core.bridge import BridgeConfig
+    from gcs_bridge.core import BridgeConfig
 
     core = BridgeCore(load_vehicle(VEHICLES / "bluerov2_heavy.toml"), BridgeConfig(gcs_allowed_systems=frozenset({245})))
     core.on_vehicle(odometry(0.0), 0.0)
@@ -294,13 +294,13 @@ def test_time_faults_never_divide_by_zero_or_blow_up_the_integrator(rov):
     armed_core(rov)
     rov.on_gcs(velocity_body(0.5, 0.0, 0.0), 0.0)
     rov.on_vehicle(odometry(1.00), 0.01)
-    z0 = rov._ctrl_state.z.copy()
+    z0 = rov.view().integral_z.copy()
     rov.on_vehicle(odometry(1.00), 0.02)                       # duplicate
     rov.on_vehicle(odometry(0.50), 0.03)                       # backwards
-    assert np.array_equal(rov._ctrl_state.z, z0) and rov.counters.duplicate_telemetry == 2
+    assert np.array_equal(rov.view().integral_z, z0) and rov.counters.duplicate_telemetry == 2
     rov.on_vehicle(odometry(0.51), 0.04)
     rov.on_vehicle(odometry(500.0), 0.05)                      # 500 s forward: integrates as 0.1 s
-    step = np.abs(rov._ctrl_state.z - z0).max()
+    step = np.abs(rov.view().integral_z - z0).max()
     assert step <= 0.1 * 0.5 + 0.01 * 0.5 + 1e-9
     for cmd in hil(rov.on_vehicle(odometry(500.01), 0.06)):
         assert all(math.isfinite(c) and -1 <= c <= 1 for c in cmd.controls)
@@ -311,8 +311,8 @@ def test_a_failure_parameter_declares_thrusters_failed(rov):
     out = rov.on_gcs(ev.ParamSet(param_id="THR_FAILED", value=float(1 << 2), param_type=9, target_system=1,
                                  **GCS), 0.0)
     assert any("thrusters out: M3" in t for t in texts(out))
-    assert list(rov.healthy) == [True, True, False, True, True, True, True, True]
+    assert list(rov.view().healthy) == [True, True, False, True, True, True, True, True]
     out = rov.on_gcs(ev.ParamSet(param_id="THR_FAILED", value=0.0, param_type=9, target_system=1, **GCS), 0.1)
-    assert rov.healthy.all() and any("thrusters out: none" in t for t in texts(out))
+    assert rov.view().healthy.all() and any("thrusters out: none" in t for t in texts(out))
     out = rov.on_gcs(ev.ParamSet(param_id="THR_FAILED", value=256.0, param_type=9, target_system=1, **GCS), 0.2)
-    assert any("refused" in t for t in texts(out)) and rov.healthy.all()
+    assert any("refused" in t for t in texts(out)) and rov.view().healthy.all()

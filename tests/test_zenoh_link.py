@@ -100,7 +100,7 @@ def armed_core() -> BridgeCore:
     return core
 
 
-def wait_until(predicate, timeout: float = 10.0, every: float = 0.005) -> bool:  # type: ignore[no-untyped-def]
+def wait_until(predicate, timeout: float = 10.0, every: float = 0.005) -> bool:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if predicate():
@@ -140,7 +140,7 @@ def test_every_state_message_arrives_with_the_core_values(router):
     subs = [sub.declare_subscriber(zs.bridge_key("rov1", t), got) for t in ("state", "wrench", "status")]
     try:
         warm_up(link, core, got, link.keys["state"])
-        first_seq = link._snapshotter.seq  # noqa: SLF001
+        first_seq = link.next_seq
         core.accept_twist((0.4, None, None, None, None, 0.1), 0.0)
         n = 300
         for k in range(1, n + 1):
@@ -158,7 +158,7 @@ def test_every_state_message_arrives_with_the_core_values(router):
         np.testing.assert_allclose(last.nu, [0.1, 0, 0, 0, 0, 0.01], atol=1e-6)
         assert last.eta[:3] == (1.0, 2.0, 3.0 + n) and last.q_NB == (1.0, 0.0, 0.0, 0.0)
         wrench = [p for p in got.decoded(link.keys["wrench"]) if p.seq == last.seq][0]
-        np.testing.assert_allclose(wrench.tau_commanded, core.last_tau_cmd)   # type: ignore[union-attr]
+        np.testing.assert_allclose(wrench.tau_commanded, core.view().tau_cmd)
         status = [p for p in got.decoded(link.keys["status"]) if p.seq == last.seq][0]
         assert isinstance(status, zs.Status) and status.armed and status.n_thrusters == 8
         assert status.counters[zs.COUNTER_NAMES.index("control_steps")] == core.counters.control_steps
@@ -182,7 +182,7 @@ def test_commands_reach_the_right_vehicle_only(router):
         key = zs.bridge_key("rov2", zs.CMD_VELOCITY_TOPIC)
         seq = 0
 
-        def send(twist: tuple) -> None:  # type: ignore[type-arg]
+        def send(twist: tuple) -> None:
             nonlocal seq
             sender.put(key, zs.pack_cmd_velocity(seq, 0, "planner", twist))
             seq += 1
@@ -213,7 +213,7 @@ def test_command_on_the_event_loop_moves_the_core(router):
         loop = asyncio.get_running_loop()
         arrived = asyncio.Event()
 
-        def on_twist(twist, source, now):  # type: ignore[no-untyped-def]
+        def on_twist(twist, source, now):
             threads.append(threading.get_ident())
             if arbiter.offer_zenoh(source, now).accepted:
                 core.accept_twist(twist, now)
@@ -237,8 +237,9 @@ def test_command_on_the_event_loop_moves_the_core(router):
     finally:
         sender.close()
     assert threads and set(threads) == {threading.get_ident()}
-    np.testing.assert_allclose(core._twist_cmd, [0.25, -0.1, 0, 0, 0, 0])   # noqa: SLF001
-    assert arbiter.active(arbiter._zenoh_s)[1] == "joy"  # type: ignore[arg-type]  # noqa: SLF001
+    np.testing.assert_allclose(core.view().twist_setpoint_B, [0.25, -0.1, 0, 0, 0, 0])
+    received_s = core.view().setpoint_received_s
+    assert received_s is not None and arbiter.active(received_s)[1] == "joy"
 
 
 def test_config_query_answers(router):
@@ -247,7 +248,7 @@ def test_config_query_answers(router):
     link.start(core)
     asker = client(router.endpoint)
     try:
-        def ask() -> dict | None:  # type: ignore[type-arg]
+        def ask() -> dict | None:
             for reply in asker.get(link.config_key, timeout=2.0):
                 if reply.ok is not None:
                     return zs.decode_config(reply.ok.payload.to_bytes())
@@ -280,7 +281,7 @@ def test_a_restarted_router_is_reconnected_to(capsys):
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     router = Router(endpoint).start()
     core = armed_core()
-    twists: list[tuple] = []  # type: ignore[type-arg]
+    twists: list[tuple] = []
     link = ZenohLink("rov5", mode="client", connect=[endpoint], on_twist=lambda t, s, n: twists.append(t))
     link.start(core)
     peer = client(endpoint)
@@ -411,7 +412,7 @@ def test_recorder_writes_what_flows(router, tmp_path: Path):
 def test_fleet_and_cmd_tools_through_the_router(router, tmp_path: Path):
     """tools/fleet.py --once and tools/zenoh_cmd.py as subprocesses against a publishing bridge."""
     core = armed_core()
-    twists: list[tuple] = []  # type: ignore[type-arg]
+    twists: list[tuple] = []
     link = ZenohLink("rov9", mode="client", connect=[router.endpoint], on_twist=lambda t, s, n: twists.append((t, s)))
     link.start(core)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}

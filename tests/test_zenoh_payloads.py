@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from gcs_bridge.core.arbitration import SetpointArbiter
-from gcs_bridge.core.bridge import BridgeCore
+from gcs_bridge.core import BridgeCore
 from gcs_bridge.model import load_vehicle
 from gcs_bridge.model.kinematics import quaternion_from_euler, rotation_zyx
 from gcs_bridge.core.zenoh_payloads import (
@@ -22,7 +22,7 @@ from protocols.mavlink import events as ev
 from tests.conftest import VEHICLES
 
 
-def odometry(k: int, q=(1.0, 0.0, 0.0, 0.0)) -> ev.Odometry:  # type: ignore[no-untyped-def]
+def odometry(k: int, q=(1.0, 0.0, 0.0, 0.0)) -> ev.Odometry:
     return ev.Odometry(time_usec=10_000 * (k + 1), frame_id=1, child_frame_id=12, position_m=(0.0, 0.0, 0.0),
                        q=q, velocity_m_s=(0.2, 0.05, 0.0), angular_velocity_rad_s=(0.0, 0.0, 0.03))
 
@@ -40,7 +40,7 @@ def running_core(vehicle: str) -> BridgeCore:
 @pytest.mark.parametrize("vehicle", ["bluerov2_heavy", "cybership2", "as500"])
 def test_snapshot_of_every_vehicle(vehicle):
     core = running_core(vehicle)
-    snap = Snapshotter(core).snapshot(core, 0.012)
+    snap = Snapshotter(core.params).snapshot(core.view(), 0.012)
     dofs = core.params.dof_indices
     mask = sum(1 << i for i in dofs)
     for p in (snap.state, snap.setpoint, snap.wrench):
@@ -49,15 +49,17 @@ def test_snapshot_of_every_vehicle(vehicle):
         controlled = i in dofs
         assert math.isfinite(snap.state.nu[i]) == controlled
         assert math.isfinite(snap.setpoint.nu_d[i]) == controlled
-    np.testing.assert_allclose([snap.setpoint.nu_d[i] for i in dofs], core.last_nu_d)
-    np.testing.assert_allclose([snap.wrench.tau_commanded[i] for i in dofs], core.last_tau_cmd)
-    np.testing.assert_allclose([snap.wrench.tau_achieved[i] for i in dofs], core.last_tau)
+    np.testing.assert_allclose([snap.setpoint.nu_d[i] for i in dofs], core.view().nu_d)
+    np.testing.assert_allclose([snap.wrench.tau_commanded[i] for i in dofs], core.view().tau_cmd)
+    np.testing.assert_allclose([snap.wrench.tau_achieved[i] for i in dofs], core.view().tau_achieved)
     n = len(core.params.thrusters)
     assert len(snap.actuators.commands) == n == snap.status.n_thrusters
     for t, c in zip(core.params.thrusters, snap.actuators.commands, strict=True):
-        assert c == core._last_commands[t.esc_index]                      # noqa: SLF001
+        assert c == core.view().channels[t.esc_index]
     if n:
-        np.testing.assert_allclose(snap.actuators.forces_N, core.last_allocation.forces_N)   # type: ignore[union-attr]
+        allocation = core.view().allocation
+        assert allocation is not None
+        np.testing.assert_allclose(snap.actuators.forces_N, allocation.forces_N)
     s = snap.status
     assert s.armed and s.mode is zs.Mode.POSITION and s.failsafe == 0 and s.link == zs.LinkFlags.VEHICLE
     assert s.active_source is zs.SetpointSource.OTHER
@@ -68,7 +70,7 @@ def test_snapshot_of_every_vehicle(vehicle):
 
 def test_before_any_telemetry():
     core = BridgeCore(load_vehicle(VEHICLES / "bluerov2_heavy.toml"))
-    snap = Snapshotter(core).snapshot(core, 0.0)
+    snap = Snapshotter(core.params).snapshot(core.view(), 0.0)
     assert snap.state.time_usec == 0 and all(math.isnan(v) for v in snap.state.nu + snap.state.q_NB)
     assert snap.status.failsafe == zs.Failsafe.NO_TELEMETRY_YET and snap.status.link == 0
     assert math.isnan(snap.status.telemetry_age_s) and math.isnan(snap.status.setpoint_age_s)
@@ -78,15 +80,15 @@ def test_before_any_telemetry():
 
 def test_failsafes_and_failed_thrusters():
     core = running_core("bluerov2_heavy")
-    snapper = Snapshotter(core)
+    snapper = Snapshotter(core.params)
     healthy = np.ones(8, dtype=bool)
     healthy[[2, 5]] = False
     core.set_thruster_health(healthy, 0.011)
-    s = snapper.snapshot(core, 0.012)
+    s = snapper.snapshot(core.view(), 0.012)
     assert s.actuators.failed_mask == s.status.failed_mask == 0b100100
     assert s.status.failsafe & zs.Failsafe.THRUSTER_FAILED
     core.tick(5.0)                                                       # telemetry and setpoint time out
-    s = snapper.snapshot(core, 5.0)
+    s = snapper.snapshot(core.view(), 5.0)
     assert s.status.failsafe & zs.Failsafe.TELEMETRY_LOST and s.status.failsafe & zs.Failsafe.SETPOINT_LOST
     assert not s.status.link & zs.LinkFlags.VEHICLE
     assert s.setpoint.flags == zs.SetpointFlags.STREAM_LOST and s.setpoint.source is zs.SetpointSource.NONE
@@ -98,7 +100,7 @@ def test_arbiter_source_in_setpoint_and_status():
     core = running_core("bluerov2_heavy")
     arbiter = SetpointArbiter(timeout_s=1.0)
     assert arbiter.offer_zenoh("planner-7", 0.01).accepted
-    s = Snapshotter(core).snapshot(core, 0.02, arbiter)
+    s = Snapshotter(core.params).snapshot(core.view(), 0.02, arbiter)
     assert (s.setpoint.source, s.setpoint.source_id) == (zs.SetpointSource.ZENOH, "planner-7")
     assert s.status.active_source is zs.SetpointSource.ZENOH
     assert s.status.link == zs.LinkFlags.VEHICLE | zs.LinkFlags.ZENOH_SETPOINTS
@@ -108,7 +110,7 @@ def test_position_and_attitude_in_state():
     core = BridgeCore(load_vehicle(VEHICLES / "bluerov2_heavy.toml"))
     q = tuple(quaternion_from_euler(0.1, -0.2, 2.5).tolist())
     core.on_vehicle(odometry(0, q), 0.0)
-    s = Snapshotter(core).snapshot(core, 0.0, position_m_N=(4.0, -1.0, 2.0))
+    s = Snapshotter(core.params).snapshot(core.view(), 0.0, position_m_N=(4.0, -1.0, 2.0))
     assert s.state.eta[:3] == (4.0, -1.0, 2.0)
     np.testing.assert_allclose(s.state.eta[3:], [0.1, -0.2, 2.5], atol=1e-6)
     np.testing.assert_allclose(s.state.q_NB, q, atol=1e-6)

@@ -4,6 +4,8 @@ No asyncio, sockets, clocks, threads, zenoh or python-can here: time is a parame
 the shell (`gcs_bridge.service`) moves the bytes.
 """
 
-from gcs_bridge.core.bridge import BridgeConfig, BridgeCore, Counters, Outputs
+from gcs_bridge.core.actuation import ActuatorCommand
+from gcs_bridge.core.bridge import BridgeConfig, BridgeCore, Outputs
+from gcs_bridge.core.view import BridgeView, Counters
 
-__all__ = ["BridgeConfig", "BridgeCore", "Counters", "Outputs"]
+__all__ = ["ActuatorCommand", "BridgeConfig", "BridgeCore", "BridgeView", "Counters", "Outputs"]

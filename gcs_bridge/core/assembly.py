@@ -9,11 +9,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs_bridge.allocation import ThrusterAllocator, WrenchBoxAllocator
-from gcs_bridge.model.effectiveness import effectiveness_matrix
-from gcs_bridge.model.thrust_curve import ThrustCurve, ThrustCurveSet
 from gcs_bridge.control import Gains, VelocityController, make_law
 from gcs_bridge.control.decomposition import inertia_factor
 from gcs_bridge.model import DOF_NAMES, VehicleFileError, VehicleModel, VehicleParams
+from gcs_bridge.model.effectiveness import effectiveness_matrix
+from gcs_bridge.model.thrust_curve import ThrustCurve, ThrustCurveSet
 
 Array = NDArray[np.float64]
 
@@ -79,15 +79,20 @@ def check_gains(params: VehicleParams, model: VehicleModel) -> None:
                                    "k_D* = Φ⁻ᵀD_LΦ⁻¹ + k_D is not positive definite (paper eq. 22)")
 
 
+def make_controller(kind: str, model: VehicleModel, gains: Gains, params: VehicleParams,
+                    anti_windup: str | None = None) -> VelocityController:
+    """The one place a controller is built: law ``kind`` over ``model`` with ``gains``, the file's
+    derivative cut-off and anti-windup (or ``anti_windup`` when the PARAM AW_ENABLE overrides it)."""
+    return VelocityController(make_law(kind, model, gains), derivative_cutoff_hz=params.derivative_cutoff_hz,
+                              anti_windup=anti_windup or params.anti_windup)
+
+
 def build_vehicle(params: VehicleParams) -> VehicleSetup:
     """Everything that runs the vehicle of ``params``; raises VehicleFileError on a cross-section problem."""
     model = params.model()
     check_gains(params, model)
-    controllers = {
-        kind: VelocityController(make_law(kind, model, Gains(g.k_D, g.k_I, g.Lambda)),
-                                 derivative_cutoff_hz=params.derivative_cutoff_hz, anti_windup=params.anti_windup)
-        for kind, g in params.gains.items()
-    }
+    controllers = {kind: make_controller(kind, model, Gains(g.k_D, g.k_I, g.Lambda), params)
+                   for kind, g in params.gains.items()}
     return VehicleSetup(params=params, model=model, controllers=controllers, actuation=build_actuation(params))
 
 

@@ -1,8 +1,11 @@
-"""The bridge's brain, without I/O: MAVLink events in, MAVLink events out, time passed in.
+"""The bridge's brain, without I/O: MAVLink events in, MAVLink events and actuator commands out, time
+passed in.
 
 `BridgeCore.on_gcs(event, now)` and `on_vehicle(event, now)` take decoded events from the two links and
-`tick(now)` runs the timers; each returns an `Outputs` with the events to send to the GCS and to the
-vehicle. The asyncio shell (`gcs_bridge.service`) only moves bytes and calls these.
+`tick(now)` runs the timers; each returns an `Outputs`. This module is the façade: addressing and the
+GCS allow-list, dispatch by event type, timers. The vehicle's state is `vehicle_state`'s table; the
+setpoint stream is `setpoints`', telemetry `telemetry`'s, parameters `parameters`', commands
+`commands`', and controller → allocator → channels `actuation`'s. Observers read `view()`.
 
 Conventions: ``now`` is a monotonic time in seconds from the shell's clock. The vehicle's telemetry
 timestamp (ODOMETRY.time_usec) is the control clock: the controller's dt is the difference of
@@ -11,19 +14,27 @@ successive telemetry timestamps, so a lockstep simulator and a replay see the sa
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs_bridge.control import Gains, VelocityController, make_law
+from gcs_bridge.allocation.allocator import AllocationResult
+from gcs_bridge.core import commands as cmd
+from gcs_bridge.core import vehicle_state as vs
+from gcs_bridge.core.actuation import ZERO_CHANNELS, ActuationChain, ActuatorCommand, channels_used, encoder_for
+from gcs_bridge.core.assembly import VehicleSetup, build_vehicle
+from gcs_bridge.core.parameters import ParameterService, Settings
+from gcs_bridge.core.reporting import RateLimit, StatusTexts, heartbeat
+from gcs_bridge.core.setpoints import SetpointStreamData
+from gcs_bridge.core.telemetry import Rejected, TelemetryReader, TelemetrySample
+from gcs_bridge.core.view import BridgeView, Counters
 from gcs_bridge.model import VehicleParams
-from gcs_bridge.model.kinematics import rotation_from_quaternion, rotation_zyx
-from gcs_bridge.core.parameters import PARAM_TYPE_REAL32, ParameterTable, Settings
-from gcs_bridge.core.assembly import VehicleSetup, build_vehicle, check_gains
 from protocols.mavlink import events as ev
-from protocols.mavlink.codec import addressed_to_us, non_finite_fields
+from protocols.mavlink.codec import addressed_to_us
+from protocols.mavlink.enums import HIL_CHANNELS, MavProtocolCapability, MavResult, MavSeverity, MessageId
 from protocols.mavlink.ftp import ftp_nak
 from protocols.mavlink.setpoints import (
     ManualTwist,
@@ -36,165 +47,165 @@ from protocols.mavlink.setpoints import (
 )
 
 Array = NDArray[np.float64]
-
-# MAVLink constants used here (common.xml)
-MAV_AUTOPILOT_PX4 = 12
-MAV_TYPE = {"rov": 12, "surface_vessel": 11, "airship": 7, "hovercraft": 10}  # SUBMARINE, SURFACE_BOAT, AIRSHIP, GROUND_ROVER
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL = 3, 4, 5
-MAV_RESULT_ACCEPTED, MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_DENIED = 0, 1, 2
-MAV_RESULT_UNSUPPORTED, MAV_RESULT_FAILED = 3, 4
-MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE = 400, 176
-MAV_CMD_REQUEST_MESSAGE, MAV_CMD_SET_MESSAGE_INTERVAL = 512, 511
-MAV_CMD_GET_HOME_POSITION, MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 410, 520
-MAV_CMD_DO_SET_ACTUATOR = 187
-MSG_AUTOPILOT_VERSION, MSG_HOME_POSITION = 148, 242
-MAV_SEVERITY_CRITICAL, MAV_SEVERITY_WARNING, MAV_SEVERITY_NOTICE, MAV_SEVERITY_INFO = 2, 4, 5, 6
-MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_FRD = 1, 12
-MAV_PROTOCOL_CAPABILITY_MAVLINK2 = 1 << 13
-# PX4 custom_mode: main mode in bits 16..23 (MAVSDK decodes flight_mode from it)
-PX4_MAIN_MODE = {"manual": 1, "position": 3, "offboard": 6}
-PX4_MODE_NAMES = {v: k for k, v in PX4_MAIN_MODE.items()}
-THRUST_RESOLUTION_N = 0.01
-
+BoolArray = NDArray[np.bool_]
 
 # messages that steer or configure the vehicle: only from allowed GCS systems
 _CONTROLLING = (ev.SetPositionTargetLocalNed, ev.SetAttitudeTarget, ev.ManualControl, ev.CommandLong,
                 ev.CommandInt, ev.ParamSet)
+_TELEMETRY = (ev.Odometry, ev.Attitude, ev.AttitudeQuaternion, ev.LocalPositionNed)
+_FORWARD_KEY = {ev.Odometry: "odometry", ev.Attitude: "attitude", ev.AttitudeQuaternion: "attitude",
+                ev.LocalPositionNed: "local_position"}
 
 
 @dataclass
 class Outputs:
-    """Events to send as the result of one call."""
+    """What one call produced: events for the GCS and the vehicle links, the actuator commands decided
+    (also when the output back-end is not MAVLink), and whether a setpoint was accepted."""
 
     to_gcs: list[ev.MavlinkEvent] = field(default_factory=list)
     to_vehicle: list[ev.MavlinkEvent] = field(default_factory=list)
+    actuator_commands: list[ActuatorCommand] = field(default_factory=list)
+    setpoint_accepted: bool = False
 
     def extend(self, other: Outputs) -> None:
         self.to_gcs.extend(other.to_gcs)
         self.to_vehicle.extend(other.to_vehicle)
+        self.actuator_commands.extend(other.actuator_commands)
+        self.setpoint_accepted = self.setpoint_accepted or other.setpoint_accepted
 
 
 @dataclass(frozen=True)
 class BridgeConfig:
     system_id: int = 1
     component_id: int = 1
-    output: str = "hil"                   # "hil" (HIL_ACTUATOR_CONTROLS) | "do_set_actuator" (PX4 >= 1.14)
+    output: str = "hil"                   # "hil" | "do_set_actuator" (PX4 >= 1.14) | "dronecan" (the CAN link)
     floor_rate_hz: float = 50.0           # re-send commands at least this often
     heartbeat_period_s: float = 1.0
     forward_period_s: float = 0.02        # telemetry forwarded to the GCS at <= 50 Hz per message
     actuator_status_period_s: float = 0.1
     statustext_min_interval_s: float = 1.0
     max_control_dt_s: float = 0.1         # longer gaps (a paused sender) integrate as this much
-    setpoint_timeout_s: float | None = None   # None: from the parameters' defaults below
-    telemetry_timeout_s: float | None = None
+    setpoint_timeout_s: float | None = None   # None: 1 s (PX4's COM_OF_LOSS_T)
+    telemetry_timeout_s: float | None = None  # None: 0.3 s
     gcs_allowed_systems: frozenset[int] | None = None   # None: any GCS; else setpoints/commands/params only from these
 
 
-@dataclass
-class Counters:
-    setpoints_accepted: int = 0
-    setpoints_rejected: int = 0
-    setpoints_clamped: int = 0
-    foreign_target: int = 0
-    non_finite_telemetry: int = 0
-    control_steps: int = 0
-    duplicate_telemetry: int = 0
-    commands_zeroed_nonfinite: int = 0
-    telemetry_timeouts: int = 0
-    setpoint_timeouts: int = 0
-    foreign_source: int = 0          # controlling messages from a system not on the GCS allow-list
-
-
-@dataclass
-class _Telemetry:
-    time_usec: int
-    nu: Array            # reduced DOFs, body
-    R_NB: Array
-    received_s: float
+@dataclass(frozen=True, slots=True, eq=False)
+class _LastControl:
+    tau_cmd: Array
+    allocation: AllocationResult
 
 
 class BridgeCore:
-    """State machine of one bridge (one vehicle); pure. See the module docstring."""
+    """One bridge (one vehicle); pure. See the module docstring."""
 
     def __init__(self, params: VehicleParams, config: BridgeConfig | None = None) -> None:
         self.params = params
         self.config = config or BridgeConfig()
         self.setup: VehicleSetup = build_vehicle(params)
-        self.counters = Counters()
-        n = self.setup.model.n_dof
-        self.n_dof = n
+        model = self.setup.model
+        self.n_dof = model.n_dof
         self.dofs = params.dofs
-        settings = Settings(
-            controller=params.controller_default,
-            gains={k: {"k_D": g.k_D.copy(), "k_I": g.k_I.copy(), "Lambda": g.Lambda.copy()}
-                   for k, g in params.gains.items()},
-            max_twist=params.max_twist.copy(),
-            setpoint_timeout_s=self.config.setpoint_timeout_s or 1.0,
-            setpoint_ramp_s=1.0,
+        self.counters = Counters()
+        self.state = vs.VehicleState()            # a restarted bridge comes up disarmed
+        self.parameters = ParameterService(
+            params, model, setpoint_timeout_s=self.config.setpoint_timeout_s or 1.0,
             telemetry_timeout_s=self.config.telemetry_timeout_s or 0.3,
-            anti_windup=params.anti_windup == "conditional",
-        )
-        self.param_table = ParameterTable(settings, self.dofs, self._veto_gains,
-                                          n_thrusters=self.setup.actuation.n_thrusters)
-        self._controllers: dict[str, VelocityController] = {}
-        self._rebuild_controllers()
-        self.armed = False                 # a restarted bridge comes up disarmed
-        self.mode = "position"
-        self._ctrl_state = self.controller.initial_state()
-        self._telemetry: _Telemetry | None = None
-        self._fallback_attitude: tuple[int, Array, Array] | None = None   # (time_ms, R_NB, body rates)
-        self._odometry_seen = False    # ATTITUDE + LOCAL_POSITION_NED drive the loop only without ODOMETRY
-        # setpoint: full 6-DOF body twist components with the time each was last set (nan = never)
-        self._twist_cmd = np.zeros(6)
-        self._setpoint_s: float | None = None
-        self._setpoint_lost_at: float | None = None
-        self._twist_at_loss = np.zeros(6)
-        self._nu_d_dot_ff: Array | None = None
-        self._twist_rate = np.zeros(6)          # d/dt of the setpoint stream, filtered (see _accept_setpoint)
-        self._ramping = False
-        self._last_commands = np.zeros(16)
+            n_thrusters=self.setup.actuation.n_thrusters)
+        self.actuation = ActuationChain(params, self.setup.actuation, self.parameters.controller)
+        self._encoder = encoder_for(self.config.output, channels_used(params, self.n_dof))
+        self._setpoints = SetpointStreamData(model.reduce, params.derivative_cutoff_hz)
+        self._telemetry_reader = TelemetryReader(model.reduce)
+        self._statustexts = StatusTexts(self.config.statustext_min_interval_s)
+        self._forwarding = RateLimit(self.config.forward_period_s)
+        self._telemetry: TelemetrySample | None = None
+        self._nu_d: Array = np.zeros(self.n_dof)
+        self._last_control: _LastControl | None = None
+        self._last_command: ActuatorCommand | None = None    # what was last sent, and when
         self._last_command_s: float | None = None
-        self._last_command_armed = False
         self._last_heartbeat_s: float | None = None
-        self._last_forward_s: dict[str, float] = {}
         self._last_status_s = -math.inf
-        self._statustext_s: dict[str, float] = {}
-        self._telemetry_lost = False
-        self.last_tau = np.zeros(n)
-        self.last_tau_cmd = np.zeros(n)
-        self.last_allocation = None
-        self.last_nu_d = np.zeros(n)
-        self.healthy = np.ones(self.setup.actuation.n_thrusters, dtype=bool)
-        self._channels_used = (max(t.esc_index for t in params.thrusters) + 1) if params.thrusters else n
+        self._max_twist_full = self._full_limits()
 
-    # ---------------------------------------------------------------- parameters and controllers
-    def _veto_gains(self, law: str, gains: dict[str, Array]) -> str | None:
-        try:
-            Gains(gains["k_D"], gains["k_I"], gains["Lambda"])
-            probe = _with_gains(self.params, law, gains)
-            check_gains(probe, self.setup.model)
-        except ValueError as exc:
-            return str(exc).split(": ")[-1]
-        return None
-
-    def _rebuild_controllers(self) -> None:
-        s = self.param_table.settings
-        aw = "conditional" if s.anti_windup else "none"
-        self._controllers = {
-            law: VelocityController(make_law(law, self.setup.model, Gains(g["k_D"], g["k_I"], g["Lambda"])),
-                                    derivative_cutoff_hz=self.params.derivative_cutoff_hz, anti_windup=aw)
-            for law, g in s.gains.items()
-        }
-
+    # ---------------------------------------------------------------- observers
     @property
     def settings(self) -> Settings:
-        return self.param_table.settings
+        return self.parameters.settings
 
     @property
-    def controller(self) -> VelocityController:
-        return self._controllers[self.settings.controller]
+    def armed(self) -> bool:
+        return self.state.armed
+
+    def view(self) -> BridgeView:
+        last = self._last_control
+        command = self._last_command
+        return BridgeView(
+            state=self.state, settings=self.settings, counters=copy.copy(self.counters), telemetry=self._telemetry,
+            nu_d=self._nu_d, tau_cmd=last.tau_cmd if last else None,
+            tau_achieved=last.allocation.wrench_achieved if last else None,
+            allocation=last.allocation if last else None,
+            channels=command.channels if command is not None else ZERO_CHANNELS,
+            setpoint_received_s=self._setpoints.received_s,
+            twist_setpoint_B=self._setpoints.twist, healthy=self.actuation.healthy,
+            unreachable_dofs=self.actuation.unreachable_dofs, integral_z=self.actuation.controller_state.z)
+
+    def heartbeat(self) -> ev.Heartbeat:
+        return heartbeat(self.state, self.params.kind)
+
+    # ---------------------------------------------------------------- state changes
+    def _fire(self, trigger: vs.Trigger, now: float, out: Outputs) -> vs.Step:
+        """Apply one trigger to the state table and carry out what its transitions mean."""
+        step = vs.apply(self.state, trigger)
+        self.state = step.state
+        for name in step.fired:
+            self._on_transition(name, step, now, out)
+        return step
+
+    def _on_transition(self, name: str, step: vs.Step, now: float, out: Outputs) -> None:
+        say = self._statustexts.text
+        if name == "armed":
+            self.actuation.reset(self.parameters.controller)
+            out.to_gcs.extend(say(now, "arm", MavSeverity.INFO, "armed", force=True))
+        elif name == "arm_refused_no_telemetry":
+            out.to_gcs.extend(say(now, "arm", MavSeverity.WARNING, "arming refused: no vehicle telemetry", force=True))
+        elif name in ("disarmed", "disarmed_shutdown"):
+            self.actuation.reset(self.parameters.controller)
+            self._send_zero(now, out)
+            if name == "disarmed":
+                out.to_gcs.extend(say(now, "arm", MavSeverity.INFO, "disarmed", force=True))
+        elif name == "disarmed_telemetry_lost":
+            self.actuation.reset(self.parameters.controller)    # the zero goes out with "telemetry_lost"
+        elif name == "telemetry_lost":
+            # zero at once; the arming row disarms too: a vehicle that comes back (a rebooted autopilot, a
+            # restarted simulator) gets thrust again only after the operator arms it again
+            self.counters.telemetry_timeouts += 1
+            self._send_zero(now, out)
+            text = "vehicle telemetry lost: thrusters zeroed"
+            if "disarmed_telemetry_lost" in step:
+                text += ", disarmed"
+            out.to_gcs.extend(say(now, "telemetry", MavSeverity.CRITICAL, text, force=True))
+        elif name == "telemetry_back":
+            self.actuation.reset(self.parameters.controller)    # resume without a wound-up z
+            out.to_gcs.extend(say(now, "telemetry", MavSeverity.INFO, "vehicle telemetry back", force=True))
+        elif name == "setpoint_lost":
+            self.counters.setpoint_timeouts += 1
+            self._setpoints.lose(self.settings.setpoint_timeout_s)
+            out.to_gcs.extend(say(now, "setpoint_lost", MavSeverity.WARNING,
+                                  "setpoint stream lost: ramping to zero twist", force=True))
+        elif name == "setpoint_back":
+            out.to_gcs.extend(say(now, "setpoint_back", MavSeverity.INFO, "setpoint stream back", force=True))
+        elif name == "setpoint_cleared_for_hold":
+            self._setpoints.clear()
+
+    def _send_zero(self, now: float, out: Outputs) -> None:
+        tel = self._telemetry
+        self._emit(ActuatorCommand.zero(tel.time_usec if tel else 0), now, out)
+
+    def _emit(self, command: ActuatorCommand, now: float, out: Outputs) -> None:
+        out.actuator_commands.append(command)
+        out.to_vehicle.extend(self._encoder.encode(command))
+        self._last_command = command
+        self._last_command_s = now
 
     # ---------------------------------------------------------------- GCS side
     def on_gcs(self, event: ev.MavlinkEvent, now: float) -> Outputs:
@@ -208,375 +219,23 @@ class BridgeCore:
             return out
         if isinstance(event, ev.SetPositionTargetLocalNed):
             R = self._telemetry.R_NB if self._telemetry else np.eye(3)
-            self._accept_setpoint(body_twist_from_position_target(event, R), now, out)
+            self._offer_setpoint(body_twist_from_position_target(event, R), now, out)
         elif isinstance(event, ev.SetAttitudeTarget):
-            self._accept_setpoint(body_rates_from_attitude_target(event), now, out)
+            self._offer_setpoint(body_rates_from_attitude_target(event), now, out)
         elif isinstance(event, ev.ManualControl):
-            self._accept_setpoint(twist_from_manual_control(event, self._max_twist_full()), now, out)
+            self._offer_setpoint(twist_from_manual_control(event, tuple(self._max_twist_full.tolist())), now, out)
         elif isinstance(event, ev.CommandLong):
-            out.to_gcs.extend(self._command(event.command, event.params, now, out))
+            self._command(event.command, event.params, now, out)
         elif isinstance(event, ev.CommandInt):
-            out.to_gcs.extend(self._command(event.command, (*event.params, float(event.x), float(event.y),
-                                                            event.z), now, out))
+            self._command(event.command, (*event.params, float(event.x), float(event.y), event.z), now, out)
         elif isinstance(event, ev.ParamRequestList):
-            out.to_gcs.extend(self._param_value(i) for i in range(len(self.param_table)))
+            out.to_gcs.extend(self.parameters.request_list())
         elif isinstance(event, ev.ParamRequestRead):
-            i = event.param_index if event.param_index >= 0 else self.param_table.index_of(event.param_id)
-            if i is not None and 0 <= i < len(self.param_table):
-                out.to_gcs.append(self._param_value(i))
+            out.to_gcs.extend(self.parameters.request_read(event))
         elif isinstance(event, ev.ParamSet):
             self._param_set(event, now, out)
         elif isinstance(event, ev.FileTransferProtocol):
             out.to_gcs.append(ftp_nak(event))
-        return out
-
-    def _max_twist_full(self) -> tuple[float, ...]:
-        full = np.zeros(6)
-        full[list(self.params.dof_indices)] = self.settings.max_twist
-        return tuple(full)
-
-    def _accept_setpoint(self, cmd: TwistCommand | RatesCommand | ManualTwist | SetpointRejected, now: float,
-                         out: Outputs) -> None:
-        if isinstance(cmd, SetpointRejected):
-            self.counters.setpoints_rejected += 1
-            self._statustext(out, now, "setpoint_rejected", MAV_SEVERITY_WARNING, f"setpoint rejected: {cmd.reason}")
-            return
-        twist = self._twist_cmd if self._setpoint_lost_at is None else np.zeros(6)
-        twist = twist.copy()
-        ff = None
-        if isinstance(cmd, TwistCommand):
-            for i, value in enumerate(cmd.linear_m_s_B or (None, None, None)):
-                if value is not None:
-                    twist[i] = value
-            if cmd.yaw_rate_rad_s is not None:
-                twist[5] = cmd.yaw_rate_rad_s
-            if cmd.linear_accel_m_s2_B is not None:
-                ff = np.zeros(6)
-                ff[:3] = [a or 0.0 for a in cmd.linear_accel_m_s2_B]
-        elif isinstance(cmd, ManualTwist):
-            for i, value in enumerate(cmd.nu_B):
-                if value is not None:
-                    twist[i] = value
-        else:
-            for i, value in enumerate(cmd.body_rates_rad_s):
-                if value is not None:
-                    twist[3 + i] = value
-        limit = np.asarray(self._max_twist_full())
-        clamped = np.clip(twist, -limit, limit)
-        if np.any(clamped != twist):
-            self.counters.setpoints_clamped += 1
-            self._statustext(out, now, "setpoint_clamped", MAV_SEVERITY_NOTICE, "setpoint clamped to MAX_* limits")
-        # ν̇_d from the stream itself: the filtered difference of successive setpoints over their arrival
-        # interval, held between arrivals (differentiating the held ν_d at the control rate would turn
-        # every 20 Hz step into a pulse that M ν̇_d passes straight to the thrusters).
-        if self._setpoint_s is not None and self._setpoint_lost_at is None and now - self._setpoint_s > 1e-3:
-            gap = now - self._setpoint_s
-            alpha = -math.expm1(-2.0 * math.pi * self.params.derivative_cutoff_hz * gap)
-            self._twist_rate = self._twist_rate + alpha * ((clamped - self._twist_cmd) / gap - self._twist_rate)
-        elif self._setpoint_s is None or self._setpoint_lost_at is not None:
-            self._twist_rate = np.zeros(6)
-        self._twist_cmd = clamped
-        if ff is not None:
-            ff[3:] = self._twist_rate[3:]
-        self._nu_d_dot_ff = None if ff is None else self.setup.model.reduce(ff)
-        self._setpoint_s = now
-        if self._setpoint_lost_at is not None:
-            self._setpoint_lost_at = None
-            self._statustext(out, now, "setpoint_back", MAV_SEVERITY_INFO, "setpoint stream back", force=True)
-        self.counters.setpoints_accepted += 1
-
-    def _command(self, command: int, p: tuple[float, ...], now: float, out: Outputs) -> list[ev.MavlinkEvent]:
-        def ack(result: int) -> list[ev.MavlinkEvent]:
-            return [ev.CommandAck(command=command, result=result)]
-
-        if command == MAV_CMD_COMPONENT_ARM_DISARM:
-            if p[0] == 1.0:
-                if self._telemetry is None or self._telemetry_lost:
-                    self._statustext(out, now, "arm", MAV_SEVERITY_WARNING, "arming refused: no vehicle telemetry",
-                                     force=True)
-                    return ack(MAV_RESULT_TEMPORARILY_REJECTED)
-                if not self.armed:
-                    self._ctrl_state = self.controller.initial_state()
-                    self.armed = True
-                    self._statustext(out, now, "arm", MAV_SEVERITY_INFO, "armed", force=True)
-                return ack(MAV_RESULT_ACCEPTED)
-            if p[0] == 0.0:
-                self._disarm(now, out, "disarmed")
-                return ack(MAV_RESULT_ACCEPTED)
-            return ack(MAV_RESULT_DENIED)
-        if command == MAV_CMD_DO_SET_MODE:
-            main = int(p[1]) if math.isfinite(p[1]) else -1
-            if main in PX4_MODE_NAMES:
-                self.mode = PX4_MODE_NAMES[main]
-                return ack(MAV_RESULT_ACCEPTED)
-            if main in (4,):   # PX4 AUTO (MAVSDK's offboard.stop → AUTO.LOITER): hold position = zero twist
-                self.mode = "hold"
-                self._twist_cmd = np.zeros(6)
-                return ack(MAV_RESULT_ACCEPTED)
-            return ack(MAV_RESULT_UNSUPPORTED)
-        if command in (MAV_CMD_REQUEST_MESSAGE, MAV_CMD_GET_HOME_POSITION, MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
-            wanted = int(p[0]) if command == MAV_CMD_REQUEST_MESSAGE and math.isfinite(p[0]) else (
-                MSG_HOME_POSITION if command == MAV_CMD_GET_HOME_POSITION else MSG_AUTOPILOT_VERSION)
-            if wanted == MSG_HOME_POSITION:
-                out.to_gcs.append(ev.HomePosition())
-            elif wanted == MSG_AUTOPILOT_VERSION:
-                out.to_gcs.append(ev.AutopilotVersion(capabilities=MAV_PROTOCOL_CAPABILITY_MAVLINK2))
-            else:
-                return ack(MAV_RESULT_UNSUPPORTED)
-            return ack(MAV_RESULT_ACCEPTED)
-        if command == MAV_CMD_SET_MESSAGE_INTERVAL:
-            return ack(MAV_RESULT_ACCEPTED)
-        return ack(MAV_RESULT_UNSUPPORTED)
-
-    def _disarm(self, now: float, out: Outputs, reason: str) -> None:
-        was = self.armed
-        self.armed = False
-        self._ctrl_state = self.controller.initial_state()
-        out.to_vehicle.extend(self._actuator_events(np.zeros(16), self._telemetry.time_usec if self._telemetry else 0))
-        self._last_commands = np.zeros(16)
-        if was:
-            self._statustext(out, now, "arm", MAV_SEVERITY_INFO, reason, force=True)
-
-    def _param_value(self, index: int) -> ev.ParamValue:
-        name, value = self.param_table.items()[index]
-        return ev.ParamValue(param_id=name, value=value, param_type=PARAM_TYPE_REAL32,
-                             param_count=len(self.param_table), param_index=index)
-
-    def _param_set(self, event: ev.ParamSet, now: float, out: Outputs) -> None:
-        index = self.param_table.index_of(event.param_id)
-        if index is None:
-            self._statustext(out, now, "param", MAV_SEVERITY_WARNING, f"no parameter {event.param_id}", force=True)
-            return
-        before = self.settings.controller
-        reason = self.param_table.set(event.param_id, float(event.value))
-        if reason:
-            self._statustext(out, now, "param", MAV_SEVERITY_WARNING,
-                             f"{event.param_id} refused: {reason}", force=True)
-        else:
-            self._rebuild_controllers()
-            if self.settings.controller != before:
-                self._ctrl_state = self.controller.initial_state()   # no bump from another law's z
-            if event.param_id == "THR_FAILED":   # a thruster declared failed by the operator
-                mask = self.settings.failed_thrusters
-                healthy = np.array([not (mask >> i) & 1 for i in range(len(self.healthy))], dtype=bool)
-                out.extend(self.set_thruster_health(healthy, now))
-        out.to_gcs.append(self._param_value(index))   # the echo carries the value now in force
-
-    # ---------------------------------------------------------------- vehicle side
-    def on_vehicle(self, event: ev.MavlinkEvent, now: float) -> Outputs:
-        out = Outputs()
-        if isinstance(event, ev.Odometry):
-            # the codec already dropped events with non-finite fields; this guards in-process callers
-            if not (math.isfinite(sum(event.q)) and math.isfinite(sum(event.velocity_m_s))
-                    and math.isfinite(sum(event.angular_velocity_rad_s))):
-                self.counters.non_finite_telemetry += 1
-                return out
-            q = np.asarray(event.q, dtype=float)
-            norm = float(np.linalg.norm(q))
-            if not 0.5 < norm < 2.0:
-                self.counters.non_finite_telemetry += 1
-                return out
-            R = rotation_from_quaternion(q / norm)
-            v = np.asarray(event.velocity_m_s, dtype=float)
-            if event.child_frame_id not in (MAV_FRAME_BODY_FRD, 8, 9):   # velocity given in NED
-                v = R.T @ v
-            nu_full = np.concatenate([v, np.asarray(event.angular_velocity_rad_s, dtype=float)])
-            self._odometry_seen = True
-            out.extend(self._control(_Telemetry(event.time_usec, self.setup.model.reduce(nu_full), R, now), now))
-            self._forward(out, "odometry", event, now)
-        elif isinstance(event, ev.Attitude | ev.AttitudeQuaternion):
-            if non_finite_fields(event):
-                self.counters.non_finite_telemetry += 1
-                return out
-            if isinstance(event, ev.Attitude):
-                R = rotation_zyx(event.roll_rad, event.pitch_rad, event.yaw_rad)
-            else:
-                q = np.asarray(event.q, dtype=float)
-                R = rotation_from_quaternion(q / max(float(np.linalg.norm(q)), 1e-9))
-            self._fallback_attitude = (event.time_boot_ms, R, np.asarray(event.body_rates_rad_s, dtype=float))
-            self._forward(out, "attitude", event, now)
-        elif isinstance(event, ev.LocalPositionNed):
-            if non_finite_fields(event):
-                self.counters.non_finite_telemetry += 1
-                return out
-            self._forward(out, "local_position", event, now)
-            if self._fallback_attitude is not None and not self._odometry_seen:
-                _, R, rates = self._fallback_attitude
-                v_B = R.T @ np.asarray(event.velocity_m_s, dtype=float)
-                nu_full = np.concatenate([v_B, rates])
-                out.extend(self._control(_Telemetry(event.time_boot_ms * 1000, self.setup.model.reduce(nu_full),
-                                                    R, now), now))
-        return out
-
-    def _control(self, tel: _Telemetry, now: float) -> Outputs:
-        out = Outputs()
-        prev = self._telemetry
-        dt = 0.0 if prev is None else (tel.time_usec - prev.time_usec) * 1e-6
-        if prev is not None and dt <= 0:
-            self.counters.duplicate_telemetry += 1
-        dt = min(max(dt, 0.0), self.config.max_control_dt_s)
-        self._telemetry = tel
-        if self._telemetry_lost:
-            self._telemetry_lost = False
-            self._ctrl_state = self.controller.initial_state()   # resume without a wound-up z
-            self._statustext(out, now, "telemetry", MAV_SEVERITY_INFO, "vehicle telemetry back", force=True)
-        self._check_setpoint_loss(now, out)
-        nu_d = self._setpoint(now)
-        self.last_nu_d = nu_d
-        commands = np.zeros(16)
-        if self.armed:
-            ctl = self.controller
-            step = ctl.compute(self._ctrl_state, tel.nu, tel.R_NB, nu_d, self._setpoint_rate(), dt)
-            result = self.setup.actuation.allocator.allocate(step.law.tau)
-            self._ctrl_state = ctl.advance(self._ctrl_state, step, result.wrench_unallocated, dt)
-            commands = self._commands_from(result)
-            self.last_tau = result.wrench_achieved
-            self.last_allocation = result
-            self.last_tau_cmd = step.law.tau
-            self.counters.control_steps += 1
-        out.to_vehicle.extend(self._actuator_events(commands, tel.time_usec))
-        self._last_commands = commands
-        self._last_command_s = now
-        self._last_command_armed = self.armed
-        return out
-
-    def _commands_from(self, result) -> Array:  # type: ignore[no-untyped-def]
-        commands = np.zeros(16)
-        act = self.setup.actuation
-        if act.curves is None:
-            values = result.wrench_achieved / self.params.wrench_box_max_abs
-            commands[: len(values)] = values
-        else:
-            # a force far below what a thruster can resolve is "off", not the edge of the deadband
-            # (the exact inverse of a curve with a deadband sends any positive force to its edge)
-            forces = np.where(np.abs(result.forces_N) < THRUST_RESOLUTION_N, 0.0, result.forces_N)
-            normalised = act.curves.command_from_force(forces)
-            for thruster, u in zip(self.params.thrusters, normalised, strict=True):
-                commands[thruster.esc_index] = thruster.direction * u
-        if not np.all(np.isfinite(commands)):
-            self.counters.commands_zeroed_nonfinite += 1
-            return np.zeros(16)
-        return np.clip(commands, -1.0, 1.0)
-
-    def _actuator_events(self, commands: Array, time_usec: int) -> list[ev.MavlinkEvent]:
-        mode = MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
-        if self.config.output == "do_set_actuator":
-            # six actuators per command; param 7 is the set index (set 1 = actuators 7..12)
-            sets = -(-self._channels_used // 6)
-            return [ev.CommandLong(command=MAV_CMD_DO_SET_ACTUATOR,
-                                   params=(*map(float, commands[6 * k: 6 * k + 6]), float(k)),
-                                   target_system=1, target_component=1) for k in range(sets)]
-        return [ev.HilActuatorControls(time_usec=int(time_usec), controls=tuple(float(c) for c in commands),
-                                       mode=mode, flags=0)]
-
-    def _setpoint_rate(self) -> Array:
-        """ν̇_d: the GCS's acceleration feed-forward when it sent one, else the stream's derivative."""
-        if self._nu_d_dot_ff is not None:
-            return self._nu_d_dot_ff
-        if self._setpoint_lost_at is not None:
-            ramp = self.settings.setpoint_ramp_s
-            if self._ramping and ramp > 0:
-                return self.setup.model.reduce(-self._twist_at_loss / ramp)
-            return np.zeros(self.n_dof)
-        return self.setup.model.reduce(self._twist_rate)
-
-    def _check_setpoint_loss(self, now: float, out: Outputs) -> None:
-        """Detect the end of the setpoint stream (whichever of tick or a control step sees it first)."""
-        s = self.settings
-        if self._setpoint_s is None or self._setpoint_lost_at is not None or \
-                now - self._setpoint_s <= s.setpoint_timeout_s:
-            return
-        self._setpoint_lost_at = self._setpoint_s + s.setpoint_timeout_s
-        self._twist_at_loss = self._twist_cmd.copy()
-        self._twist_cmd = np.zeros(6)
-        self._twist_rate = np.zeros(6)
-        self._nu_d_dot_ff = None
-        self.counters.setpoint_timeouts += 1
-        self._statustext(out, now, "setpoint_lost", MAV_SEVERITY_WARNING,
-                         "setpoint stream lost: ramping to zero twist", force=True)
-
-    def _setpoint(self, now: float) -> Array:
-        """ν_d for the controlled DOFs: the latest setpoint, ramped to zero after the stream is lost."""
-        s = self.settings
-        if self._setpoint_s is None:
-            return np.zeros(self.n_dof)
-        if self._setpoint_lost_at is not None:
-            ramp = s.setpoint_ramp_s
-            k = 0.0 if ramp <= 0 else max(0.0, 1.0 - (now - self._setpoint_lost_at) / ramp)
-            self._ramping = k > 0.0
-            return self.setup.model.reduce(self._twist_at_loss * k)
-        # held between setpoints: extrapolating along ν̇_d would overshoot every step command
-        return self.setup.model.reduce(self._twist_cmd)
-
-    def _forward(self, out: Outputs, key: str, event: ev.MavlinkEvent, now: float) -> None:
-        last = self._last_forward_s.get(key)
-        if last is None or now - last >= self.config.forward_period_s:
-            self._last_forward_s[key] = now
-            out.to_gcs.append(event)
-
-    # ---------------------------------------------------------------- timers
-    def tick(self, now: float) -> Outputs:
-        """Heartbeat, status, failsafes and the command floor; call it often (≥ the floor rate)."""
-        out = Outputs()
-        s = self.settings
-        self._check_setpoint_loss(now, out)
-        tel = self._telemetry
-        if tel is not None and not self._telemetry_lost and now - tel.received_s > s.telemetry_timeout_s:
-            self._telemetry_lost = True
-            self.counters.telemetry_timeouts += 1
-            # zero at once and disarm: a vehicle that comes back (a rebooted autopilot, a restarted
-            # simulator) gets thrust again only after the operator arms it again
-            was_armed = self.armed
-            self.armed = False
-            self._ctrl_state = self.controller.initial_state()
-            self._last_commands = np.zeros(16)
-            out.to_vehicle.extend(self._actuator_events(np.zeros(16), tel.time_usec))
-            self._last_command_s = now
-            self._statustext(out, now, "telemetry", MAV_SEVERITY_CRITICAL,
-                             "vehicle telemetry lost: thrusters zeroed" + (", disarmed" if was_armed else ""),
-                             force=True)
-        floor = 1.0 / self.config.floor_rate_hz
-        if tel is not None and self._last_command_s is not None and now - self._last_command_s >= floor:
-            # re-send the last answer as it was; after arming, wait for the next telemetry to compute one
-            # (a stale disarmed answer marked armed would race a lockstep simulator's step)
-            if not self.armed or self._telemetry_lost:
-                out.to_vehicle.extend(self._actuator_events(np.zeros(16), tel.time_usec))
-                self._last_command_s = now
-            elif self._last_command_armed:
-                out.to_vehicle.extend(self._actuator_events(self._last_commands, tel.time_usec))
-                self._last_command_s = now
-        if self._last_heartbeat_s is None or now - self._last_heartbeat_s >= self.config.heartbeat_period_s:
-            self._last_heartbeat_s = now
-            out.to_gcs.append(self.heartbeat())
-            out.to_gcs.append(ev.SysStatus())
-        if now - self._last_status_s >= self.config.actuator_status_period_s:
-            self._last_status_s = now
-            out.to_gcs.append(ev.ActuatorOutputStatus(
-                time_usec=tel.time_usec if tel else 0, active=16,
-                actuator=tuple(float(c) for c in self._last_commands) + (0.0,) * 16))
-        return out
-
-    # ---------------------------------------------------------------- hooks for other links (CAN, zenoh)
-    def set_thruster_health(self, healthy: Array, now: float) -> Outputs:
-        """Re-allocate around failed thrusters (ESC feedback, a failure parameter); tells the GCS which
-        thrusters are out and which DOFs can no longer be held."""
-        out = Outputs()
-        healthy = np.asarray(healthy, dtype=bool)
-        act = self.setup.actuation
-        if act.curves is None or healthy.shape != self.healthy.shape or np.array_equal(healthy, self.healthy):
-            return out
-        self.healthy = healthy.copy()
-        allocator = act.allocator.with_health(healthy)
-        from dataclasses import replace as _replace
-
-        self.setup = _replace(self.setup, actuation=_replace(act, allocator=allocator))
-        failed = [t.name for t, ok in zip(self.params.thrusters, healthy, strict=True) if not ok]
-        lost = [self.dofs[i] for i in allocator.unreachable_dofs]
-        self._statustext(out, now, "health", MAV_SEVERITY_WARNING, f"thrusters out: {', '.join(failed) or 'none'}",
-                         force=True)
-        if lost:
-            self._statustext(out, now, "health_dofs", MAV_SEVERITY_CRITICAL, f"cannot hold DOF {' '.join(lost)}",
-                             force=True)
         return out
 
     def accept_twist(self, twist: tuple[float | None, ...], now: float) -> Outputs:
@@ -584,42 +243,187 @@ class BridgeCore:
         validation, clamping, timeout and ramp as a MAVLink setpoint."""
         out = Outputs()
         if len(twist) != 6 or any(v is not None and not math.isfinite(v) for v in twist):
-            self._accept_setpoint(SetpointRejected(reason="non-finite or malformed twist"), now, out)
+            self._offer_setpoint(SetpointRejected(reason="non-finite or malformed twist"), now, out)
         else:
-            self._accept_setpoint(ManualTwist(nu_B=tuple(twist), buttons=0), now, out)  # type: ignore[arg-type]
+            self._offer_setpoint(ManualTwist(nu_B=twist, buttons=0), now, out)
         return out
 
-    def heartbeat(self) -> ev.Heartbeat:
-        failsafe = self._telemetry_lost
-        status = MAV_STATE_CRITICAL if failsafe else (MAV_STATE_ACTIVE if self.armed else MAV_STATE_STANDBY)
-        main = PX4_MAIN_MODE.get(self.mode, 4)
-        return ev.Heartbeat(type=MAV_TYPE[self.params.kind], autopilot=MAV_AUTOPILOT_PX4,
-                            base_mode=MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0),
-                            custom_mode=main << 16, system_status=status)
+    def _full_limits(self) -> Array:
+        full = np.zeros(6)
+        full[list(self.params.dof_indices)] = self.settings.max_twist
+        return full
 
-    def shutdown(self) -> Outputs:
+    def _offer_setpoint(self, setpoint: TwistCommand | RatesCommand | ManualTwist | SetpointRejected, now: float,
+                        out: Outputs) -> None:
+        say = self._statustexts.text
+        if isinstance(setpoint, SetpointRejected):
+            self.counters.setpoints_rejected += 1
+            out.to_gcs.extend(say(now, "setpoint_rejected", MavSeverity.WARNING,
+                                  f"setpoint rejected: {setpoint.reason}"))
+            return
+        stream_before = self.state.setpoint
+        step = self._fire(vs.Trigger.SETPOINT, now, out)
+        if step.refused:
+            self.counters.setpoints_refused_in_hold += 1
+            out.to_gcs.extend(say(now, "setpoint_hold", MavSeverity.NOTICE, "setpoint ignored: vehicle in hold"))
+            return
+        intake = self._setpoints.accept(setpoint, self._max_twist_full, stream_before, now)
+        if intake.clamped:
+            self.counters.setpoints_clamped += 1
+            out.to_gcs.extend(say(now, "setpoint_clamped", MavSeverity.NOTICE, "setpoint clamped to MAX_* limits"))
+        self.counters.setpoints_accepted += 1
+        out.setpoint_accepted = True
+
+    def _command(self, command: int, params: tuple[float, ...], now: float, out: Outputs) -> None:
+        """Carry out one command; the messages it asked for go out before its one COMMAND_ACK."""
+        request = cmd.interpret(command, params)
+        result = MavResult.ACCEPTED
+        if isinstance(request, cmd.Arm):
+            if self._fire(vs.Trigger.ARM, now, out).refused:
+                result = MavResult.TEMPORARILY_REJECTED
+        elif isinstance(request, cmd.Disarm):
+            if "disarmed" not in self._fire(vs.Trigger.DISARM, now, out):
+                self._send_zero(now, out)      # already disarmed: zero once more all the same
+        elif isinstance(request, cmd.SetMode):
+            self._fire(cmd.MODE_TRIGGER[request.mode], now, out)
+        elif isinstance(request, cmd.RequestMessage):
+            if request.message_id == MessageId.HOME_POSITION:
+                out.to_gcs.append(ev.HomePosition())
+            elif request.message_id == MessageId.AUTOPILOT_VERSION:
+                out.to_gcs.append(ev.AutopilotVersion(capabilities=MavProtocolCapability.MAVLINK2))
+            else:
+                result = MavResult.UNSUPPORTED
+        elif isinstance(request, cmd.Unsupported):
+            result = MavResult.DENIED if request.invalid_argument else MavResult.UNSUPPORTED
+        out.to_gcs.append(ev.CommandAck(command=command, result=result))
+
+    def _param_set(self, event: ev.ParamSet, now: float, out: Outputs) -> None:
+        change = self.parameters.set(event)
+        say = self._statustexts.text
+        if change.echo is None:
+            out.to_gcs.extend(say(now, "param", MavSeverity.WARNING, f"no parameter {event.param_id}", force=True))
+            return
+        if change.refused:
+            out.to_gcs.extend(say(now, "param", MavSeverity.WARNING, f"{event.param_id} refused: {change.refused}",
+                                  force=True))
+        else:
+            self._max_twist_full = self._full_limits()
+            if change.controller_changed:
+                self.actuation.reset(self.parameters.controller)   # no bump from another law's z
+            if change.failed_thrusters is not None:   # thrusters declared failed by the operator
+                mask = change.failed_thrusters
+                healthy = np.array([not (mask >> i) & 1 for i in range(len(self.actuation.healthy))], dtype=bool)
+                out.extend(self.set_thruster_health(healthy, now))
+        out.to_gcs.append(change.echo)   # the echo carries the value now in force
+
+    # ---------------------------------------------------------------- vehicle side
+    def on_vehicle(self, event: ev.MavlinkEvent, now: float) -> Outputs:
+        out = Outputs()
+        if not isinstance(event, _TELEMETRY):
+            return out
+        sample = self._telemetry_reader.read(event, now)
+        if sample is Rejected.INVALID:
+            self.counters.non_finite_telemetry += 1
+            return out
+        key = _FORWARD_KEY[type(event)]
+        if isinstance(event, ev.LocalPositionNed):
+            self._forward(key, event, now, out)
+        if isinstance(sample, TelemetrySample):
+            self._control(sample, now, out)
+        if not isinstance(event, ev.LocalPositionNed):
+            self._forward(key, event, now, out)
+        return out
+
+    def _forward(self, key: str, event: ev.MavlinkEvent, now: float, out: Outputs) -> None:
+        if self._forwarding.due(key, now):
+            out.to_gcs.append(event)
+
+    def _control(self, sample: TelemetrySample, now: float, out: Outputs) -> None:
+        prev = self._telemetry
+        dt = 0.0 if prev is None else (sample.time_usec - prev.time_usec) * 1e-6
+        if prev is not None and dt <= 0:
+            self.counters.duplicate_telemetry += 1
+        dt = min(max(dt, 0.0), self.config.max_control_dt_s)
+        self._telemetry = sample
+        self._fire(vs.Trigger.TELEMETRY, now, out)
+        self._check_setpoint_loss(now, out)
+        s = self.settings
+        nu_d = self._setpoints.nu_d(self.state.setpoint, now, s.setpoint_ramp_s)
+        if self.state.setpoint is vs.SetpointStream.RAMPING and \
+                self._setpoints.ramp_factor(now, s.setpoint_ramp_s) == 0.0:
+            self._fire(vs.Trigger.RAMP_END, now, out)
+        self._nu_d = nu_d
+        if not self.state.armed:
+            self._emit(ActuatorCommand.zero(sample.time_usec), now, out)
+            return
+        nu_d_dot = self._setpoints.nu_d_dot(self.state.setpoint, s.setpoint_ramp_s)
+        result = self.actuation.step(self.parameters.controller, sample, nu_d, nu_d_dot, dt)
+        if result.non_finite:
+            self.counters.commands_zeroed_nonfinite += 1
+        self._last_control = _LastControl(result.tau_cmd, result.allocation)
+        self.counters.control_steps += 1
+        self._emit(result.command, now, out)
+
+    def _check_setpoint_loss(self, now: float, out: Outputs) -> None:
+        """The end of the setpoint stream, whichever of tick or a control step sees it first."""
+        if self.state.setpoint is vs.SetpointStream.LIVE and \
+                self._setpoints.expired(now, self.settings.setpoint_timeout_s):
+            self._fire(vs.Trigger.SETPOINT_TIMEOUT, now, out)
+
+    # ---------------------------------------------------------------- timers
+    def tick(self, now: float) -> Outputs:
+        """Heartbeat, status, failsafes and the command floor; call it often (≥ the floor rate)."""
+        out = Outputs()
+        self._check_setpoint_loss(now, out)
+        tel = self._telemetry
+        if tel is not None and self.state.telemetry_live and now - tel.received_s > self.settings.telemetry_timeout_s:
+            self._fire(vs.Trigger.TELEMETRY_TIMEOUT, now, out)
+        floor = 1.0 / self.config.floor_rate_hz
+        last = self._last_command
+        if tel is not None and last is not None and self._last_command_s is not None and \
+                now - self._last_command_s >= floor:
+            # re-send the last answer as it was; after arming, wait for the next telemetry to compute one
+            # (a stale disarmed answer marked armed would race a lockstep simulator's step)
+            if not self.state.armed or not self.state.telemetry_live:
+                self._emit(ActuatorCommand.zero(tel.time_usec), now, out)
+            elif last.armed:
+                self._emit(last, now, out)
+        if self._last_heartbeat_s is None or now - self._last_heartbeat_s >= self.config.heartbeat_period_s:
+            self._last_heartbeat_s = now
+            out.to_gcs.append(self.heartbeat())
+            out.to_gcs.append(ev.SysStatus())
+        if now - self._last_status_s >= self.config.actuator_status_period_s:
+            self._last_status_s = now
+            channels = last.channels.tolist() if last is not None else [0.0] * HIL_CHANNELS
+            out.to_gcs.append(ev.ActuatorOutputStatus(time_usec=tel.time_usec if tel else 0, active=HIL_CHANNELS,
+                                                      actuator=(*channels, *([0.0] * HIL_CHANNELS))))
+        return out
+
+    # ---------------------------------------------------------------- hooks for other links (CAN, zenoh)
+    def set_thruster_health(self, healthy: BoolArray, now: float) -> Outputs:
+        """Re-allocate around failed thrusters (ESC feedback, a failure parameter); tells the GCS which
+        thrusters are out and which DOFs can no longer be held."""
+        out = Outputs()
+        if not self.actuation.set_health(healthy):
+            return out
+        failed = [t.name for t, ok in zip(self.params.thrusters, self.actuation.healthy, strict=True) if not ok]
+        lost = [self.dofs[i] for i in self.actuation.unreachable_dofs]
+        say = self._statustexts.text
+        out.to_gcs.extend(say(now, "health", MavSeverity.WARNING, f"thrusters out: {', '.join(failed) or 'none'}",
+                              force=True))
+        if lost:
+            out.to_gcs.extend(say(now, "health_dofs", MavSeverity.CRITICAL, f"cannot hold DOF {' '.join(lost)}",
+                                  force=True))
+        return out
+
+    def shutdown(self, now: float = 0.0) -> Outputs:
         """Zero thrust before exit (Ctrl-C, SIGTERM)."""
         out = Outputs()
-        self.armed = False
-        out.to_vehicle.extend(self._actuator_events(np.zeros(16), self._telemetry.time_usec if self._telemetry else 0))
-        out.to_gcs.append(ev.StatusText(severity=MAV_SEVERITY_NOTICE, text="bridge stopping: thrusters zeroed"))
+        self._fire(vs.Trigger.SHUTDOWN, now, out)
+        if not out.actuator_commands:
+            self._send_zero(now, out)
+        out.to_gcs.append(ev.StatusText(severity=MavSeverity.NOTICE, text="bridge stopping: thrusters zeroed"))
         return out
 
-    def _statustext(self, out: Outputs, now: float, key: str, severity: int, text: str, force: bool = False) -> None:
-        last = self._statustext_s.get(key, -math.inf)
-        if force or now - last >= self.config.statustext_min_interval_s:
-            self._statustext_s[key] = now
-            out.to_gcs.append(ev.StatusText(severity=severity, text=text[:50]))
 
-
-def _with_gains(params: VehicleParams, law: str, gains: dict[str, Array]) -> VehicleParams:
-    from dataclasses import replace
-
-    from gcs_bridge.model.vehicle_file import GainSet
-
-    new = dict(params.gains)
-    new[law] = GainSet(gains["k_D"], gains["k_I"], gains["Lambda"])
-    return replace(params, gains=new)
-
-
-__all__ = ["BridgeConfig", "BridgeCore", "Counters", "Outputs"]
+__all__ = ["BridgeConfig", "BridgeCore", "Outputs"]

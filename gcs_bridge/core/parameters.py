@@ -1,22 +1,31 @@
-"""The bridge's MAVLink parameters: controller gains per DOF for both laws, the controller choice,
-limits and timeouts — validated, and applied by rebuilding the affected pieces (pure).
+"""The PARAM microservice (pure): the bridge's parameters — controller gains per DOF for both laws, the
+controller choice, limits, timeouts, thrusters declared failed — validated, answered and applied by
+rebuilding the controllers (`ParameterService`, the only place the bridge's controllers are built).
 
 Names are ≤ 16 characters (PARAM_VALUE.param_id): ``TR_KD_U`` = transformed law's k_D for u,
 ``CL_LAM_R`` = classical Λ for r, ``MAX_U`` = setpoint limit for u, ``CTL_TYPE`` 0 = transformed,
-1 = classical. All are sent as MAV_PARAM_TYPE_REAL32.
+1 = classical. All are sent as MAV_MavParamType.REAL32.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
-from gcs_bridge.model import DOF_NAMES
+from gcs_bridge.control import Gains, VelocityController
+from gcs_bridge.core.assembly import check_gains, make_controller
+from gcs_bridge.model import DOF_NAMES, VehicleModel, VehicleParams
+from gcs_bridge.model.vehicle_file import GainSet
+from protocols.mavlink import events as ev
+from protocols.mavlink.enums import MavParamType
 
-PARAM_TYPE_REAL32 = 9
+Array = NDArray[np.float64]
+GainArrays = dict[str, Array]     # {"k_D", "k_I", "Lambda"} -> (n,)
 CONTROLLER_CODES = {"transformed": 0, "classical": 1}
 GAIN_KEYS = (("KD", "k_D"), ("KI", "k_I"), ("LAM", "Lambda"))
 LAW_PREFIX = {"transformed": "TR", "classical": "CL"}
@@ -46,8 +55,8 @@ class Settings:
     """Everything the parameters control, as plain values the core reads each step."""
 
     controller: str                       # "transformed" | "classical"
-    gains: dict[str, dict[str, np.ndarray]]  # law -> {"k_D","k_I","Lambda"} -> (n,)
-    max_twist: np.ndarray                 # (n,)
+    gains: dict[str, GainArrays]          # law -> {"k_D","k_I","Lambda"} -> (n,)
+    max_twist: Array                      # (n,)
     setpoint_timeout_s: float
     setpoint_ramp_s: float
     telemetry_timeout_s: float
@@ -63,7 +72,7 @@ class ParameterTable:
     """
 
     def __init__(self, settings: Settings, dofs: tuple[str, ...],
-                 validate_gains: Callable[[str, dict[str, np.ndarray]], str | None], n_thrusters: int = 0) -> None:
+                 validate_gains: Callable[[str, GainArrays], str | None], n_thrusters: int = 0) -> None:
         self.settings = settings
         self.dofs = dofs
         self._validate_gains = validate_gains
@@ -123,7 +132,7 @@ class ParameterTable:
         if reason:
             return reason
         s = self.settings
-        changes: dict[str, object] = {}
+        changes: dict[str, Any] = {}
         if name == "CTL_TYPE":
             law = next(k for k, v in CONTROLLER_CODES.items() if v == int(value))
             if law not in s.gains:
@@ -152,11 +161,93 @@ class ParameterTable:
             if veto:
                 return veto
             changes["gains"] = {**s.gains, law: gains}
-        from dataclasses import replace
-
-        self.settings = replace(s, **changes)  # type: ignore[arg-type]
+        self.settings = replace(s, **changes)
         return None
 
 
 def dof_names(indices: tuple[int, ...]) -> tuple[str, ...]:
     return tuple(DOF_NAMES[i] for i in indices)
+
+
+@dataclass(frozen=True, slots=True)
+class ParamChange:
+    """The outcome of one PARAM_SET: the echo (the value now in force), or why it was refused."""
+
+    echo: ev.ParamValue | None
+    refused: str | None = None
+    controller_changed: bool = False      # another law is in control: its integral state starts at zero
+    failed_thrusters: int | None = None   # THR_FAILED was set to this mask
+
+
+class ParameterService:
+    """The parameter table of one vehicle and the controllers built from it."""
+
+    def __init__(self, params: VehicleParams, model: VehicleModel, *, setpoint_timeout_s: float,
+                 telemetry_timeout_s: float, n_thrusters: int) -> None:
+        self.params = params
+        self.model = model
+        settings = Settings(
+            controller=params.controller_default,
+            gains={k: {"k_D": g.k_D.copy(), "k_I": g.k_I.copy(), "Lambda": g.Lambda.copy()}
+                   for k, g in params.gains.items()},
+            max_twist=params.max_twist.copy(),
+            setpoint_timeout_s=setpoint_timeout_s,
+            setpoint_ramp_s=1.0,
+            telemetry_timeout_s=telemetry_timeout_s,
+            anti_windup=params.anti_windup == "conditional",
+        )
+        self.table = ParameterTable(settings, params.dofs, self._veto_gains, n_thrusters=n_thrusters)
+        self.controllers: dict[str, VelocityController] = {}
+        self._build_controllers()
+
+    @property
+    def settings(self) -> Settings:
+        return self.table.settings
+
+    @property
+    def controller(self) -> VelocityController:
+        return self.controllers[self.settings.controller]
+
+    def _build_controllers(self) -> None:
+        s = self.settings
+        anti_windup = "conditional" if s.anti_windup else "none"
+        self.controllers = {law: make_controller(law, self.model, Gains(g["k_D"], g["k_I"], g["Lambda"]),
+                                                 self.params, anti_windup)
+                            for law, g in s.gains.items()}
+
+    def _veto_gains(self, law: str, gains: GainArrays) -> str | None:
+        """The gains must make a valid law and satisfy the paper's k_D* > 0 condition (eq. 22)."""
+        try:
+            Gains(gains["k_D"], gains["k_I"], gains["Lambda"])
+            probe = replace(self.params, gains={**self.params.gains,
+                                                law: GainSet(gains["k_D"], gains["k_I"], gains["Lambda"])})
+            check_gains(probe, self.model)
+        except ValueError as exc:
+            return str(exc).split(": ")[-1]
+        return None
+
+    def value(self, index: int) -> ev.ParamValue:
+        name, value = self.table.items()[index]
+        return ev.ParamValue(param_id=name, value=value, param_type=MavParamType.REAL32,
+                             param_count=len(self.table), param_index=index)
+
+    def request_list(self) -> list[ev.ParamValue]:
+        return [self.value(i) for i in range(len(self.table))]
+
+    def request_read(self, event: ev.ParamRequestRead) -> list[ev.ParamValue]:
+        index = event.param_index if event.param_index >= 0 else self.table.index_of(event.param_id)
+        if index is None or not 0 <= index < len(self.table):
+            return []
+        return [self.value(index)]
+
+    def set(self, event: ev.ParamSet) -> ParamChange:
+        index = self.table.index_of(event.param_id)
+        if index is None:
+            return ParamChange(None, refused="no such parameter")
+        before = self.settings.controller
+        reason = self.table.set(event.param_id, float(event.value))
+        if reason is None:
+            self._build_controllers()
+        failed = self.settings.failed_thrusters if event.param_id == "THR_FAILED" and reason is None else None
+        return ParamChange(self.value(index), refused=reason,
+                           controller_changed=self.settings.controller != before, failed_thrusters=failed)

@@ -1,14 +1,14 @@
-"""The zenoh payloads of one bridge, built from a `BridgeCore` snapshot (pure: no zenoh, no clock).
+"""The zenoh payloads of one bridge, built from its `BridgeView` (pure: no zenoh, no clock).
 
-`Snapshotter.snapshot(core, now, ...)` returns the five messages of `gcs_bridge/<vehicle>/{state,
+`Snapshotter.snapshot(view, now, ...)` returns the five messages of `gcs_bridge/<vehicle>/{state,
 setpoint, wrench, actuators, status}` for one publish; all five carry the same ``seq`` (one per
 snapshot), so a consumer can join them. `config_document(core, name)` is the config queryable's answer.
 
 What each field is taken from: ``time_usec`` the last telemetry's time (0 before any); ν the last
 telemetry; η position the last position the vehicle sent (NaN until one, see `ZenohLink.observe_vehicle`)
-and the attitude of the last telemetry; ν_d ``core.last_nu_d``; the wrench and thruster forces the last
+and the attitude of the last telemetry; ν_d ``view.nu_d``; the wrench and thruster forces the last
 control step while armed with live telemetry, else zeros (the core sends zero thrust then);
-commands the channels last sent (``core._last_commands`` at each thruster's ESC index).
+commands the channels last sent (``view.channels`` at each thruster's ESC index).
 """
 
 from __future__ import annotations
@@ -19,26 +19,30 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from gcs_bridge.core.arbitration import SetpointArbiter
 from gcs_bridge.core.bridge import BridgeCore
+from gcs_bridge.core.vehicle_state import Mode, SetpointStream, TelemetryLink
+from gcs_bridge.core.view import BridgeView
+from gcs_bridge.model import VehicleParams
 from protocols import zenoh_schema as zs
 
-_MODES = {"manual": zs.Mode.MANUAL, "position": zs.Mode.POSITION, "offboard": zs.Mode.OFFBOARD,
-          "hold": zs.Mode.HOLD}
+_MODES = {Mode.MANUAL: zs.Mode.MANUAL, Mode.POSITION: zs.Mode.POSITION, Mode.OFFBOARD: zs.Mode.OFFBOARD,
+          Mode.HOLD: zs.Mode.HOLD}
 _CONTROLLERS = {"transformed": zs.Controller.TRANSFORMED, "classical": zs.Controller.CLASSICAL}
-_NAN6 = (math.nan,) * 6
-_ZERO6 = (0.0,) * 6
+_NAN6: zs.Vec6 = (math.nan,) * 6
+_ZERO6: zs.Vec6 = (0.0,) * 6
 _NAN = math.nan
 
 
-def euler_zyx_from_rotation(R: np.ndarray) -> tuple[float, float, float]:
+def euler_zyx_from_rotation(R: NDArray[np.float64]) -> tuple[float, float, float]:
     """ZYX Euler angles (φ, θ, ψ) of R_NB = Rz(ψ) Ry(θ) Rx(φ) (Fossen eq. 2.18); θ clipped at ±π/2."""
     r = R.tolist()
     return (math.atan2(r[2][1], r[2][2]), math.asin(max(-1.0, min(1.0, -r[2][0]))), math.atan2(r[1][0], r[0][0]))
 
 
-def quaternion_from_rotation(R: np.ndarray) -> tuple[float, float, float, float]:
+def quaternion_from_rotation(R: NDArray[np.float64]) -> tuple[float, float, float, float]:
     """Unit quaternion (w, x, y, z), w ≥ 0, of a rotation matrix (Shepperd's method)."""
     (a, b, c), (d, e, f), (g, h, i) = R.tolist()
     trace = a + e + i
@@ -71,8 +75,7 @@ class Snapshot:
 class Snapshotter:
     """Builds the payloads of one core; keeps the snapshot sequence number."""
 
-    def __init__(self, core: BridgeCore) -> None:
-        params = core.params
+    def __init__(self, params: VehicleParams) -> None:
         self.dof_indices = tuple(params.dof_indices)
         self.full = len(self.dof_indices) == 6
         self.dof_mask = sum(1 << i for i in self.dof_indices)
@@ -82,31 +85,33 @@ class Snapshotter:
             raise ValueError(f"{params.path}: {self.n_thrusters} thrusters; the zenoh schema carries at most "
                              f"{zs.MAX_THRUSTERS}")
         self._counters = operator.attrgetter(*zs.COUNTER_NAMES)
-        self._healthy: np.ndarray | None = None
+        self._healthy: NDArray[np.bool_] | None = None
         self._failed = 0
         self.seq = 0
 
-    def _full(self, reduced: np.ndarray, fill: float = _NAN) -> tuple[float, ...]:
-        values = reduced.tolist()
-        if self.full:
-            return values  # type: ignore[no-any-return]
-        out = [fill] * 6
-        for i, v in zip(self.dof_indices, values):
-            out[i] = v
-        return out  # type: ignore[return-value]
+    def _full(self, reduced: NDArray[np.float64], fill: float = _NAN) -> zs.Vec6:
+        """A reduced-DOF vector on the six axes, ``fill`` where the vehicle has no DOF."""
+        values: list[float] = reduced.tolist()
+        if not self.full:
+            out = [fill] * 6
+            for i, v in zip(self.dof_indices, values, strict=True):
+                out[i] = v
+            values = out
+        u, v, w, p, q, r = values
+        return (u, v, w, p, q, r)
 
     @staticmethod
-    def _mask(flags: np.ndarray) -> int:
+    def _mask(flags: NDArray[np.bool_]) -> int:
         return sum(1 << i for i, f in enumerate(flags.tolist()) if f)
 
-    def encoded(self, core: BridgeCore, now: float, arbiter: SetpointArbiter | None = None,
+    def encoded(self, view: BridgeView, now: float, arbiter: SetpointArbiter | None = None,
                 position_m_N: tuple[float, float, float] | None = None) -> tuple[bytes, bytes, bytes, bytes, bytes]:
-        """The five payloads (BRIDGE_TOPICS order: state, setpoint, wrench, actuators, status) for
-        ``core`` at ``now`` (the shell's clock, as given to the core), encoded."""
+        """The five payloads (BRIDGE_TOPICS order: state, setpoint, wrench, actuators, status) of
+        ``view`` at ``now`` (the shell's clock, as given to the core), encoded."""
         seq = self.seq
         self.seq = (seq + 1) & 0xFFFFFFFF
-        tel = core._telemetry                      # noqa: SLF001 - a read-only view of the core's state
-        lost = core._telemetry_lost                # noqa: SLF001
+        tel = view.telemetry
+        lost = view.state.telemetry is TelemetryLink.LOST
         mask = self.dof_mask
         time_usec = tel.time_usec if tel is not None else 0
         # --- state
@@ -118,35 +123,33 @@ class Snapshotter:
         else:
             nu, euler, q = _NAN6, (_NAN,) * 3, (_NAN,) * 4
         pos = position_m_N if position_m_N is not None else (_NAN, _NAN, _NAN)
-        state = zs.pack_state(seq, time_usec, mask, nu, (*pos, *euler), q)  # type: ignore[arg-type]
+        state = zs.pack_state(seq, time_usec, mask, nu, (*pos, *euler), q)
         # --- setpoint
-        setpoint_s = core._setpoint_s              # noqa: SLF001
-        stream_lost = core._setpoint_lost_at is not None   # noqa: SLF001
+        setpoint_s = view.setpoint_received_s
+        stream_lost = view.state.setpoint_lost
         if arbiter is not None:
             source, source_id = arbiter.active(now)
         else:
-            source, source_id = (zs.SetpointSource.NONE if setpoint_s is None or stream_lost
-                                 else zs.SetpointSource.OTHER), ""
+            source = zs.SetpointSource.OTHER if view.state.setpoint is SetpointStream.LIVE else zs.SetpointSource.NONE
+            source_id = ""
         setpoint = zs.pack_setpoint(seq, time_usec, mask, source, source_id,
-                                    zs.SetpointFlags.STREAM_LOST if stream_lost else 0,
-                                    self._full(core.last_nu_d))  # type: ignore[arg-type]
+                                    zs.SetpointFlags.STREAM_LOST if stream_lost else 0, self._full(view.nu_d))
         # --- wrench and actuators: what is delivered now
-        delivering = core.armed and tel is not None and not lost
-        alloc = core.last_allocation
-        if delivering and alloc is not None:
-            wrench = zs.pack_wrench(seq, time_usec, mask, self._full(core.last_tau_cmd, 0.0),  # type: ignore[arg-type]
-                                    self._full(core.last_tau, 0.0), self._full(alloc.wrench_unallocated, 0.0))
+        alloc = view.allocation if view.delivering else None
+        if alloc is not None and view.tau_cmd is not None:
+            wrench = zs.pack_wrench(seq, time_usec, mask, self._full(view.tau_cmd, 0.0),
+                                    self._full(alloc.wrench_achieved, 0.0), self._full(alloc.wrench_unallocated, 0.0))
         else:
             wrench = zs.pack_wrench(seq, time_usec, mask, _ZERO6, _ZERO6, _ZERO6)
         n = self.n_thrusters
-        channels = core._last_commands.tolist()    # noqa: SLF001
+        channels = view.channels.tolist()
         commands = [channels[i] for i in self.esc_indices]
-        if delivering and alloc is not None and alloc.forces_N.shape == (n,):
+        if alloc is not None and alloc.forces_N.shape == (n,):
             forces = alloc.forces_N.tolist()
             saturated = self._mask(alloc.saturated)
         else:
             forces, saturated = [0.0] * n, 0
-        healthy = core.healthy
+        healthy = view.healthy
         if healthy is not self._healthy:           # the core replaces the array on a change
             self._healthy, self._failed = healthy, self._mask(~healthy)
         failed = self._failed
@@ -161,24 +164,28 @@ class Snapshotter:
             failsafe |= zs.Failsafe.SETPOINT_LOST
         if failed:
             failsafe |= zs.Failsafe.THRUSTER_FAILED
-            if core.setup.actuation.allocator.unreachable_dofs:
+            if view.unreachable_dofs:
                 failsafe |= zs.Failsafe.DOF_UNREACHABLE
         link = zs.LinkFlags.VEHICLE if tel is not None and not lost else 0
         if arbiter is not None:
             link |= zs.LinkFlags.MAVLINK_SETPOINTS if arbiter.mavlink_alive(now) else 0
             link |= zs.LinkFlags.ZENOH_SETPOINTS if arbiter.zenoh_alive(now) else 0
         status = zs.pack_status(
-            seq, time_usec, core.armed, _MODES.get(core.mode, zs.Mode.UNKNOWN), failsafe, link, source,
-            _CONTROLLERS.get(core.settings.controller, zs.Controller.TRANSFORMED), n, failed,
+            seq, time_usec, view.armed, _MODES[view.state.mode], failsafe, link, source,
+            _CONTROLLERS.get(view.settings.controller, zs.Controller.TRANSFORMED), n, failed,
             now - tel.received_s if tel is not None else _NAN,
             now - setpoint_s if setpoint_s is not None else _NAN,
-            self._counters(core.counters))
+            self._counters(view.counters))
         return state, setpoint, wrench, actuators, status
 
-    def snapshot(self, core: BridgeCore, now: float, arbiter: SetpointArbiter | None = None,
+    def snapshot(self, view: BridgeView, now: float, arbiter: SetpointArbiter | None = None,
                  position_m_N: tuple[float, float, float] | None = None) -> Snapshot:
         """`encoded`, decoded: what a subscriber will see."""
-        return Snapshot(*(zs.decode(b) for b in self.encoded(core, now, arbiter, position_m_N)))  # type: ignore[arg-type]
+        state, setpoint, wrench, actuators, status = (zs.decode(b) for b in
+                                                      self.encoded(view, now, arbiter, position_m_N))
+        assert isinstance(state, zs.State) and isinstance(setpoint, zs.Setpoint) and isinstance(wrench, zs.Wrench)
+        assert isinstance(actuators, zs.Actuators) and isinstance(status, zs.Status)
+        return Snapshot(state, setpoint, wrench, actuators, status)
 
 
 def config_document(core: BridgeCore, vehicle_name: str) -> dict[str, Any]:
@@ -186,7 +193,7 @@ def config_document(core: BridgeCore, vehicle_name: str) -> dict[str, Any]:
     params, s = core.params, core.settings
     dofs = list(core.dofs)
 
-    def per_dof(values: np.ndarray) -> dict[str, float]:
+    def per_dof(values: NDArray[np.float64]) -> dict[str, float]:
         return dict(zip(dofs, (float(v) for v in values), strict=True))
 
     return {
@@ -205,7 +212,7 @@ def config_document(core: BridgeCore, vehicle_name: str) -> dict[str, Any]:
         "telemetry_timeout_s": s.telemetry_timeout_s,
         "anti_windup": s.anti_windup,
         "thrusters": [{"name": t.name, "esc_index": t.esc_index, "direction": t.direction} for t in params.thrusters],
-        "parameters": dict(core.param_table.items()),
+        "parameters": dict(core.parameters.table.items()),
     }
 
 

@@ -1,0 +1,174 @@
+"""From ν and ν_d to actuator commands (pure): controller (law 11) → allocator → thrust curves →
+one domain value, `ActuatorCommand`, and the small encoders that put it on a wire.
+
+`ActuatorCommand.channels` holds HIL_CHANNELS normalised commands in [-1, 1] indexed by ESC index
+(thruster direction applied); a wrench-box vehicle (no thruster geometry) sends τ_achieved / τ_max per
+DOF instead. The output back-end is chosen once, at start: `encoder_for(output, ...)` gives the
+HIL_ACTUATOR_CONTROLS encoder (the PX4 simulator convention, and sim-vehicle's), the
+MAV_CMD_DO_SET_ACTUATOR encoder (PX4 ≥ 1.14), or none (DroneCAN: the shell's CAN link sends the
+commands as esc.RawCommand).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs_bridge.allocation.allocator import AllocationResult, ThrusterAllocator
+from gcs_bridge.control import VelocityController
+from gcs_bridge.control.controller import ControllerState
+from gcs_bridge.core.assembly import Actuation
+from gcs_bridge.core.telemetry import TelemetrySample
+from gcs_bridge.model import VehicleParams
+from protocols.mavlink import events as ev
+from protocols.mavlink.enums import HIL_CHANNELS, MavCmd, MavModeFlag
+
+Array = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+#: a force far below what a thruster can resolve is "off", not the edge of the deadband (the exact
+#: inverse of a curve with a deadband sends any positive force to its edge)
+THRUST_RESOLUTION_N = 0.01
+#: MAV_CMD_DO_SET_ACTUATOR carries six actuators per command (params 1..6; param 7 = the set index)
+ACTUATORS_PER_SET = 6
+
+OUTPUTS = ("hil", "do_set_actuator", "dronecan")
+
+ZERO_CHANNELS = np.zeros(HIL_CHANNELS)
+ZERO_CHANNELS.flags.writeable = False
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class ActuatorCommand:
+    """One actuator command: ``channels`` (HIL_CHANNELS,) in [-1, 1] by ESC index, for the telemetry
+    sample of ``time_usec`` (a lockstep simulator matches on it)."""
+
+    time_usec: int
+    channels: Array
+    armed: bool
+
+    @classmethod
+    def zero(cls, time_usec: int) -> ActuatorCommand:
+        return cls(time_usec, ZERO_CHANNELS, False)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class ControlResult:
+    """One control step: the law's τ, what the allocator delivered, and the command."""
+
+    tau_cmd: Array
+    allocation: AllocationResult
+    command: ActuatorCommand
+    non_finite: bool           # the command was not finite and zero was sent instead
+
+
+class ActuatorEncoder(Protocol):
+    def encode(self, command: ActuatorCommand) -> list[ev.MavlinkEvent]: ...
+
+
+class HilEncoder:
+    """HIL_ACTUATOR_CONTROLS with the armed flag in ``mode``."""
+
+    def encode(self, command: ActuatorCommand) -> list[ev.MavlinkEvent]:
+        return [ev.HilActuatorControls(time_usec=int(command.time_usec), controls=tuple(command.channels.tolist()),
+                                       mode=MavModeFlag.SAFETY_ARMED if command.armed else 0, flags=0)]
+
+
+class DoSetActuatorEncoder:
+    """MAV_CMD_DO_SET_ACTUATOR, one COMMAND_LONG per set of six actuators in use."""
+
+    def __init__(self, channels_used: int, target_system: int = 1, target_component: int = 1) -> None:
+        self.sets = -(-channels_used // ACTUATORS_PER_SET)
+        self.target = (target_system, target_component)
+
+    def encode(self, command: ActuatorCommand) -> list[ev.MavlinkEvent]:
+        values = command.channels.tolist()
+        return [ev.CommandLong(command=MavCmd.DO_SET_ACTUATOR,
+                               params=(*values[ACTUATORS_PER_SET * k: ACTUATORS_PER_SET * (k + 1)], float(k)),
+                               target_system=self.target[0], target_component=self.target[1])
+                for k in range(self.sets)]
+
+
+class NoMavlinkEncoder:
+    """DroneCAN output: nothing goes to the vehicle's MAVLink link."""
+
+    def encode(self, command: ActuatorCommand) -> list[ev.MavlinkEvent]:
+        return []
+
+
+def encoder_for(output: str, channels_used: int) -> ActuatorEncoder:
+    if output == "hil":
+        return HilEncoder()
+    if output == "do_set_actuator":
+        return DoSetActuatorEncoder(channels_used)
+    if output == "dronecan":
+        return NoMavlinkEncoder()
+    raise ValueError(f"output must be one of {OUTPUTS}, got {output!r}")
+
+
+def channels_used(params: VehicleParams, n_dof: int) -> int:
+    """How many output channels carry a command: the highest ESC index + 1 (or one per DOF)."""
+    return (max(t.esc_index for t in params.thrusters) + 1) if params.thrusters else n_dof
+
+
+class ActuationChain:
+    """Controller state, allocator (with the thrusters' health) and thrust curves of one vehicle."""
+
+    def __init__(self, params: VehicleParams, actuation: Actuation, controller: VelocityController) -> None:
+        self.params = params
+        self.actuation = actuation
+        self.healthy: BoolArray = np.ones(actuation.n_thrusters, dtype=bool)
+        self.controller_state: ControllerState = controller.initial_state()
+        self._esc_index = np.array([t.esc_index for t in params.thrusters], dtype=int)
+        self._direction = np.array([t.direction for t in params.thrusters], dtype=float)
+
+    def reset(self, controller: VelocityController) -> None:
+        """Forget the integral state (arming, a failsafe, another law)."""
+        self.controller_state = controller.initial_state()
+
+    def step(self, controller: VelocityController, sample: TelemetrySample, nu_d: Array, nu_d_dot: Array,
+             dt: float) -> ControlResult:
+        """One control period, armed: τ from the law, allocated, turned into channels."""
+        step = controller.compute(self.controller_state, sample.nu, sample.R_NB, nu_d, nu_d_dot, dt)
+        result = self.actuation.allocator.allocate(step.law.tau)
+        self.controller_state = controller.advance(self.controller_state, step, result.wrench_unallocated, dt)
+        channels = self._channels(result)
+        finite = bool(np.all(np.isfinite(channels)))
+        channels = np.clip(channels, -1.0, 1.0) if finite else ZERO_CHANNELS
+        return ControlResult(step.law.tau, result, ActuatorCommand(sample.time_usec, channels, True),
+                             non_finite=not finite)
+
+    def _channels(self, result: AllocationResult) -> Array:
+        channels = np.zeros(HIL_CHANNELS)
+        curves = self.actuation.curves
+        if curves is None:
+            assert self.params.wrench_box_max_abs is not None
+            values = result.wrench_achieved / self.params.wrench_box_max_abs
+            channels[: len(values)] = values
+        else:
+            forces = np.where(np.abs(result.forces_N) < THRUST_RESOLUTION_N, 0.0, result.forces_N)
+            channels[self._esc_index] = self._direction * curves.command_from_force(forces)
+        return channels
+
+    def set_health(self, healthy: BoolArray) -> bool:
+        """Re-allocate around failed thrusters; False when nothing changed (or no thruster geometry)."""
+        healthy = np.asarray(healthy, dtype=bool)
+        allocator = self.actuation.allocator
+        if not isinstance(allocator, ThrusterAllocator) or healthy.shape != self.healthy.shape or \
+                np.array_equal(healthy, self.healthy):
+            return False
+        self.healthy = healthy.copy()
+        self.actuation = replace(self.actuation, allocator=allocator.with_health(healthy))
+        return True
+
+    @property
+    def unreachable_dofs(self) -> tuple[int, ...]:
+        return self.actuation.allocator.unreachable_dofs
+
+
+__all__ = ["OUTPUTS", "THRUST_RESOLUTION_N", "ZERO_CHANNELS", "ActuationChain", "ActuatorCommand", "ActuatorEncoder",
+           "ControlResult", "DoSetActuatorEncoder", "HilEncoder", "NoMavlinkEncoder", "channels_used",
+           "encoder_for"]

@@ -1,0 +1,87 @@
+"""The COMMAND microservice (pure): COMMAND_LONG / COMMAND_INT → what the GCS asks for.
+
+`interpret(command, params)` decodes a command into a request the bridge carries out; the bridge
+answers every command with exactly one COMMAND_ACK. PX4's numbering is used for modes
+(DO_SET_MODE param 2 = PX4 main mode; MAVSDK decodes the flight mode from custom_mode bits 16..23).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from gcs_bridge.core.vehicle_state import Mode, Trigger
+from protocols.mavlink.enums import MavCmd, MessageId
+
+#: PX4 main modes (custom_mode bits 16..23) and what each means here. AUTO (4) — MAVSDK's offboard.stop()
+#: asks for AUTO.LOITER — holds: zero twist.
+PX4_MAIN_MODE = {Mode.MANUAL: 1, Mode.POSITION: 3, Mode.HOLD: 4, Mode.OFFBOARD: 6}
+MODE_TRIGGER = {Mode.MANUAL: Trigger.MODE_MANUAL, Mode.POSITION: Trigger.MODE_POSITION,
+                Mode.OFFBOARD: Trigger.MODE_OFFBOARD, Mode.HOLD: Trigger.MODE_HOLD}
+_MODE_OF_MAIN = {main: mode for mode, main in PX4_MAIN_MODE.items()}
+
+
+@dataclass(frozen=True, slots=True)
+class Arm:
+    pass
+
+
+@dataclass(frozen=True, slots=True)
+class Disarm:
+    pass
+
+
+@dataclass(frozen=True, slots=True)
+class SetMode:
+    mode: Mode
+
+
+@dataclass(frozen=True, slots=True)
+class RequestMessage:
+    message_id: int
+
+
+@dataclass(frozen=True, slots=True)
+class SetMessageInterval:
+    message_id: int
+    interval_us: float
+
+
+@dataclass(frozen=True, slots=True)
+class Unsupported:
+    """A command, or a parameter value, the bridge does not support."""
+
+    invalid_argument: bool = False   # a known command with an argument it cannot take (→ DENIED)
+
+
+Request = Arm | Disarm | SetMode | RequestMessage | SetMessageInterval | Unsupported
+
+
+def _integer(value: float) -> int:
+    return int(value) if math.isfinite(value) else -1
+
+
+def interpret(command: int, params: tuple[float, ...]) -> Request:
+    """What ``command`` with params 1..7 asks for (COMMAND_INT's x, y as params 5, 6)."""
+    if command == MavCmd.COMPONENT_ARM_DISARM:
+        if params[0] == 1.0:
+            return Arm()
+        if params[0] == 0.0:
+            return Disarm()
+        return Unsupported(invalid_argument=True)
+    if command == MavCmd.DO_SET_MODE:
+        mode = _MODE_OF_MAIN.get(_integer(params[1]))
+        return Unsupported() if mode is None else SetMode(mode)
+    if command == MavCmd.REQUEST_MESSAGE:
+        return RequestMessage(_integer(params[0]))
+    if command == MavCmd.GET_HOME_POSITION:
+        return RequestMessage(MessageId.HOME_POSITION)
+    if command == MavCmd.REQUEST_AUTOPILOT_CAPABILITIES:
+        return RequestMessage(MessageId.AUTOPILOT_VERSION)
+    if command == MavCmd.SET_MESSAGE_INTERVAL:
+        return SetMessageInterval(_integer(params[0]), params[1])
+    return Unsupported()
+
+
+__all__ = ["MODE_TRIGGER", "PX4_MAIN_MODE", "Arm", "Disarm", "Request", "RequestMessage", "SetMessageInterval",
+           "SetMode", "Unsupported", "interpret"]

@@ -1,0 +1,66 @@
+"""What the bridge tells the GCS about itself (pure): HEARTBEAT, rate-limited STATUSTEXT, and the
+rate limit on telemetry forwarded to the GCS.
+"""
+
+from __future__ import annotations
+
+import math
+
+from gcs_bridge.core.commands import PX4_MAIN_MODE
+from gcs_bridge.core.vehicle_state import Mode, VehicleState
+from protocols.mavlink import events as ev
+from protocols.mavlink.enums import MAV_TYPE_BY_KIND, MavAutopilot, MavModeFlag, MavSeverity, MavState
+
+#: PX4 AUTO sub-mode LOITER (custom_mode bits 24..31): what HOLD is reported as
+PX4_AUTO_LOITER = 3
+
+
+def heartbeat(state: VehicleState, kind: str) -> ev.Heartbeat:
+    """A PX4-like HEARTBEAT: MAV_TYPE from the vehicle kind, the armed flag, the PX4 main mode."""
+    if state.telemetry is state.telemetry.LOST:
+        status = MavState.CRITICAL
+    else:
+        status = MavState.ACTIVE if state.armed else MavState.STANDBY
+    custom_mode = PX4_MAIN_MODE[state.mode] << 16
+    if state.mode is Mode.HOLD:
+        custom_mode |= PX4_AUTO_LOITER << 24
+    base_mode = MavModeFlag.CUSTOM_MODE_ENABLED | (MavModeFlag.SAFETY_ARMED if state.armed else 0)
+    return ev.Heartbeat(type=MAV_TYPE_BY_KIND[kind], autopilot=MavAutopilot.PX4, base_mode=int(base_mode),
+                        custom_mode=custom_mode, system_status=status)
+
+
+class StatusTexts:
+    """STATUSTEXT at most once per ``min_interval_s`` per key, unless forced (state changes are)."""
+
+    __slots__ = ("_last_s", "min_interval_s")
+
+    def __init__(self, min_interval_s: float) -> None:
+        self.min_interval_s = min_interval_s
+        self._last_s: dict[str, float] = {}
+
+    def text(self, now: float, key: str, severity: MavSeverity, text: str, *,
+             force: bool = False) -> list[ev.StatusText]:
+        if not force and now - self._last_s.get(key, -math.inf) < self.min_interval_s:
+            return []
+        self._last_s[key] = now
+        return [ev.StatusText(severity=severity, text=text[: ev.STATUSTEXT_LEN])]
+
+
+class RateLimit:
+    """At most one event per key every ``period_s`` (telemetry forwarded to the GCS)."""
+
+    __slots__ = ("_last_s", "period_s")
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self._last_s: dict[str, float] = {}
+
+    def due(self, key: str, now: float) -> bool:
+        last = self._last_s.get(key)
+        if last is not None and now - last < self.period_s:
+            return False
+        self._last_s[key] = now
+        return True
+
+
+__all__ = ["PX4_AUTO_LOITER", "RateLimit", "StatusTexts", "heartbeat"]

@@ -1,0 +1,144 @@
+"""The setpoint stream (pure): intake and clamping, ν̇_d from the stream, and the ramp after its loss.
+
+Setpoints arrive as partial body twists (MAVLink SET_POSITION_TARGET_LOCAL_NED, SET_ATTITUDE_TARGET,
+MANUAL_CONTROL, a zenoh command): each sets only the components it carries, over the full 6-DOF twist
+[u, v, w, p, q, r] (body FRD); the controlled DOFs are selected from it at the end.
+
+ν̇_d is the stream's own derivative: the difference of successive setpoints over their arrival
+interval through the first-order filter of `gcs_bridge.control.rate_filter`, held between arrivals.
+Differentiating the held ν_d at the control rate would turn every 20 Hz step into a pulse that M ν̇_d
+passes straight to the thrusters. A GCS's acceleration feed-forward, when it sends one, replaces the
+linear part.
+
+Whether the stream is live, ramping or stopped is the vehicle state's (`vehicle_state.SetpointStream`);
+this module keeps the numbers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs_bridge.control.rate_filter import first_order_gain
+from gcs_bridge.core.vehicle_state import SetpointStream
+from protocols.mavlink.setpoints import ManualTwist, RatesCommand, TwistCommand
+
+Array = NDArray[np.float64]
+Reduce = Callable[[Array], Array]   # full 6-DOF vector -> the controlled DOFs
+
+#: arrivals closer than this are one setpoint split over two messages (velocity, then rates), not a rate
+MIN_RATE_INTERVAL_S = 1e-3
+
+_ZERO6 = np.zeros(6)
+_ZERO6.flags.writeable = False
+
+
+@dataclass(frozen=True, slots=True)
+class Intake:
+    """What one accepted setpoint did."""
+
+    clamped: bool          # some component was beyond its MAX_* limit and was clamped
+
+
+class SetpointStreamData:
+    """The numbers of the setpoint stream; the caller says which `SetpointStream` state it is in."""
+
+    __slots__ = ("_derivative_cutoff_hz", "_reduce", "feed_forward", "lost_at_s", "received_s", "twist",
+                 "twist_at_loss", "twist_rate")
+
+    def __init__(self, reduce: Reduce, derivative_cutoff_hz: float) -> None:
+        self._reduce = reduce
+        self._derivative_cutoff_hz = derivative_cutoff_hz
+        self.twist: Array = _ZERO6                # the commanded 6-DOF body twist
+        self.twist_rate: Array = _ZERO6           # its filtered derivative
+        self.feed_forward: Array | None = None    # the GCS's ν̇_d (controlled DOFs), when it sent one
+        self.received_s: float | None = None      # arrival of the latest setpoint (shell clock)
+        self.lost_at_s: float | None = None       # when the stream was declared lost
+        self.twist_at_loss: Array = _ZERO6
+
+    def accept(self, cmd: TwistCommand | RatesCommand | ManualTwist, limit: Array, stream: SetpointStream,
+               now: float) -> Intake:
+        """Merge one setpoint into the twist (``limit``: 6-DOF MAX_* values; ``stream``: the state
+        before this setpoint)."""
+        live = stream is SetpointStream.LIVE
+        twist = self.twist.copy() if live else np.zeros(6)
+        feed_forward: Array | None = None
+        if isinstance(cmd, TwistCommand):
+            for i, value in enumerate(cmd.linear_m_s_B or (None, None, None)):
+                if value is not None:
+                    twist[i] = value
+            if cmd.yaw_rate_rad_s is not None:
+                twist[5] = cmd.yaw_rate_rad_s
+            if cmd.linear_accel_m_s2_B is not None:
+                feed_forward = np.zeros(6)
+                feed_forward[:3] = [a or 0.0 for a in cmd.linear_accel_m_s2_B]
+        elif isinstance(cmd, ManualTwist):
+            for i, value in enumerate(cmd.nu_B):
+                if value is not None:
+                    twist[i] = value
+        else:
+            for i, value in enumerate(cmd.body_rates_rad_s):
+                if value is not None:
+                    twist[3 + i] = value
+        clamped = np.clip(twist, -limit, limit)
+        if live and self.received_s is not None:
+            gap = now - self.received_s
+            if gap > MIN_RATE_INTERVAL_S:
+                alpha = first_order_gain(self._derivative_cutoff_hz, gap)
+                self.twist_rate = self.twist_rate + alpha * ((clamped - self.twist) / gap - self.twist_rate)
+        elif not live:
+            self.twist_rate = _ZERO6
+        self.twist = clamped
+        if feed_forward is not None:
+            feed_forward[3:] = self.twist_rate[3:]
+            self.feed_forward = self._reduce(feed_forward)
+        else:
+            self.feed_forward = None
+        self.received_s = now
+        self.lost_at_s = None
+        return Intake(clamped=bool(np.any(clamped != twist)))
+
+    def expired(self, now: float, timeout_s: float) -> bool:
+        return self.received_s is not None and now - self.received_s > timeout_s
+
+    def lose(self, timeout_s: float) -> None:
+        """The stream is lost: ramp from the last twist, as of the moment the timeout ran out."""
+        assert self.received_s is not None
+        self.lost_at_s = self.received_s + timeout_s
+        self.twist_at_loss = self.twist
+        self.clear()
+
+    def clear(self) -> None:
+        """Zero twist and rates (loss, HOLD)."""
+        self.twist = _ZERO6
+        self.twist_rate = _ZERO6
+        self.feed_forward = None
+
+    def ramp_factor(self, now: float, ramp_s: float) -> float:
+        """1 → 0 over ``ramp_s`` after the loss."""
+        if self.lost_at_s is None or ramp_s <= 0:
+            return 0.0
+        return max(0.0, 1.0 - (now - self.lost_at_s) / ramp_s)
+
+    def nu_d(self, stream: SetpointStream, now: float, ramp_s: float) -> Array:
+        """ν_d for the controlled DOFs: the latest setpoint, held between setpoints (extrapolating along
+        ν̇_d would overshoot every step command), ramped to zero after a loss."""
+        if stream is SetpointStream.LIVE:
+            return self._reduce(self.twist)
+        if stream is SetpointStream.RAMPING:
+            return self._reduce(self.twist_at_loss * self.ramp_factor(now, ramp_s))
+        return self._reduce(_ZERO6)
+
+    def nu_d_dot(self, stream: SetpointStream, ramp_s: float) -> Array:
+        """ν̇_d for the controlled DOFs: the GCS's feed-forward when it sent one, else the stream's rate."""
+        if stream is SetpointStream.LIVE:
+            return self.feed_forward if self.feed_forward is not None else self._reduce(self.twist_rate)
+        if stream is SetpointStream.RAMPING and ramp_s > 0:
+            return self._reduce(-self.twist_at_loss / ramp_s)
+        return self._reduce(_ZERO6)
+
+
+__all__ = ["MIN_RATE_INTERVAL_S", "Intake", "SetpointStreamData"]

@@ -1,0 +1,223 @@
+"""The vehicle's state, as one literal transition table (pure).
+
+The state has four independent parts, each an enum: whether the thrusters may be driven (`Arming`),
+the flight mode the GCS chose (`Mode`), the vehicle link (`TelemetryLink`) and the setpoint stream
+(`SetpointStream`). A `Trigger` is something that happened — a command, a sample, a timeout — and
+`TRANSITIONS` says, row by row, what it does to each part. A row may carry a `Guard` on another part
+(arming needs live telemetry) and may be a *refusal*: the trigger is answered but nothing changes.
+A trigger that no row names for a part leaves that part as it is.
+
+`apply(state, trigger)` returns the new state and the names of the rows that fired; the bridge reacts
+to those names (reset the integrator, zero the thrusters, tell the GCS) and to nothing else.
+`markdown_table()` draws the table for docs/vehicle-state.md; a test keeps the two equal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+
+
+class Arming(StrEnum):
+    DISARMED = "disarmed"    # zero thrust; the state after start and after any failsafe that disarms
+    ARMED = "armed"          # the controller drives the thrusters
+
+
+class Mode(StrEnum):
+    """PX4 main modes a GCS may select. HOLD is what PX4's AUTO modes mean for this vehicle: zero twist."""
+
+    MANUAL = "manual"
+    POSITION = "position"
+    OFFBOARD = "offboard"
+    HOLD = "hold"
+
+
+class TelemetryLink(StrEnum):
+    WAITING = "waiting"      # no telemetry since start
+    LIVE = "live"
+    LOST = "lost"            # silent for longer than TLM_TIMEOUT
+
+
+class SetpointStream(StrEnum):
+    NONE = "none"            # no setpoint since start: ν_d = 0
+    LIVE = "live"            # ν_d = the latest setpoint, held between arrivals
+    RAMPING = "ramping"      # silent for longer than SP_TIMEOUT: ν_d ramps to zero over SP_RAMP
+    STOPPED = "stopped"      # the ramp has ended: ν_d = 0 until a new stream starts
+
+
+class Trigger(StrEnum):
+    ARM = "arm"
+    DISARM = "disarm"
+    MODE_MANUAL = "mode_manual"
+    MODE_POSITION = "mode_position"
+    MODE_OFFBOARD = "mode_offboard"
+    MODE_HOLD = "mode_hold"
+    TELEMETRY = "telemetry"                    # a valid telemetry sample arrived
+    TELEMETRY_TIMEOUT = "telemetry_timeout"
+    SETPOINT = "setpoint"                      # a valid setpoint arrived
+    SETPOINT_TIMEOUT = "setpoint_timeout"
+    RAMP_END = "ramp_end"                      # the setpoint-loss ramp reached zero
+    SHUTDOWN = "shutdown"                      # the bridge is stopping
+
+
+class Part(StrEnum):
+    ARMING = "arming"
+    MODE = "mode"
+    TELEMETRY = "telemetry"
+    SETPOINT = "setpoint"
+
+
+class Guard(StrEnum):
+    """Conditions on another part of the state."""
+
+    TELEMETRY_LIVE = "telemetry live"
+    TELEMETRY_NOT_LIVE = "telemetry not live"
+    NOT_HOLD = "mode is not hold"
+    HOLD = "mode is hold"
+
+
+State = Arming | Mode | TelemetryLink | SetpointStream
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleState:
+    arming: Arming = Arming.DISARMED
+    mode: Mode = Mode.POSITION
+    telemetry: TelemetryLink = TelemetryLink.WAITING
+    setpoint: SetpointStream = SetpointStream.NONE
+
+    @property
+    def armed(self) -> bool:
+        return self.arming is Arming.ARMED
+
+    @property
+    def telemetry_live(self) -> bool:
+        return self.telemetry is TelemetryLink.LIVE
+
+    @property
+    def setpoint_lost(self) -> bool:
+        return self.setpoint in (SetpointStream.RAMPING, SetpointStream.STOPPED)
+
+    def part(self, part: Part) -> State:
+        value: State = getattr(self, part.value)
+        return value
+
+
+@dataclass(frozen=True, slots=True)
+class Transition:
+    """One row: on ``trigger``, the ``part`` in one of ``sources`` becomes ``target`` if ``guard`` holds.
+    A ``refused`` row answers the trigger without changing anything (the bridge tells the GCS why)."""
+
+    name: str
+    trigger: Trigger
+    part: Part
+    sources: tuple[State, ...]
+    target: State
+    guard: Guard | None = None
+    refused: bool = False
+
+
+_ALL_MODES = tuple(Mode)
+_LOST = (SetpointStream.RAMPING, SetpointStream.STOPPED)
+
+TRANSITIONS: tuple[Transition, ...] = (
+    # arming
+    Transition("armed", Trigger.ARM, Part.ARMING, (Arming.DISARMED,), Arming.ARMED, Guard.TELEMETRY_LIVE),
+    Transition("arm_refused_no_telemetry", Trigger.ARM, Part.ARMING, (Arming.DISARMED,), Arming.DISARMED,
+               Guard.TELEMETRY_NOT_LIVE, refused=True),
+    Transition("disarmed", Trigger.DISARM, Part.ARMING, (Arming.ARMED,), Arming.DISARMED),
+    Transition("disarmed_telemetry_lost", Trigger.TELEMETRY_TIMEOUT, Part.ARMING, (Arming.ARMED,),
+               Arming.DISARMED),
+    Transition("disarmed_shutdown", Trigger.SHUTDOWN, Part.ARMING, (Arming.ARMED,), Arming.DISARMED),
+    # modes: any mode may be entered from any other; entering HOLD stops the setpoint stream's effect
+    Transition("mode_manual", Trigger.MODE_MANUAL, Part.MODE, _ALL_MODES, Mode.MANUAL),
+    Transition("mode_position", Trigger.MODE_POSITION, Part.MODE, _ALL_MODES, Mode.POSITION),
+    Transition("mode_offboard", Trigger.MODE_OFFBOARD, Part.MODE, _ALL_MODES, Mode.OFFBOARD),
+    Transition("mode_hold", Trigger.MODE_HOLD, Part.MODE, _ALL_MODES, Mode.HOLD),
+    # the vehicle link
+    Transition("telemetry_first", Trigger.TELEMETRY, Part.TELEMETRY, (TelemetryLink.WAITING,), TelemetryLink.LIVE),
+    Transition("telemetry_lost", Trigger.TELEMETRY_TIMEOUT, Part.TELEMETRY, (TelemetryLink.LIVE,),
+               TelemetryLink.LOST),
+    Transition("telemetry_back", Trigger.TELEMETRY, Part.TELEMETRY, (TelemetryLink.LOST,), TelemetryLink.LIVE),
+    # the setpoint stream (held at zero in HOLD: a setpoint then is refused)
+    Transition("setpoint_first", Trigger.SETPOINT, Part.SETPOINT, (SetpointStream.NONE,), SetpointStream.LIVE,
+               Guard.NOT_HOLD),
+    Transition("setpoint_back", Trigger.SETPOINT, Part.SETPOINT, _LOST, SetpointStream.LIVE, Guard.NOT_HOLD),
+    Transition("setpoint_refused_in_hold", Trigger.SETPOINT, Part.SETPOINT, tuple(SetpointStream),
+               SetpointStream.NONE, Guard.HOLD, refused=True),
+    Transition("setpoint_lost", Trigger.SETPOINT_TIMEOUT, Part.SETPOINT, (SetpointStream.LIVE,),
+               SetpointStream.RAMPING),
+    Transition("ramp_ended", Trigger.RAMP_END, Part.SETPOINT, (SetpointStream.RAMPING,), SetpointStream.STOPPED),
+    Transition("setpoint_cleared_for_hold", Trigger.MODE_HOLD, Part.SETPOINT, tuple(SetpointStream),
+               SetpointStream.NONE),
+)
+
+
+def _holds(guard: Guard | None, state: VehicleState) -> bool:
+    if guard is None:
+        return True
+    if guard is Guard.TELEMETRY_LIVE:
+        return state.telemetry_live
+    if guard is Guard.TELEMETRY_NOT_LIVE:
+        return not state.telemetry_live
+    if guard is Guard.HOLD:
+        return state.mode is Mode.HOLD
+    return state.mode is not Mode.HOLD
+
+
+_BY_TRIGGER: dict[Trigger, tuple[Transition, ...]] = {
+    trigger: tuple(row for row in TRANSITIONS if row.trigger is trigger) for trigger in Trigger
+}
+
+
+@dataclass(frozen=True, slots=True)
+class Step:
+    """The result of one trigger: the new state, the rows that fired, and the refusal if one fired."""
+
+    state: VehicleState
+    fired: tuple[str, ...]
+    refused: str | None = None
+
+    def __contains__(self, name: object) -> bool:
+        return name in self.fired
+
+
+def apply(state: VehicleState, trigger: Trigger) -> Step:
+    """Fire ``trigger``: at most one row per part (guards are judged on the state *before* the trigger)."""
+    arming, mode, telemetry, setpoint = state.arming, state.mode, state.telemetry, state.setpoint
+    done: set[Part] = set()
+    fired: list[str] = []
+    refused: str | None = None
+    for row in _BY_TRIGGER[trigger]:
+        if row.part in done or state.part(row.part) not in row.sources or not _holds(row.guard, state):
+            continue
+        done.add(row.part)
+        fired.append(row.name)
+        if row.refused:
+            refused = row.name
+            continue
+        target = row.target
+        if isinstance(target, Arming):
+            arming = target
+        elif isinstance(target, Mode):
+            mode = target
+        elif isinstance(target, TelemetryLink):
+            telemetry = target
+        else:
+            setpoint = target
+    return Step(VehicleState(arming, mode, telemetry, setpoint), tuple(fired), refused)
+
+
+def markdown_table() -> str:
+    """The table as Markdown, one row per transition (docs/vehicle-state.md)."""
+    lines = ["| transition | trigger | part | from | to | guard |", "|---|---|---|---|---|---|"]
+    for row in TRANSITIONS:
+        sources = ", ".join(s.value for s in row.sources)
+        target = "(refused, unchanged)" if row.refused else row.target.value
+        lines.append(f"| `{row.name}` | {row.trigger.value} | {row.part.value} | {sources} | {target} | "
+                     f"{row.guard.value if row.guard else ''} |")
+    return "\n".join(lines) + "\n"
+
+
+__all__ = ["TRANSITIONS", "Arming", "Guard", "Mode", "Part", "SetpointStream", "Step", "TelemetryLink",
+           "Transition", "Trigger", "VehicleState", "apply", "markdown_table"]
