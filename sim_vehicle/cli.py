@@ -10,7 +10,7 @@ import argparse
 import asyncio
 import sys
 from collections.abc import Sequence
-from typing import NoReturn, TextIO
+from typing import TYPE_CHECKING, NoReturn, TextIO
 
 from gcs_bridge.model import VehicleFileError, VehicleParams, load_vehicle
 from gcs_bridge.model.vehicle_file import parse_override
@@ -18,6 +18,10 @@ from gcs_bridge.transports.udp import LinkError, LinkSpec, parse_link
 from sim_vehicle.config import ScenarioError, SensorNoise, SimConfig, ThrusterFailure
 from sim_vehicle.node import RunSummary, VehicleNode
 from sim_vehicle.simulator import PlantDiverged, SimulatedVehicle
+
+if TYPE_CHECKING:
+    from sim_vehicle.can_host import EscCanNode
+    from sim_vehicle.truth_zenoh import TruthPublisher
 
 PROG = "sim-vehicle"
 DEFAULT_LINK = "udpout:127.0.0.1:14560"
@@ -91,7 +95,8 @@ def scenario_from_args(args: argparse.Namespace) -> SimConfig:
         rate_hz=args.rate, telemetry_rate_hz=args.telemetry_rate, mass_scale=args.mass_scale,
         thruster_time_constant_s=args.thruster_time_constant, actuator_timeout_s=args.actuator_timeout,
         noise=SensorNoise.parse(args.noise) if args.noise is not None else SensorNoise(), seed=args.seed,
-        system_id=args.system_id, lockstep=args.lockstep, start_when_armed=args.start_when_armed, duration_s=args.duration,
+        system_id=args.system_id, lockstep=args.lockstep, start_when_armed=args.start_when_armed,
+        duration_s=args.duration,
         failures=tuple(ThrusterFailure.parse(f) for f in args.fail_thruster))
 
 
@@ -100,7 +105,7 @@ def vehicle_from_args(args: argparse.Namespace) -> VehicleParams:
     return load_vehicle(args.vehicle, overrides)
 
 
-def can_from_args(args: argparse.Namespace, params: VehicleParams, config: SimConfig):  # type: ignore[no-untyped-def]
+def can_from_args(args: argparse.Namespace, params: VehicleParams, config: SimConfig) -> EscCanNode | None:
     """The emulated ESCs on their CAN host, or None without --can."""
     if args.can is None:
         if args.fail_esc:
@@ -150,7 +155,8 @@ def _fail(message: str) -> int:
     return EXIT_USAGE
 
 
-def _truth_publisher(args, vehicle, params):  # type: ignore[no-untyped-def]
+def _truth_publisher(args: argparse.Namespace, vehicle: SimulatedVehicle,
+                     params: VehicleParams) -> TruthPublisher | None:
     """The zenoh ground-truth publisher when --zenoh-truth is given (started), else None."""
     if not args.zenoh_truth:
         return None
@@ -179,11 +185,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (UsageError, ScenarioError, VehicleFileError, LinkError) as exc:
         return _fail(str(exc))
     truth_log: TextIO | None = None
-    truth_zenoh = None
+    truth_zenoh: TruthPublisher | None = None
     try:
         if args.truth_log is not None:
             try:
-                truth_log = open(args.truth_log, "w", encoding="ascii", newline="\n")
+                # kept open for the whole run, closed in the finally below
+                truth_log = open(args.truth_log, "w", encoding="ascii", newline="\n")  # noqa: SIM115
             except OSError as exc:
                 return _fail(f"cannot write the truth log {args.truth_log} ({exc.strerror})")
         try:

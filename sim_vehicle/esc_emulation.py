@@ -37,8 +37,9 @@ from protocols.dronecan import (
     RawCommand,
     normalised_from_raw,
 )
+from protocols.mavlink.enums import HIL_CHANNELS
 from sim_vehicle.config import ScenarioError
-from sim_vehicle.thrusters import HIL_CHANNELS, ActuatorCommand
+from sim_vehicle.thrusters import ActuatorCommand
 
 ESC_NODE_ID_BASE = 20            # ESC k is node 20 + k
 FAILURE_MODES = ("silent", "freeze", "errors")
@@ -132,10 +133,10 @@ class EmulatedEsc:
         mode = None if failure is None else failure.mode
         if mode != "freeze":
             self._frozen = None
-        if mode == "freeze":
+        if failure is not None and failure.mode == "freeze":
             if self._frozen is None:   # what the motor ran on when the firmware hung (no command is heard since)
-                live = self._command_s is not None and failure.time_s - self._command_s <= self.cmd_ttl_s
-                self._frozen = self._command if live else 0.0
+                was_live = self._command_s is not None and failure.time_s - self._command_s <= self.cmd_ttl_s
+                self._frozen = self._command if was_live else 0.0
             return self._frozen
         live = self._live_command(now_s)
         return 0.0 if mode in ("silent", "errors") else live
@@ -163,7 +164,7 @@ class EmulatedEsc:
             out.extend(self.publisher.esc_status(EscStatus(
                 esc_index=self.esc_index, error_count=self.error_count, voltage_V=BUS_VOLTAGE_V,
                 current_A=MAX_CURRENT_A * abs(u) ** 1.5, temperature_K=AMBIENT_K + 15.0 * abs(u),
-                rpm=int(round(MAX_RPM * u)), power_rating_pct=int(round(100 * abs(u))))))
+                rpm=round(MAX_RPM * u), power_rating_pct=round(100 * abs(u)))))
         if now_s >= self._next_node_status_s:
             self._next_node_status_s = max(self._next_node_status_s + self._node_status_period_s, now_s)
             out.extend(self.publisher.node_status(NodeStatus(

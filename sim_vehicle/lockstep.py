@@ -26,7 +26,7 @@ class LockstepStats:
 class LockstepGate:
     """Holds the timestamp being waited for and takes the one answer that matches it."""
 
-    __slots__ = ("resend_period_s", "awaited_usec", "_last_send_s", "stats")
+    __slots__ = ("_last_send_s", "awaited_usec", "resend_period_s", "stats")
 
     def __init__(self, resend_period_s: float = 0.2) -> None:
         self.resend_period_s = resend_period_s

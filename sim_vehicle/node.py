@@ -23,14 +23,15 @@ from typing import TYPE_CHECKING, TextIO
 
 from gcs_bridge.transports.udp import LinkError, LinkSpec, LinkStats, UdpLink
 from protocols.mavlink import HilActuatorControls, MavlinkCodec, MavlinkEvent, MavlinkStats
+from protocols.mavlink.enums import MavModeFlag
 from sim_vehicle.lockstep import LockstepGate, LockstepStats
 from sim_vehicle.simulator import CommandStats, PlantDiverged, SimulatedVehicle
 
 if TYPE_CHECKING:
     from sim_vehicle.can_host import EscCanNode
     from sim_vehicle.esc_emulation import EscBankStats
+    from sim_vehicle.truth_zenoh import TruthPublisher
 
-ARMED_FLAG = 128                 # MAV_MODE_FLAG_SAFETY_ARMED in HIL_ACTUATOR_CONTROLS.mode
 COMPONENT_ID = 1                 # MAV_COMP_ID_AUTOPILOT1: what a GCS expects a vehicle to speak from
 REALTIME_MAX_LAG_S = 0.5         # further behind than this: give up catching up, count an overrun
 
@@ -62,7 +63,7 @@ class VehicleNode:
     """Runs one `SimulatedVehicle` on one link until its duration is simulated or it is stopped."""
 
     def __init__(self, vehicle: SimulatedVehicle, link: LinkSpec, truth_log: TextIO | None = None,
-                 can: EscCanNode | None = None, truth_zenoh=None) -> None:  # type: ignore[no-untyped-def]
+                 can: EscCanNode | None = None, truth_zenoh: TruthPublisher | None = None) -> None:
         """``can``: the thrusters take their commands from emulated DroneCAN ESCs on this bus (real time
         only; HIL_ACTUATOR_CONTROLS is then ignored)."""
         if can is not None and vehicle.config.lockstep:
@@ -146,18 +147,15 @@ class VehicleNode:
 
     def _install_signal_handlers(self, loop: asyncio.AbstractEventLoop) -> None:
         for sig in (signal.SIGINT, signal.SIGTERM):
-            try:
+            # not the main thread / platform
+            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
                 loop.add_signal_handler(sig, self.stop, True)
-            except (NotImplementedError, RuntimeError, ValueError):  # not the main thread / platform
-                pass
 
     @staticmethod
     def _remove_signal_handlers(loop: asyncio.AbstractEventLoop) -> None:
         for sig in (signal.SIGINT, signal.SIGTERM):
-            try:
+            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
                 loop.remove_signal_handler(sig)
-            except (NotImplementedError, RuntimeError, ValueError):
-                pass
 
     # --- wire ------------------------------------------------------------------------------------
 
@@ -175,7 +173,8 @@ class VehicleNode:
                 continue
             if not self.config.lockstep:
                 self.vehicle.receive(event, now)
-            elif self.config.start_when_armed and self.vehicle.step_index == 0 and not event.mode & ARMED_FLAG:
+            elif (self.config.start_when_armed and self.vehicle.step_index == 0
+                  and not event.mode & MavModeFlag.SAFETY_ARMED):
                 continue   # a reproducible run starts at the first armed answer, whenever the GCS arms
             elif self.gate.offer(event):
                 if self._t_first_s is None:

@@ -15,7 +15,6 @@ from numpy.typing import ArrayLike, NDArray
 from gcs_bridge.model import VehicleParams
 from protocols.mavlink.events import HilActuatorControls, MavlinkEvent
 from sim_vehicle.config import SimConfig
-from sim_vehicle.truth_plant import TruthPlant, truth_model
 from sim_vehicle.telemetry import (
     RateDivider,
     attitude,
@@ -27,6 +26,7 @@ from sim_vehicle.telemetry import (
 )
 from sim_vehicle.thrusters import ActuationOutput, ActuatorCommand, actuation_for, actuator_command
 from sim_vehicle.truth_log import TruthLogFormat
+from sim_vehicle.truth_plant import TruthPlant, truth_model
 
 Array = NDArray[np.float64]
 

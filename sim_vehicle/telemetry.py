@@ -16,25 +16,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs_bridge.model.plant import NU, P_N, Q_NB
+from protocols.mavlink.enums import (
+    MAV_TYPE_BY_KIND,
+    MavAutopilot,
+    MavEstimatorType,
+    MavFrame,
+    MavModeFlag,
+    MavState,
+)
 from protocols.mavlink.events import Attitude, Heartbeat, LocalPositionNed, Odometry
 from sim_vehicle.config import SensorNoise
 
 Array = NDArray[np.float64]
 
-# MAVLink common.xml values (checked against pymavlink in the tests).
-MAV_TYPE_SURFACE_BOAT = 11
-MAV_TYPE_SUBMARINE = 12
-MAV_TYPE_AIRSHIP = 7
-MAV_TYPE_GROUND_ROVER = 10
-MAV_TYPE_BY_KIND = {"rov": MAV_TYPE_SUBMARINE, "surface_vessel": MAV_TYPE_SURFACE_BOAT,
-                    "airship": MAV_TYPE_AIRSHIP, "hovercraft": MAV_TYPE_GROUND_ROVER}
-MAV_AUTOPILOT_GENERIC = 0
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-MAV_STATE_STANDBY = 3
-MAV_STATE_ACTIVE = 4
-MAV_FRAME_LOCAL_NED = 1
-MAV_FRAME_BODY_FRD = 12
-MAV_ESTIMATOR_TYPE_AUTOPILOT = 8
 _COVARIANCE_DIAGONAL = (0, 6, 11, 15, 18, 20)   # diagonal of a 6×6 upper triangle stored row-major
 _NAN_COVARIANCE = (math.nan,) + (0.0,) * 20
 
@@ -112,11 +106,11 @@ def odometry(m: Measurement, time_usec: int, noise: SensorNoise | None = None) -
         vel_cov = _covariance((noise.velocity_m_s,) * 3 + (noise.angular_rate_rad_s,) * 3)
     else:
         pose_cov = vel_cov = _NAN_COVARIANCE
-    return Odometry(time_usec=time_usec, frame_id=MAV_FRAME_LOCAL_NED, child_frame_id=MAV_FRAME_BODY_FRD,
+    return Odometry(time_usec=time_usec, frame_id=MavFrame.LOCAL_NED, child_frame_id=MavFrame.BODY_FRD,
                     position_m=tuple(m.p_N.tolist()), q=tuple(m.q_NB.tolist()),
                     velocity_m_s=tuple(m.v_B.tolist()), angular_velocity_rad_s=tuple(m.w_B.tolist()),
                     pose_covariance=pose_cov, velocity_covariance=vel_cov,
-                    estimator_type=MAV_ESTIMATOR_TYPE_AUTOPILOT)
+                    estimator_type=MavEstimatorType.AUTOPILOT)
 
 
 def attitude(m: Measurement, time_boot_ms: int) -> Attitude:
@@ -134,9 +128,9 @@ def local_position_ned(m: Measurement, time_boot_ms: int) -> LocalPositionNed:
 
 def heartbeat(kind: str, armed: bool) -> Heartbeat:
     """HEARTBEAT (0) of a vehicle of ``kind`` (rov, surface_vessel, airship, hovercraft)."""
-    return Heartbeat(type=MAV_TYPE_BY_KIND[kind], autopilot=MAV_AUTOPILOT_GENERIC,
-                     base_mode=MAV_MODE_FLAG_SAFETY_ARMED if armed else 0, custom_mode=0,
-                     system_status=MAV_STATE_ACTIVE if armed else MAV_STATE_STANDBY)
+    return Heartbeat(type=MAV_TYPE_BY_KIND[kind], autopilot=MavAutopilot.GENERIC,
+                     base_mode=MavModeFlag.SAFETY_ARMED if armed else 0, custom_mode=0,
+                     system_status=MavState.ACTIVE if armed else MavState.STANDBY)
 
 
 class RateDivider:

@@ -23,12 +23,11 @@ from numpy.typing import NDArray
 from gcs_bridge.model.effectiveness import effectiveness_matrix
 from gcs_bridge.model.thrust_curve import ThrustCurve, ThrustCurveSet
 from gcs_bridge.model.vehicle_file import ThrustCurveTable, ThrusterParams, VehicleParams
+from protocols.mavlink.enums import HIL_CHANNELS, MavModeFlag
 from sim_vehicle.config import ScenarioError, SimConfig, ThrusterFailure
 
 Array = NDArray[np.float64]
 
-HIL_CHANNELS = 16
-MAV_MODE_FLAG_SAFETY_ARMED = 128
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -47,7 +46,7 @@ class ActuatorCommand:
 def actuator_command(controls: Sequence[float], mode: int) -> ActuatorCommand:
     """Sanitise raw channels: NaN/±Inf -> 0 (counted), outside [-1, 1] -> clamped (counted), missing
     channels -> 0, extra channels dropped. ``mode`` carries MAV_MODE_FLAG_SAFETY_ARMED (128) when armed."""
-    armed = bool(int(mode) & MAV_MODE_FLAG_SAFETY_ARMED)
+    armed = bool(int(mode) & MavModeFlag.SAFETY_ARMED)
     values = tuple(controls)[:HIL_CHANNELS]
     if len(values) == HIL_CHANNELS and all(-1.0 <= c <= 1.0 for c in values):   # the usual case (NaN fails)
         raw = np.array(values, dtype=float)
@@ -135,7 +134,8 @@ class ThrusterBank:
 
     def thruster_commands(self, command: ActuatorCommand) -> Array:
         """(N,) normalised command of each thruster: its ESC channel times its direction."""
-        return command.controls[self.esc_index] * self.direction
+        commands: Array = command.controls[self.esc_index] * self.direction
+        return commands
 
     def step(self, command: ActuatorCommand | None, t_s: float) -> ActuationOutput:
         """One step from sim time t_s under ``command`` (None: timed out or never received)."""

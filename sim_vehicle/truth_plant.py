@@ -25,7 +25,7 @@ def truth_model(params: VehicleParams, mass_scale: float = 1.0) -> VehicleModel:
 class TruthPlant:
     """One vehicle's state, stepped under a wrench τ (n,) over its DOFs, held for each step."""
 
-    __slots__ = ("model", "dt_s", "x", "step_index")
+    __slots__ = ("dt_s", "model", "step_index", "x")
 
     def __init__(self, model: VehicleModel, dt_s: float, x0: ArrayLike | None = None) -> None:
         self.model = model

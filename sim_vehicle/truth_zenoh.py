@@ -24,8 +24,8 @@ import zenoh
 from gcs_bridge.model.plant import NU, P_N, Q_NB
 from gcs_bridge.transports.zenoh_session import ZenohSessionError, ZenohSettings, open_session
 from protocols import zenoh_schema as zs
-from sim_vehicle.telemetry import euler_zyx, time_usec_of_step
 from sim_vehicle.simulator import StepRecord
+from sim_vehicle.telemetry import euler_zyx, time_usec_of_step
 
 PAYLOAD_ENCODING = zenoh.Encoding.APPLICATION_OCTET_STREAM.with_schema(f"gcs_bridge/{zs.SCHEMA_VERSION}")
 
@@ -43,12 +43,16 @@ def truth_payload(record: StepRecord, dof_indices: Sequence[int], seq: int, rate
     norm = float(np.linalg.norm(q))
     q = q / norm if norm > 0 else q
     tau = [0.0] * 6
-    for i, value in zip(dof_indices, np.asarray(record.output.tau).tolist()):
+    for i, value in zip(dof_indices, np.asarray(record.output.tau).tolist(), strict=False):
         tau[i] = value
-    time_usec = time_usec_of_step(record.step_index, rate_hz) if rate_hz else int(round(record.t_s * 1e6))
+    time_usec = time_usec_of_step(record.step_index, rate_hz) if rate_hz else round(record.t_s * 1e6)
+    px, py, pz = (float(v) for v in x[P_N])
+    qw, qx, qy, qz = (float(v) for v in q)
+    u, v, w, p, q_rate, r = (float(v) for v in x[NU])
+    X, Y, Z, K, M, N = tau
     return zs.Truth(seq=seq, time_usec=time_usec, armed=bool(record.output.armed),
-                    eta=(*x[P_N].tolist(), *euler_zyx(q)), q_NB=tuple(q.tolist()),  # type: ignore[arg-type]
-                    nu=tuple(x[NU].tolist()), tau=tuple(tau),  # type: ignore[arg-type]
+                    eta=(px, py, pz, *euler_zyx(q)), q_NB=(qw, qx, qy, qz),
+                    nu=(u, v, w, p, q_rate, r), tau=(X, Y, Z, K, M, N),
                     forces_N=tuple(np.asarray(record.output.forces_N, dtype=float).tolist()))
 
 
@@ -115,9 +119,9 @@ class TruthPublisher:
         publisher, self._publisher = self._publisher, None
         try:
             if publisher is not None:
-                publisher.undeclare()
+                publisher.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stubs leave undeclare untyped
             if session is not None:
-                session.close()
+                session.close()  # type: ignore[no-untyped-call]  # zenoh's stubs leave Session.close untyped
         except zenoh.ZError:
             pass
 

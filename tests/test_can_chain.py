@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from protocols.mavlink import events as ev
+from protocols.mavlink.enums import MavFrame
 from tests.sitl import TestGcs, arm, bridge_args, free_udp_port, processes, sim_args
 
 # real processes on loopback: one at a time, so their timing claims do not fight each other for the cores
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("processes")]
 
-BODY_FRD = 12
 SETPOINT = (0.3, -0.15, 0.1, 0.2)          # u, v, w, r
 TARGET = np.array([0.3, -0.15, 0.1, 0.0, 0.0, 0.2])
 
@@ -36,7 +36,7 @@ def can_bridge_args(gcs_port: int, vehicle_port: int, can_port: int) -> list[str
 
 def velocity(gcs: TestGcs) -> None:
     u, v, w, r = SETPOINT
-    gcs.send(ev.SetPositionTargetLocalNed(time_boot_ms=0, coordinate_frame=BODY_FRD, type_mask=1479,
+    gcs.send(ev.SetPositionTargetLocalNed(time_boot_ms=0, coordinate_frame=MavFrame.BODY_FRD, type_mask=1479,
                                           velocity_m_s=(u, v, w), yaw_rate_rad_s=r, target_system=1,
                                           target_component=1))
 
@@ -72,7 +72,8 @@ def received_at_sim_time(gcs: TestGcs, predicate) -> float:  # type: ignore[no-u
 
 
 def truth(path) -> list[dict[str, float]]:  # type: ignore[no-untyped-def]
-    return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(open(path))]
+    with open(path, newline="") as f:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
 def test_dronecan_chain_tracks_detects_a_failed_esc_reallocates_and_stops_on_sigterm(tmp_path):

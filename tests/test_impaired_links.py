@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from protocols.mavlink import events as ev
+from protocols.mavlink.enums import MavFrame
 from tests.sitl import ROOT, TestGcs, arm, free_udp_port, processes, sim_args
 
 # real processes on loopback: one at a time, so their timing claims do not fight each other for the cores
@@ -42,16 +43,18 @@ def _run(tmp_path, name: str, impair: list[str]) -> tuple[float, str]:
         start = time.monotonic()
         while (t := time.monotonic() - start) < DURATION_S:
             u, v, w, r = next(sp for t0, sp in reversed(PROFILE) if t >= t0)
-            gcs.send(ev.SetPositionTargetLocalNed(time_boot_ms=0, coordinate_frame=12, type_mask=1479,
+            gcs.send(ev.SetPositionTargetLocalNed(time_boot_ms=0, coordinate_frame=MavFrame.BODY_FRD, type_mask=1479,
                                                   velocity_m_s=(u, v, w), yaw_rate_rad_s=r, target_system=1,
                                                   target_component=1))
             gcs.pump(0.05)
     gcs.close()
     proxy_report = procs[0].stderr
     # ν_d as the bridge held it, by simulation time, against the true velocity
-    bridge_rows = [r for r in csv.DictReader(open(log)) if r["armed"] == "1"]
+    with open(log, newline="") as f:
+        bridge_rows = [r for r in csv.DictReader(f) if r["armed"] == "1"]
     times = [int(r["time_usec"]) / 1e6 for r in bridge_rows]
-    truth_rows = list(csv.DictReader(open(truth)))
+    with open(truth, newline="") as f:
+        truth_rows = list(csv.DictReader(f))
     errors = []
     for row in truth_rows:
         t = float(row["t_s"])

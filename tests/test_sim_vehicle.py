@@ -30,14 +30,15 @@ from protocols.mavlink import (
     MavlinkCodec,
     Odometry,
 )
+from protocols.mavlink.enums import MAV_TYPE_BY_KIND, MavFrame, MavModeFlag
 from sim_vehicle import telemetry as tm
 from sim_vehicle.cli import build_parser, main, scenario_from_args, vehicle_from_args
 from sim_vehicle.config import ScenarioError, SensorNoise, SimConfig, ThrusterFailure
 from sim_vehicle.lockstep import LockstepGate
-from sim_vehicle.truth_plant import TruthPlant, truth_model
+from sim_vehicle.simulator import PlantDiverged, SimulatedVehicle
 from sim_vehicle.thrusters import FirstOrderLag, ThrusterBank, WrenchBox, actuator_command
 from sim_vehicle.truth_log import TruthLogFormat
-from sim_vehicle.simulator import PlantDiverged, SimulatedVehicle
+from sim_vehicle.truth_plant import TruthPlant, truth_model
 from tests.conftest import ROOT, VEHICLES
 from tests.test_layering import IO_MODULES, _violations
 
@@ -45,7 +46,7 @@ from tests.test_layering import IO_MODULES, _violations
 pytestmark = pytest.mark.xdist_group("processes")
 
 
-ARMED = 128
+ARMED = MavModeFlag.SAFETY_ARMED
 LINEAR = ThrustCurveTable(np.array([-1.0, 0.0, 1.0]), np.array([-10.0, 0.0, 10.0]))
 ASYMMETRIC = ThrustCurveTable(np.array([-1.0, -0.1, 0.1, 1.0]), np.array([-4.0, 0.0, 0.0, 8.0]))
 
@@ -188,7 +189,7 @@ def test_a_diverging_plant_stops_with_the_last_finite_state():
     v.step(0.0)
     v.plant.x[NU] = 1e200                                          # overflows in the quadratic damping
     x = v.plant.x.copy()
-    with np.errstate(over="ignore", invalid="ignore"), pytest.raises(PlantDiverged, match="t = 0.010000"):
+    with np.errstate(over="ignore", invalid="ignore"), pytest.raises(PlantDiverged, match=r"t = 0\.010000"):
         v.step(0.01)
     assert v.step_index == 1 and np.array_equal(v.plant.x, x)
 
@@ -200,7 +201,7 @@ def a_state() -> np.ndarray:
 def test_odometry_carries_the_plant_quaternion_and_body_velocity():
     x = a_state()
     odo = tm.odometry(tm.measure(x), 1_230_000)
-    assert (odo.frame_id, odo.child_frame_id) == (tm.MAV_FRAME_LOCAL_NED, tm.MAV_FRAME_BODY_FRD)
+    assert (odo.frame_id, odo.child_frame_id) == (MavFrame.LOCAL_NED, MavFrame.BODY_FRD)
     assert odo.time_usec == 1_230_000
     assert odo.position_m == pytest.approx(tuple(x[P_N]), abs=0)
     assert odo.q == pytest.approx(tuple(x[Q_NB]), abs=0)
@@ -242,11 +243,11 @@ def test_noise_perturbs_telemetry_only_and_is_seeded():
 
 
 def test_heartbeat_type_from_the_vehicle_kind_matches_pymavlink():
-    assert tm.MAV_TYPE_BY_KIND == {
+    assert MAV_TYPE_BY_KIND == {
         "rov": mavlink2.MAV_TYPE_SUBMARINE, "surface_vessel": mavlink2.MAV_TYPE_SURFACE_BOAT,
         "airship": mavlink2.MAV_TYPE_AIRSHIP, "hovercraft": mavlink2.MAV_TYPE_GROUND_ROVER}
-    assert tm.MAV_FRAME_LOCAL_NED == mavlink2.MAV_FRAME_LOCAL_NED
-    assert tm.MAV_FRAME_BODY_FRD == mavlink2.MAV_FRAME_BODY_FRD
+    assert MavFrame.LOCAL_NED == mavlink2.MAV_FRAME_LOCAL_NED
+    assert MavFrame.BODY_FRD == mavlink2.MAV_FRAME_BODY_FRD
     hb = tm.heartbeat("rov", armed=True)
     assert hb.type == mavlink2.MAV_TYPE_SUBMARINE and hb.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
     assert not tm.heartbeat("airship", armed=False).base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
@@ -326,8 +327,9 @@ def sim_cmd(vehicle: str, port: int, *extra: str) -> list[str]:
 
 def start_sim(args: list[str], tmp: Path, name: str = "sim") -> tuple[subprocess.Popen, Path]:
     err = tmp / f"{name}.stderr"
-    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=open(err, "wb"),
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    with open(err, "wb") as stderr:       # the child has its own copy of the descriptor
+        proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=stderr,
+                                env={**os.environ, "PYTHONUNBUFFERED": "1"})
     return proc, err
 
 
