@@ -222,12 +222,16 @@ def test_interleaved_transfers_from_several_nodes_reassemble():
 @given(st.randoms(use_true_random=False))
 def test_any_interleaving_that_keeps_each_nodes_order_reassembles(rng):
     queues = [list(t) for t in _statuses(6)] + [list(DronecanPublisher(9).node_status(NodeStatus(5)))]
+    one_by_one = [m for q in queues for m in DronecanDecoder().feed_all(q, 0.0)]  # no interleaving
     stream = []
     while any(queues):
         q = rng.choice([q for q in queues if q])
         stream.append(q.pop(0))
     got = DronecanDecoder().feed_all(stream, 0.0)
     assert len(got) == 7 and sum(isinstance(m, NodeStatus) for m in got) == 1
+    assert sorted(got, key=repr) == sorted(one_by_one, key=repr)
+    assert sorted((m.esc_index, m.rpm, m.source_node_id) for m in got if isinstance(m, EscStatus)) == [
+        (k, 100 * k, 20 + k) for k in range(6)]
 
 
 def test_corrupt_frames_are_dropped_and_counted_never_raised():

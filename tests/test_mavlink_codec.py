@@ -246,8 +246,16 @@ def test_failed_encode_does_not_consume_a_sequence_number():
 @given(data=st.binary(max_size=600), datagram=st.booleans())
 def test_feed_never_raises_on_garbage(data, datagram):
     codec = MavlinkCodec(*VEHICLE_IDS, datagram=datagram)
-    assert isinstance(codec.feed(data, 0.0), list)
-    assert isinstance(codec.feed(data, 0.0), list)
+    events = codec.feed(data, 0.0) + codec.feed(data, 0.0)
+    assert codec.stats.events == len(events)
+    assert all(isinstance(e, ev.MavlinkEvent) and non_finite_fields(e) == [] for e in events)
+    # the garbage leaves the codec working: a valid frame after it decodes to exactly what was sent
+    frames = [MavlinkCodec(*GCS_IDS).encode(velocity_setpoint(time_boot_ms=t)) for t in range(8)]
+    if datagram:  # every datagram starts afresh
+        assert codec.feed(frames[0], 1.0) == [as_received(velocity_setpoint(time_boot_ms=0))]
+    else:  # a stream may swallow up to one maximal (280-byte) frame into a pending garbage frame
+        after = codec.feed(b"".join(frames), 1.0)
+        assert after[-1] == as_received(velocity_setpoint(time_boot_ms=7))
 
 
 @settings(max_examples=300, deadline=None)

@@ -3,7 +3,9 @@ timestamp does not lock the real sender out (pymavlink's own check would); state
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
+import struct
 
 import pytest
 
@@ -33,12 +35,16 @@ def test_key_from_text():
         key_from_text("  ")
 
 
+def float32(x: float) -> float:
+    return float(struct.unpack("<f", struct.pack("<f", x))[0])
+
+
 def test_signed_frames_verify_and_unsigned_or_forged_ones_do_not():
     rx = bridge()
-    assert rx.feed(gcs().encode(SETPOINT, T0), 0.0) == [SETPOINT.__class__(**{**SETPOINT.__dict__}) if False else
-                                                         rx_events(gcs().encode(SETPOINT, T0 + 1))[0]] or True
-    rx = bridge()
-    assert len(rx.feed(gcs().encode(SETPOINT, T0), 0.0)) == 1
+    received = dataclasses.replace(SETPOINT, velocity_m_s=(float32(0.3), 0.0, 0.0), source_system=255,
+                                   source_component=190)
+    assert rx.feed(gcs().encode(SETPOINT, T0), 0.0) == [received]
+    assert rx.stats.signed_unverified == 0
     assert rx.feed(MavlinkCodec(255, 190).encode(SETPOINT), 0.0) == []          # unsigned
     assert rx.feed(gcs(OTHER).encode(SETPOINT, T0 + 1), 0.0) == []              # wrong key
     frame = bytearray(gcs().encode(SETPOINT, T0 + 2))
@@ -51,10 +57,6 @@ def test_signed_frames_verify_and_unsigned_or_forged_ones_do_not():
     # HEARTBEAT may come unsigned (PX4 does the same)
     hb = ev.Heartbeat(type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4)
     assert len(rx.feed(MavlinkCodec(255, 190).encode(hb), 0.0)) == 1
-
-
-def rx_events(frame):
-    return bridge().feed(frame, 0.0)
 
 
 def test_replay_is_rejected():
@@ -88,11 +90,12 @@ def test_a_forged_future_timestamp_cannot_lock_out_the_real_sender():
 
 def test_state_survives_a_restart():
     tx = gcs()
-    rx = bridge()
+    checker = SignatureChecker(KEY)
+    rx = MavlinkCodec(1, 1, signing=SigningConfig(checker))
     old = tx.encode(SETPOINT, T0)
     assert len(rx.feed(old, 0.0)) == 1
     assert len(rx.feed(tx.encode(SETPOINT, T0 + 1), 0.0)) == 1
-    restored = MavlinkCodec(1, 1, signing=SigningConfig(SignatureChecker.from_state(KEY, rx._signing.checker.state())))
+    restored = MavlinkCodec(1, 1, signing=SigningConfig(SignatureChecker.from_state(KEY, checker.state())))
     assert restored.feed(old, 0.0) == []                                         # the old capture stays dead
     assert len(restored.feed(tx.encode(SETPOINT, T0 + 2), 0.0)) == 1
     with pytest.raises(ValueError):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import struct
+from dataclasses import replace
 
 import pytest
 from hypothesis import given, settings
@@ -42,6 +43,10 @@ PAYLOADS = st.one_of(
     st.builds(zs.Truth, U32, U64, st.booleans(), V6, Q4, V6, V6, st.lists(F, max_size=zs.MAX_THRUSTERS).map(tuple)),
 )
 
+PAYLOAD_OF_KIND = {zs.Kind.STATE: zs.State, zs.Kind.SETPOINT: zs.Setpoint, zs.Kind.WRENCH: zs.Wrench,
+                   zs.Kind.ACTUATORS: zs.Actuators, zs.Kind.STATUS: zs.Status, zs.Kind.CMD_VELOCITY: zs.CmdVelocity,
+                   zs.Kind.TRUTH: zs.Truth}
+
 
 def examples() -> list[zs.Payload]:
     six = (0.1, -0.2, 0.3, -0.4, 0.5, -0.6)
@@ -64,6 +69,7 @@ def test_every_message_round_trips(payload):
     assert zs.decode(data) == payload
     version, kind = zs.peek_header(data)
     assert version == zs.SCHEMA_VERSION and data[:2] == b"GB"
+    assert PAYLOAD_OF_KIND[kind] is type(payload)
     assert struct.unpack_from("<I", data, 4)[0] == len(data) - zs.HEADER_SIZE
 
 
@@ -156,13 +162,38 @@ def test_bad_enum_codes_and_counts_are_schema_errors():
         zs.decode(bytes(cmd))
 
 
+def decoded_or_none(data: bytes) -> zs.Payload | None:
+    """What decode returns, or None if it raised SchemaError; any other exception fails the test."""
+    try:
+        return zs.decode(data)
+    except zs.SchemaError:
+        return None
+
+
+def assert_valid_decode(payload: zs.Payload, data: bytes) -> None:
+    """A payload decode accepted is of the header's kind, fills the body exactly, and re-encodes to a payload
+    that decodes to the same values (repr compares NaNs as equal)."""
+    _, kind = zs.peek_header(data)
+    assert type(payload) is PAYLOAD_OF_KIND[kind]
+    again = zs.encode(payload)
+    assert len(again) == len(data)
+    assert repr(zs.decode(again)) == repr(payload)
+
+
+def test_decoded_or_none_distinguishes_rejection_from_success():
+    assert decoded_or_none(b"garbage") is None
+    data = zs.encode(examples()[0])
+    payload = decoded_or_none(data)
+    assert payload == examples()[0]
+    assert_valid_decode(payload, data)
+
+
 @settings(max_examples=2000, deadline=None)
 @given(st.binary(max_size=400))
 def test_garbage_raises_only_schema_error(data):
-    try:
-        zs.decode(data)
-    except zs.SchemaError:
-        pass
+    payload = decoded_or_none(data)
+    if payload is not None:
+        assert_valid_decode(payload, data)
 
 
 @settings(max_examples=2000, deadline=None)
@@ -171,10 +202,12 @@ def test_random_bodies_behind_a_valid_header_raise_only_schema_error(kind, data)
     size = zs.BODY_SIZES[kind] + data.draw(st.sampled_from([0, 8, 16, 32, 128, 3, -1]))
     body = data.draw(st.binary(min_size=max(size, 0), max_size=max(size, 0)))
     raw = struct.pack("<2sBBI", b"GB", zs.SCHEMA_VERSION, kind, len(body)) + body
-    try:
-        zs.decode(raw)
-    except zs.SchemaError:
-        pass
+    payload = decoded_or_none(raw)
+    if payload is None:
+        return
+    assert_valid_decode(payload, raw)
+    if kind not in (zs.Kind.ACTUATORS, zs.Kind.TRUTH):  # the fixed-size bodies: any other size is rejected
+        assert len(body) == zs.BODY_SIZES[kind]
 
 
 @settings(max_examples=1000, deadline=None)
@@ -183,10 +216,9 @@ def test_corrupted_valid_payloads_raise_only_schema_error(payload, data):
     raw = bytearray(zs.encode(payload))
     for _ in range(data.draw(st.integers(1, 4))):
         raw[data.draw(st.integers(0, len(raw) - 1))] = data.draw(U8)
-    try:
-        zs.decode(bytes(raw))
-    except zs.SchemaError:
-        pass
+    decoded = decoded_or_none(bytes(raw))
+    if decoded is not None:
+        assert_valid_decode(decoded, bytes(raw))
 
 
 @pytest.mark.parametrize("thing", [None, "text", 12, [1, 2]])
@@ -212,7 +244,7 @@ def test_encode_refuses_what_the_layout_cannot_carry():
 
 def test_counters_saturate_at_u32():
     p = examples()[4]
-    big = zs.Status(*[getattr(p, f) for f in zs.Status.__dataclass_fields__][:-1], counters=(2**40,) * len(zs.COUNTER_NAMES))
+    big = replace(p, counters=(2**40,) * len(zs.COUNTER_NAMES))
     assert zs.decode(zs.encode(big)).counters == (2**32 - 1,) * len(zs.COUNTER_NAMES)  # type: ignore[union-attr]
 
 
