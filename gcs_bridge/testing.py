@@ -118,6 +118,7 @@ class MemoryLink:
         self.delay_s = imp.delay_s
         self.loss = imp.loss
         self.down = False                  #: drop everything while True (a cut cable)
+        self.capture: list[bytes] | None = None   #: set to a list to keep a copy of every datagram sent
         self.sent = 0
         self.dropped = 0
         self.delivered = 0
@@ -131,6 +132,8 @@ class MemoryLink:
 
     def send(self, data: bytes, now: float) -> None:
         self.sent += 1
+        if self.capture is not None:
+            self.capture.append(data)
         if self.down or self._drop_next > 0 or (self.loss > 0 and self._rng.random() < self.loss):
             self._drop_next = max(0, self._drop_next - 1)
             self.dropped += 1

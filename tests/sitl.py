@@ -52,7 +52,8 @@ class Proc:
 def start(name: str, args: list[str], tmp: Path) -> Proc:
     err = tmp / f"{name}.stderr"
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "MPLBACKEND": "Agg"}
-    popen = subprocess.Popen([PY, *args], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=open(err, "wb"), env=env)
+    with open(err, "wb") as stderr:       # the child has its own copy of the descriptor
+        popen = subprocess.Popen([PY, *args], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=stderr, env=env)
     return Proc(name, popen, err)
 
 
@@ -132,6 +133,12 @@ class TestGcs:
 
     def close(self) -> None:
         self.sock.close()
+
+    def __enter__(self) -> TestGcs:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def arm(gcs: TestGcs, timeout: float = 15.0) -> None:

@@ -1,5 +1,9 @@
-"""MAVLink 2 signing on a running bridge's GCS link: signed commands work, unsigned and forged ones are
-ignored, and a capture replayed to a restarted bridge (state file) is refused."""
+"""MAVLink 2 signing on the bridge's GCS link: signed commands work, unsigned and forged ones are ignored,
+a captured frame replayed is refused — also by a restarted bridge that restored its replay state.
+
+The behaviour runs in memory (`gcs_bridge.testing.SystemPair`, signed codecs at both ends of the GCS
+link); one process test checks what only the command line does: ``--signing-key-file`` and the
+``--signing-state`` file that survives a restart."""
 
 from __future__ import annotations
 
@@ -7,15 +11,92 @@ import time
 
 import pytest
 
+from gcs_bridge.testing import ARMED_FLAG, SystemPair
 from protocols.mavlink import events as ev
 from protocols.mavlink.codec import MavlinkCodec, SigningConfig
-from protocols.mavlink.signing import SignatureChecker, key_from_text
+from protocols.mavlink.signing import SignatureChecker, is_signed, key_from_text
 from tests.sitl import TestGcs, bridge_args, free_udp_port, processes
 
-# real processes on loopback: one at a time, so their timing claims do not fight each other for the cores
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("processes")]
 PASSPHRASE = "a long and secret test passphrase"
+KEY = key_from_text(PASSPHRASE)
+ARM = ev.CommandLong(command=400, params=(1.0,) + (0.0,) * 6, target_system=1, target_component=1)
 
+
+def _signed_pair() -> SystemPair:
+    pair = SystemPair("bluerov2_heavy", signing_key=KEY)
+    pair.run(1.05)                         # telemetry flows; the first heartbeat is out
+    return pair
+
+
+def test_the_bridge_signs_what_it_sends_and_the_gcs_verifies_it():
+    pair = _signed_pair()
+    frames: list[bytes] = []
+    pair.bridge_to_gcs.capture = frames
+    pair.run(1.0)
+    assert frames and all(is_signed(f) for f in frames)
+    assert pair.gcs.of_type(ev.Heartbeat), "the bridge's signed heartbeat verifies at the GCS"
+    assert pair.gcs.codec.stats.signature_rejected == 0
+    # a GCS with another key rejects all of it
+    stranger = MavlinkCodec(255, 190, signing=SigningConfig(SignatureChecker(key_from_text("another key"))))
+    assert [e for f in frames for e in stranger.feed(f, 0.0) if not isinstance(e, ev.Heartbeat)] == []
+
+
+def test_unsigned_and_forged_commands_are_ignored_and_signed_ones_accepted():
+    pair = _signed_pair()
+    t0 = pair.now
+    pair.gcs.send_raw(MavlinkCodec(255, 190).encode(ARM))                 # unsigned: no COMMAND_ACK at all
+    forger = MavlinkCodec(255, 190, signing=SigningConfig(SignatureChecker(key_from_text("not the key")), link_id=2))
+    pair.gcs.send_raw(forger.encode(ARM, 1.9e9))                           # forged (and from the future)
+    pair.run(0.5)
+    assert pair.gcs.acks(t0) == [] and not pair.bridge_view().armed
+    assert pair.bridge_gcs_codec.stats.signature_rejected == 2
+    t1 = pair.now
+    pair.gcs.send(ARM)                                                    # signed: accepted
+    pair.run(1.2)                                                         # heartbeats come at 1 Hz
+    assert (400, 0) in pair.gcs.acks(t1), (pair.gcs.acks(), pair.gcs.texts())
+    beats = pair.gcs.of_type(ev.Heartbeat, t1)
+    assert beats and beats[-1].base_mode & ARMED_FLAG
+    # an unsigned HEARTBEAT is let through (as PX4 does); nothing else unsigned is
+    assert pair.bridge_gcs_codec.stats.signature_rejected == 2
+
+
+def test_a_captured_frame_replayed_is_refused_also_after_a_restart_with_the_state():
+    pair = _signed_pair()
+    captured = pair.gcs.encode(ARM)
+    pair.gcs.send_raw(captured)
+    pair.run(0.2)
+    assert (400, 0) in pair.gcs.acks()
+    pair.gcs.disarm()
+    pair.run(0.3)
+    assert not pair.bridge_view().armed
+    t2 = pair.now
+    pair.gcs.send_raw(captured)                                           # replayed: refused
+    pair.run(0.5)
+    assert pair.gcs.acks(t2) == [] and not pair.bridge_view().armed
+    # a restarted bridge that restored the replay state refuses the capture too ...
+    state = pair.signing_state()
+    assert state["streams"]
+    pair.kill_bridge()
+    pair.start_bridge(signing_state=state)
+    pair.run(0.5)
+    t3 = pair.now
+    pair.gcs.send_raw(captured)
+    pair.run(0.3)
+    assert pair.gcs.acks(t3) == []
+    pair.gcs.send(ARM)                                                    # ... and a fresh signed command works
+    pair.run(0.3)
+    assert (400, 0) in pair.gcs.acks(t3)
+    # without the state the same capture would have armed it: the state file is what protects a restart
+    pair.kill_bridge()
+    pair.start_bridge(signing_state=None)
+    pair.run(0.5)
+    t4 = pair.now
+    pair.gcs.send_raw(captured)
+    pair.run(0.3)
+    assert (400, 0) in pair.gcs.acks(t4)
+
+
+# --- the command line: key file and state file ---------------------------------------------------
 
 class FakeVehicle:
     def __init__(self, port: int) -> None:
@@ -31,11 +112,14 @@ class FakeVehicle:
             time_usec=self.k * 10_000, frame_id=1, child_frame_id=12, position_m=(0, 0, 0), q=(1.0, 0, 0, 0),
             velocity_m_s=(0, 0, 0), angular_velocity_rad_s=(0, 0, 0))), ("127.0.0.1", self.port))
 
+    def close(self) -> None:
+        self.sock.close()
 
-def _signed_gcs(port: int) -> TestGcs:
-    gcs = TestGcs(port)
-    gcs.codec = MavlinkCodec(255, 190, signing=SigningConfig(SignatureChecker(key_from_text(PASSPHRASE)), link_id=2))
-    return gcs
+    def __enter__(self) -> FakeVehicle:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def _pump(gcs: TestGcs, vehicle: FakeVehicle, seconds: float) -> None:
@@ -49,48 +133,33 @@ def _acks(gcs: TestGcs, since: float) -> list[tuple[int, int]]:
     return [(e.command, e.result) for t, e in gcs.events if isinstance(e, ev.CommandAck) and t >= since]
 
 
-def test_signing_on_the_gcs_link(tmp_path):
+@pytest.mark.slow
+@pytest.mark.xdist_group("processes")
+def test_signing_key_file_and_state_file_of_the_running_bridge(tmp_path):
+    """What only the process does: read the key file, save the replay state on exit, restore it on start."""
     key_file, state = tmp_path / "key", tmp_path / "signing-state.json"
     key_file.write_text(PASSPHRASE + "\n")
     gcs_port, vehicle_port = free_udp_port(), free_udp_port()
-    gcs = _signed_gcs(gcs_port)
-    vehicle = FakeVehicle(vehicle_port)
     flags = ("--signing-key-file", str(key_file), "--signing-state", str(state))
-    arm_cmd = ev.CommandLong(command=400, params=(1.0,) + (0.0,) * 6, target_system=1, target_component=1)
-    with processes(("bridge", bridge_args("bluerov2_heavy", gcs_port, vehicle_port, *flags)), tmp=tmp_path):
-        _pump(gcs, vehicle, 1.0)
-        assert gcs.peer is not None, "the bridge's signed heartbeat verifies at the GCS"
-        # an unsigned arm command is ignored: no COMMAND_ACK at all
-        t0 = time.monotonic()
-        gcs.sock.sendto(MavlinkCodec(255, 190).encode(arm_cmd), gcs.peer)
-        _pump(gcs, vehicle, 0.5)
-        assert _acks(gcs, t0) == []
-        # a signed one is accepted
-        t1 = time.monotonic()
-        captured = gcs.codec.encode(arm_cmd, time.time())
-        gcs.sock.sendto(captured, gcs.peer)
-        _pump(gcs, vehicle, 0.5)
-        assert (400, 0) in _acks(gcs, t1), (_acks(gcs, 0.0), [e.text for e in gcs.of_type(ev.StatusText)])
-        _pump(gcs, vehicle, 1.2)                 # heartbeats come at 1 Hz
-        hb = [e for t, e in gcs.events if isinstance(e, ev.Heartbeat) and t > t1]
-        assert hb and hb[-1].base_mode & 128
-        # disarm (signed), then replay the captured arm: refused
-        gcs.command(400, 0.0)
-        _pump(gcs, vehicle, 0.3)
-        t2 = time.monotonic()
-        gcs.sock.sendto(captured, gcs.peer)
-        _pump(gcs, vehicle, 0.5)
-        assert _acks(gcs, t2) == []
-    assert state.exists() and "streams" in state.read_text()
-    # a restarted bridge remembers the timestamps: the old capture is still refused
-    with processes(("bridge2", bridge_args("bluerov2_heavy", gcs_port, vehicle_port, *flags)), tmp=tmp_path):
-        gcs.peer = None
-        _pump(gcs, vehicle, 1.0)
-        t3 = time.monotonic()
-        gcs.sock.sendto(captured, gcs.peer)
-        _pump(gcs, vehicle, 0.5)
-        assert _acks(gcs, t3) == []
-        gcs.send(arm_cmd)                       # a fresh signed command still works
-        _pump(gcs, vehicle, 0.5)
-        assert (400, 0) in _acks(gcs, t3)
-    gcs.close()
+    with TestGcs(gcs_port) as gcs, FakeVehicle(vehicle_port) as vehicle:
+        gcs.codec = MavlinkCodec(255, 190, signing=SigningConfig(SignatureChecker(KEY), link_id=2))
+        with processes(("bridge", bridge_args("bluerov2_heavy", gcs_port, vehicle_port, *flags)), tmp=tmp_path):
+            _pump(gcs, vehicle, 1.0)
+            assert gcs.peer is not None, "the bridge's signed heartbeat verifies at the GCS (key file read)"
+            t1 = time.monotonic()
+            captured = gcs.codec.encode(ARM, time.time())
+            gcs.sock.sendto(captured, gcs.peer)
+            _pump(gcs, vehicle, 0.5)
+            assert (400, 0) in _acks(gcs, t1), [e.text for e in gcs.of_type(ev.StatusText)]
+        assert state.exists() and "streams" in state.read_text()      # saved on SIGTERM
+        # a restarted bridge remembers the timestamps: the old capture is refused, a fresh command works
+        with processes(("bridge2", bridge_args("bluerov2_heavy", gcs_port, vehicle_port, *flags)), tmp=tmp_path):
+            gcs.peer = None
+            _pump(gcs, vehicle, 1.0)
+            t3 = time.monotonic()
+            gcs.sock.sendto(captured, gcs.peer)
+            _pump(gcs, vehicle, 0.5)
+            assert _acks(gcs, t3) == []
+            gcs.send(ARM)
+            _pump(gcs, vehicle, 0.5)
+            assert (400, 0) in _acks(gcs, t3)
