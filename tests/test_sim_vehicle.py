@@ -498,10 +498,13 @@ def test_real_time_thrust_stops_after_the_actuator_timeout(tmp_path):
     assert t_sent >= t_last
     live = tau.sum(axis=0) > 0
     t_zero = t[(t > t_last) & ~live][0]
-    # thrust ends within timeout + one step of the last command (+ half a step for delivery and scheduling);
-    # the lower bound lets the simulator run up to a step late (a late step sees an older command)
-    assert timeout - 2 * dt <= t_zero - t_sent <= timeout + 1.5 * dt
-    assert live[(t > t[live].min() + 2 * dt) & (t < t_last + timeout - dt)].all()
+    # The exact cut (live at 0.20 s, cut at 0.2101 s) is pinned on explicit times by
+    # test_disarmed_or_timed_out_commands_give_zero_wrench. Here, in real time, only what a loaded machine
+    # cannot bend: steps are labelled k·dt, so a simulator running late labels its steps *earlier* than the
+    # wall clock it judges the timeout on, which only moves the cut earlier in sim time. Hence thrust is
+    # live while answers come, ends after the last one, and no later than timeout + 1.5 steps after it left.
+    assert t_last < t_zero <= t_sent + timeout + 1.5 * dt, (t_last, t_sent, t_zero)
+    assert live[(t > t[live].min() + 2 * dt) & (t <= t_last)].all()
     assert not live[t >= t_zero].any() and not truth["armed"][t >= t_zero].any()
     assert truth["tau_X_N"][live][5] > 0 and truth["tau_Y_N"][live][5] > 0   # M3 pushes forward-right
 
