@@ -183,13 +183,18 @@ class VehicleNode:
                 self._advance_lockstep()
         self.summary.busy_s += time.perf_counter() - busy_from
 
+    def _loop_time(self) -> float:
+        """The event-loop clock (run() sets the loop before anything steps)."""
+        assert self._loop is not None
+        return self._loop.time()
+
     def _finished_steps(self) -> bool:
         steps = self.config.steps
         return self._stopping or (steps is not None and self.vehicle.step_index >= steps)
 
     def _step(self) -> None:
         vehicle = self.vehicle
-        now = vehicle.t_s if self.config.lockstep else self._loop.time()  # type: ignore[union-attr]
+        now = vehicle.t_s if self.config.lockstep else self._loop_time()
         try:
             record = vehicle.step(now)
         except PlantDiverged as exc:
@@ -209,7 +214,7 @@ class VehicleNode:
         vehicle = self.vehicle
         self._send(vehicle.telemetry())
         if vehicle.odometry_due():
-            self.gate.expect(vehicle.time_usec, self._loop.time())  # type: ignore[union-attr]
+            self.gate.expect(vehicle.time_usec, self._loop_time())
             return True
         return False
 
@@ -217,9 +222,10 @@ class VehicleNode:
         """The awaited answer is in: step, and keep stepping until the next ODOMETRY is out."""
         while True:
             self._step()
-            self._t_last_s = self._loop.time()  # type: ignore[union-attr]
+            self._t_last_s = self._loop_time()
             if self._finished_steps():
-                self._finished.set()  # type: ignore[union-attr]
+                assert self._finished is not None      # set by run() before the first step
+                self._finished.set()
                 return
             if self._send_and_wait():
                 return
