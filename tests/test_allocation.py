@@ -45,7 +45,7 @@ def lp_max_alpha(B, lo, hi, d, base=None):
     c = np.zeros(N + 1)
     c[-1] = -1.0
     res = linprog(c, A_eq=np.hstack([B, -d[:, None]]), b_eq=np.zeros(n) if base is None else base,
-                  bounds=[*zip(lo, hi), (0.0, 1.0)], method="highs")
+                  bounds=[*zip(lo, hi, strict=True), (0.0, 1.0)], method="highs")
     assert res.status == 0
     return res.x[-1]
 
@@ -112,7 +112,7 @@ def test_invariants_and_exact_tracking_when_pinv_feasible(tau):
 @given(taus)
 def test_saturated_groups_preserve_direction(tau):
     r = heavy.allocate(tau)
-    for g, alpha in zip(GROUPS, r.group_scale):
+    for g, alpha in zip(GROUPS, r.group_scale, strict=True):
         assert 0 <= alpha <= 1
         np.testing.assert_allclose(r.wrench_achieved[list(g)], alpha * tau[list(g)], atol=1e-8)
     if r.group_scale[0] < 1:  # stage 1 stopped at a bound (a later group may move that thruster again)
@@ -157,7 +157,7 @@ def test_random_geometry_invariants(case, bounds):
     r = check_invariants(alloc, tau, B, lo, hi, healthy)
     Bh = B * healthy
     R = Bh @ np.linalg.pinv(Bh, rcond=1e-9 * np.linalg.norm(B, 2) / max(np.linalg.norm(Bh, 2), 1e-300))
-    expected = sum(a * (R[:, g] @ tau[g]) for a, g in zip(r.group_scale, groups))
+    expected = sum(a * (R[:, g] @ tau[g]) for a, g in zip(r.group_scale, groups, strict=True))
     np.testing.assert_allclose(r.wrench_achieved, expected, atol=1e-6 * (1 + np.abs(tau).max()))
 
 

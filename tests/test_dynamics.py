@@ -33,8 +33,8 @@ def _model(M_RB, M_A=None, dofs=(0, 1, 2, 3, 4, 5), W=0.0, B=0.0, r_G=(0, 0, 0),
 
 
 def test_inertia_tensor_uses_fossens_sign_for_products():
-    I = inertia_tensor(1.0, 2.0, 3.0, Ixy=0.1, Ixz=0.2, Iyz=0.3)
-    assert np.allclose(I, [[1, -0.1, -0.2], [-0.1, 2, -0.3], [-0.2, -0.3, 3]])
+    inertia = inertia_tensor(1.0, 2.0, 3.0, Ixy=0.1, Ixz=0.2, Iyz=0.3)
+    assert np.allclose(inertia, [[1, -0.1, -0.2], [-0.1, 2, -0.3], [-0.2, -0.3, 3]])
 
 
 def test_parallel_axis_and_rigid_body_mass_matrix():

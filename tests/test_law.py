@@ -181,5 +181,6 @@ def test_integral_push_is_the_integral_gain_times_a_vector(damped_as500):
     R, nu_d, nu_d_dot, z = np.eye(3), rng.normal(size=6), rng.normal(size=6), rng.normal(size=6)
     h = 1e-6
     z_dot = np.zeros(6)
-    diff = (law.wrench(nu, R, nu_d, nu_d_dot, z + h * v, z_dot).tau - law.wrench(nu, R, nu_d, nu_d_dot, z, z_dot).tau) / h
+    tau_pushed = law.wrench(nu, R, nu_d, nu_d_dot, z + h * v, z_dot).tau
+    diff = (tau_pushed - law.wrench(nu, R, nu_d, nu_d_dot, z, z_dot).tau) / h
     assert np.allclose(diff, law.integral_push(nu, v), rtol=1e-5, atol=1e-5)

@@ -84,12 +84,14 @@ def test_cli_writes_tables_series_and_figures(tmp_path, capsys):
     assert main(["paper", "--out", str(out), "--duration", "1", "--quiet"]) == 0
     printed = capsys.readouterr().out
     assert "case2_classical_limited" in printed
-    rows = list(csv.reader(open(out / "metrics.csv")))
+    with open(out / "metrics.csv", newline="") as f:
+        rows = list(csv.reader(f))
     assert rows[0] == ["run", "quantity", "u", "v", "w", "p", "q", "r"]
     assert len(rows) == 1 + 8 * 5
     series = sorted(p.name for p in (out / "series").glob("*.csv"))
     assert len(series) == 8
-    header = next(csv.reader(open(out / "series" / series[0])))
+    with open(out / "series" / series[0], newline="") as f:
+        header = next(csv.reader(f))
     assert header[:3] == ["t_s", "u_d", "v_d"] and "tau_cmd_N" in header
     figures = sorted(p.name for p in out.glob("fig*.png"))
     assert "fig2_desired_velocity.png" in figures and len(figures) == 9

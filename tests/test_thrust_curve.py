@@ -17,7 +17,7 @@ forces = st.floats(-40, 51.5, allow_nan=False)
 
 
 def test_exact_at_table_points():
-    for c, f in zip(T200_CMD, T200_F):
+    for c, f in zip(T200_CMD, T200_F, strict=True):
         assert t200.force_from_command(c) == f
         if f != 0:
             assert t200.command_from_force(f) == c  # command -> force -> command is exact here
@@ -125,9 +125,9 @@ def test_curve_set_matches_per_curve_loop():
     cmds = np.linspace(-1.2, 1.2, 8)
     fs = np.linspace(-45, 55, 8)
     np.testing.assert_array_equal(cs.force_from_command(cmds),
-                                  [c.force_from_command(x) for c, x in zip(curves, cmds)])
+                                  [c.force_from_command(x) for c, x in zip(curves, cmds, strict=True)])
     np.testing.assert_array_equal(cs.command_from_force(fs),
-                                  [c.command_from_force(x) for c, x in zip(curves, fs)])
+                                  [c.command_from_force(x) for c, x in zip(curves, fs, strict=True)])
     np.testing.assert_array_equal(cs.force_min_N, [c.force_min_N for c in curves])
     np.testing.assert_array_equal(cs.force_max_N, [c.force_max_N for c in curves])
     same = ThrustCurveSet([t200] * 8)  # one shared curve: a single vectorised call
