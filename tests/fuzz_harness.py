@@ -1,7 +1,12 @@
-"""A running bridge under fuzzed GCS traffic (used by tests/test_fuzz.py and tools/fuzz_mavlink.py).
+"""The bridge under fuzzed GCS traffic, two ways (tests/test_fuzz.py; tools/fuzz_mavlink.py runs the process one).
 
-The harness plays both the GCS (hostile frames + interleaved valid setpoints) and the vehicle (ODOMETRY
-at ~200 Hz, reading every actuator command the bridge answers with)."""
+`run_fuzz_in_memory`: the frames go through the bridge's codec into `BridgeCore` on a
+`gcs_bridge.testing.SystemPair`, whose simulated vehicle answers every actuator command — the same
+bytes as over UDP, on the simulator's clock, far faster; the suite's 10⁴ frames run here.
+
+`run_fuzz`: a running `gcs-bridge run` process over UDP; the harness plays both the GCS (hostile frames +
+interleaved valid setpoints) and the vehicle (ODOMETRY at ~200 Hz, reading every actuator command the
+bridge answers with). What only a process can show: the UDP shell stays up under hostile datagrams."""
 
 from __future__ import annotations
 
@@ -22,7 +27,6 @@ from protocols.mavlink import events as ev  # noqa: E402
 from protocols.mavlink.codec import MavlinkCodec  # noqa: E402
 from tests.sitl import bridge_args, free_udp_port, processes  # noqa: E402
 
-
 RESTORE = [(b"TLM_TIMEOUT", 0.3), (b"SP_TIMEOUT", 1.0), (b"MAX_U", 0.8), (b"TR_KD_U", 3.0), (b"CL_KD_U", 70.0)]
 
 
@@ -35,6 +39,10 @@ class FuzzResult:
     obeyed_phases: int = 0
     phases: int = 0
     notes: list[str] = field(default_factory=list)
+    rejected_by_codec: int = 0        # in memory: bad CRC/prefix/frame, truncated, signature (the bridge's codec)
+    non_finite_dropped: int = 0       # in memory: CRC-valid frames with NaN/Inf where a number must be finite
+    events_to_core: int = 0           # in memory: decoded events the core had to handle
+    core_exceptions: int = 0          # in memory: frames on which the core raised (each one a bug: wire input)
 
     @property
     def passed(self) -> bool:
@@ -44,8 +52,8 @@ class FuzzResult:
 
 def run_fuzz(count: int, seed: int, tmp: Path, phase_frames: int = 2500) -> FuzzResult:
     result = FuzzResult()
-    from gcs_bridge.model import load_vehicle
     from gcs_bridge.core.assembly import build_vehicle
+    from gcs_bridge.model import load_vehicle
 
     setup = build_vehicle(load_vehicle(ROOT / "configs" / "vehicles" / "bluerov2_heavy.toml"))
     surge_weights = [(t.esc_index, float(setup.actuation.B[0, i]) * t.direction)
@@ -163,9 +171,73 @@ def run_fuzz(count: int, seed: int, tmp: Path, phase_frames: int = 2500) -> Fuzz
             if result.frames_sent % 200 == 0:
                 time.sleep(0.001)   # let the bridge breathe: this is a fuzz test, not a flood test
         time.sleep(0.2)
-        result.bridge_alive = procs[0].popen.poll() is None
-        if not result.bridge_alive:
+        result.bridge_alive = procs[0].popen.poll() is None and "Traceback" not in procs[0].stderr
+        if not result.bridge_alive:   # dead, or alive after an exception escaped into the event loop
             result.notes.append(procs[0].stderr[-2000:])
     gcs.close()
     vehicle.close()
+    return result
+
+
+# the parameters the fuzzer's PARAM_SETs name (tools/fuzz_mavlink.py); restored between phases, as an operator would
+FUZZED_PARAMETERS = ("TR_KD_U", "CTL_TYPE", "MAX_U", "TLM_TIMEOUT", "SP_TIMEOUT", "CL_KD_U")
+
+
+def run_fuzz_in_memory(count: int, seed: int, phase_frames: int = 2500, frames_per_step: int = 25) -> FuzzResult:
+    """``count`` fuzzed frames into a bridge on a `SystemPair` (BlueROV2 Heavy, 100 Hz simulator):
+    ``frames_per_step`` frames, a valid setpoint and an ARM per simulator step. Every ``phase_frames``
+    frames the fuzzed parameters are restored and the phase's setpoint u (alternating ±0.3 m/s) must be
+    the ν_d in force, armed, with the simulator's surge force pushing towards it."""
+    from gcs_bridge.testing import SystemPair
+
+    result = FuzzResult()
+    pair = SystemPair("bluerov2_heavy")
+    pair.gcs.arm_when_ready()
+    initial = {e.param_id: e.value for e in pair.gcs.request_params()}
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    u = 0.3
+    in_phase = 0
+    for data in frames(seed, count):
+        try:
+            pair.gcs.send_raw(data)
+        except Exception as exc:  # noqa: BLE001 - wire input must never raise: count it, show the first ones
+            result.core_exceptions += 1
+            if result.core_exceptions <= 3:
+                result.notes.append(f"frame {result.frames_sent} {data.hex()}: {type(exc).__name__}: {exc}")
+        result.frames_sent += 1
+        in_phase += 1
+        if result.frames_sent % frames_per_step == 0:
+            pair.gcs.send_raw(valid_setpoint(mav, u))
+            pair.gcs.arm()                     # fuzzed commands may disarm it; a real GCS re-arms too
+            pair.step()
+        if in_phase >= phase_frames:
+            result.phases += 1
+            for name in FUZZED_PARAMETERS:
+                pair.gcs.param_set(name, initial[name])
+            pair.gcs.arm()
+            since = pair.now
+            pair.run(0.3, every=lambda p, u=u: p.gcs.send_raw(valid_setpoint(mav, u)))
+            view = pair.bridge_view()
+            record = pair.last_record
+            surge = float(record.output.tau[0]) if record is not None else 0.0
+            armed = [c for t, c in pair.vehicle_commands if t >= since and c.mode & 128]
+            if view.armed and abs(float(view.nu_d[0]) - u) < 1e-6 and armed and surge * u > 0:
+                result.obeyed_phases += 1
+            else:
+                result.notes.append(f"phase {result.phases}: sent u = {u}, ν_d,u in force = {view.nu_d[0]}, "
+                                    f"armed {view.armed}, surge force {surge:.3g}, armed commands {len(armed)}")
+            u, in_phase = -u, 0
+    pair.run(0.5)
+    for _, command in pair.vehicle_commands:
+        result.commands_seen += 1
+        if not all(math.isfinite(c) and -1.0 <= c <= 1.0 for c in command.controls):
+            result.bad_commands += 1
+    # alive: it still ticks (heartbeats in the last second) and still answers a parameter read
+    beats = pair.gcs.of_type(ev.Heartbeat, pair.now - 1.0)
+    result.bridge_alive = (bool(beats) and pair.gcs.param("MAX_U") == initial["MAX_U"]
+                           and result.core_exceptions == 0)
+    stats = pair.bridge_gcs_codec.stats
+    result.rejected_by_codec = stats.bad_crc + stats.bad_prefix + stats.bad_frame + stats.truncated
+    result.non_finite_dropped = stats.non_finite
+    result.events_to_core = stats.events
     return result
