@@ -11,12 +11,12 @@ from gcs_bridge.core import BridgeCore
 from gcs_bridge.model import load_vehicle
 from protocols.mavlink import events as ev
 from protocols.mavlink.enums import MavAutopilot, MavCmd, MavResult
+from tests.conftest import VEHICLES
 
 MAV_AUTOPILOT_PX4 = MavAutopilot.PX4
 MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE = MavCmd.COMPONENT_ARM_DISARM, MavCmd.DO_SET_MODE
 MAV_RESULT_ACCEPTED, MAV_RESULT_UNSUPPORTED = MavResult.ACCEPTED, MavResult.UNSUPPORTED
 MAV_RESULT_TEMPORARILY_REJECTED = MavResult.TEMPORARILY_REJECTED
-from tests.conftest import VEHICLES
 
 GCS = dict(source_system=245, source_component=190)
 
@@ -27,7 +27,7 @@ def rov():
 
 
 def odometry(t_s, v=(0.0, 0.0, 0.0), w=(0.0, 0.0, 0.0), q=(1.0, 0.0, 0.0, 0.0)):
-    return ev.Odometry(time_usec=int(round(t_s * 1e6)), frame_id=1, child_frame_id=12, position_m=(0, 0, 0),
+    return ev.Odometry(time_usec=round(t_s * 1e6), frame_id=1, child_frame_id=12, position_m=(0, 0, 0),
                        q=q, velocity_m_s=v, angular_velocity_rad_s=w, source_system=1, source_component=1)
 
 
@@ -87,7 +87,8 @@ def test_setpoint_drives_thrusters_in_the_commanded_direction(rov):
     rov.on_gcs(velocity_body(0.5, 0.0, 0.0), 0.0)
     cmd = hil(rov.on_vehicle(odometry(0.01), 0.01))[0]
     assert cmd.mode & 128
-    assert rov.view().tau_achieved[0] > 1.0 and abs(rov.view().tau_achieved[1]) < 1e-6 * rov.view().tau_achieved[0] + 1e-9
+    tau = rov.view().tau_achieved
+    assert tau is not None and tau[0] > 1.0 and abs(tau[1]) < 1e-6 * tau[0] + 1e-9
     assert all(-1.0 <= c <= 1.0 for c in cmd.controls) and any(cmd.controls)
 
 
@@ -276,7 +277,8 @@ def test_px4_do_set_actuator_output():
 def test_gcs_allow_list_ignores_other_systems():
     from gcs_bridge.core import BridgeConfig
 
-    core = BridgeCore(load_vehicle(VEHICLES / "bluerov2_heavy.toml"), BridgeConfig(gcs_allowed_systems=frozenset({245})))
+    core = BridgeCore(load_vehicle(VEHICLES / "bluerov2_heavy.toml"),
+                      BridgeConfig(gcs_allowed_systems=frozenset({245})))
     core.on_vehicle(odometry(0.0), 0.0)
     intruder = ev.CommandLong(command=400, params=(1.0,) + (0.0,) * 6, target_system=1, target_component=1,
                               source_system=66, source_component=190)
@@ -316,3 +318,57 @@ def test_a_failure_parameter_declares_thrusters_failed(rov):
     assert rov.view().healthy.all() and any("thrusters out: none" in t for t in texts(out))
     out = rov.on_gcs(ev.ParamSet(param_id="THR_FAILED", value=256.0, param_type=9, target_system=1, **GCS), 0.2)
     assert any("refused" in t for t in texts(out)) and rov.view().healthy.all()
+
+
+def test_hold_zeroes_the_twist_and_refuses_setpoints_until_another_mode(rov):
+    armed_core(rov)
+    assert rov.on_gcs(velocity_body(0.4, 0.0, 0.0), 0.0).setpoint_accepted
+    rov.on_vehicle(odometry(0.01), 0.01)
+    assert rov.view().nu_d[0] == pytest.approx(0.4)
+    assert acks(rov.on_gcs(command(MAV_CMD_DO_SET_MODE, 1.0, 4.0, 0.0), 0.02)) == [(176, MAV_RESULT_ACCEPTED)]
+    hb = rov.heartbeat()
+    assert hb.custom_mode == (4 << 16) | (3 << 24)          # PX4 AUTO.LOITER, which MAVSDK decodes as HOLD
+    out = rov.on_gcs(velocity_body(0.4, 0.0, 0.0), 0.03)
+    assert not out.setpoint_accepted and rov.counters.setpoints_refused_in_hold == 1
+    assert any("hold" in t for t in texts(out))
+    rov.on_vehicle(odometry(0.04), 0.04)
+    assert np.all(rov.view().nu_d == 0) and rov.armed           # holds: zero twist, still armed
+    rov.on_gcs(command(MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0), 0.05)  # offboard again: setpoints act
+    assert rov.on_gcs(velocity_body(0.2, 0.0, 0.0), 0.06).setpoint_accepted
+    rov.on_vehicle(odometry(0.07), 0.07)
+    assert rov.view().nu_d[0] == pytest.approx(0.2)
+
+
+def test_the_output_back_end_is_chosen_once_and_the_commands_are_always_reported():
+    from gcs_bridge.core import BridgeConfig
+
+    params = load_vehicle(VEHICLES / "bluerov2_heavy.toml")
+    outs = {}
+    for output in ("hil", "do_set_actuator", "dronecan"):
+        core = BridgeCore(params, BridgeConfig(output=output))
+        armed_core(core)
+        core.on_gcs(velocity_body(0.4, 0.0, 0.0), 0.0)
+        outs[output] = core.on_vehicle(odometry(0.01), 0.01)
+    assert [type(e) for e in outs["hil"].to_vehicle] == [ev.HilActuatorControls]
+    assert [type(e) for e in outs["do_set_actuator"].to_vehicle] == [ev.CommandLong, ev.CommandLong]
+    assert outs["dronecan"].to_vehicle == []                    # the CAN link sends these
+    (can_command,) = outs["dronecan"].actuator_commands
+    (hil_command,) = outs["hil"].actuator_commands
+    assert can_command.armed and can_command.time_usec == 10_000
+    np.testing.assert_array_equal(can_command.channels, hil_command.channels)
+    assert list(outs["hil"].to_vehicle[0].controls) == can_command.channels.tolist()
+    with pytest.raises(ValueError, match="output must be one of"):
+        BridgeCore(params, BridgeConfig(output="pwm"))
+
+
+def test_the_view_is_a_snapshot_that_later_calls_do_not_change(rov):
+    armed_core(rov)
+    rov.on_gcs(velocity_body(0.4, 0.0, 0.0), 0.0)
+    rov.on_vehicle(odometry(0.01), 0.01)
+    before = rov.view()
+    channels, nu_d, accepted = before.channels.copy(), before.nu_d.copy(), before.counters.setpoints_accepted
+    rov.on_gcs(velocity_body(-0.3, 0.1, 0.0), 0.02)
+    rov.on_vehicle(odometry(0.03), 0.03)
+    assert np.array_equal(before.channels, channels) and np.array_equal(before.nu_d, nu_d)
+    assert before.counters.setpoints_accepted == accepted == rov.view().counters.setpoints_accepted - 1
+    assert rov.view().nu_d[0] == pytest.approx(-0.3)

@@ -1,0 +1,76 @@
+"""gcs_bridge.core.setpoints: merging partial setpoints, clamping, ν̇_d from the stream, the loss ramp."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gcs_bridge.core.setpoints import SetpointStreamData
+from gcs_bridge.core.vehicle_state import SetpointStream
+from protocols.mavlink.enums import MavFrame
+from protocols.mavlink.setpoints import ManualTwist, RatesCommand, TwistCommand
+
+LIVE, NONE, RAMPING = SetpointStream.LIVE, SetpointStream.NONE, SetpointStream.RAMPING
+LIMIT = np.array([1.0, 1.0, 1.0, 2.0, 2.0, 2.0])
+CUTOFF_HZ = 5.0
+
+
+def stream() -> SetpointStreamData:
+    return SetpointStreamData(lambda full: full[[0, 1, 5]], CUTOFF_HZ)   # a 3-DOF u, v, r vessel
+
+
+def velocity(u: float, v: float = 0.0, r: float | None = None,
+             accel: tuple[float | None, float | None, float | None] | None = None) -> TwistCommand:
+    return TwistCommand(linear_m_s_B=(u, v, None), yaw_rate_rad_s=r, linear_accel_m_s2_B=accel,
+                        coordinate_frame=MavFrame.BODY_FRD)
+
+
+def test_partial_setpoints_merge_and_a_new_stream_starts_from_zero():
+    s = stream()
+    s.accept(velocity(0.3, 0.1), LIMIT, NONE, 0.0)
+    s.accept(RatesCommand(body_rates_rad_s=(None, None, 0.5), thrust=None), LIMIT, LIVE, 0.0005)
+    np.testing.assert_allclose(s.twist, [0.3, 0.1, 0, 0, 0, 0.5])
+    s.accept(ManualTwist(nu_B=(None, -0.2, None, None, None, None), buttons=0), LIMIT, NONE, 0.5)
+    np.testing.assert_allclose(s.twist, [0, -0.2, 0, 0, 0, 0])     # not LIVE before: the old components are gone
+
+
+def test_components_beyond_the_limit_are_clamped_and_reported():
+    s = stream()
+    assert s.accept(velocity(1.5, -0.2), LIMIT, NONE, 0.0).clamped
+    np.testing.assert_allclose(s.nu_d(LIVE, 0.0, 1.0), [1.0, -0.2, 0.0])
+    assert not s.accept(velocity(0.9), LIMIT, LIVE, 0.05).clamped
+
+
+def test_the_rate_is_the_filtered_difference_quotient_held_between_arrivals():
+    s = stream()
+    s.accept(velocity(0.0), LIMIT, NONE, 0.0)
+    s.accept(velocity(0.1), LIMIT, LIVE, 0.05)
+    alpha = 1.0 - math.exp(-2.0 * math.pi * CUTOFF_HZ * 0.05)
+    np.testing.assert_allclose(s.nu_d_dot(LIVE, 1.0), [alpha * 0.1 / 0.05, 0.0, 0.0])
+    s.accept(velocity(0.1), LIMIT, LIVE, 0.0502)                    # 0.2 ms later: the same setpoint split in two
+    np.testing.assert_allclose(s.nu_d_dot(LIVE, 1.0), [alpha * 0.1 / 0.05, 0.0, 0.0])
+
+
+def test_a_feed_forward_replaces_the_linear_rate_and_keeps_the_angular_one():
+    s = stream()
+    s.accept(velocity(0.0, r=0.0), LIMIT, NONE, 0.0)
+    s.accept(velocity(0.0, r=0.2, accel=(0.4, None, None)), LIMIT, LIVE, 0.1)
+    rate = s.nu_d_dot(LIVE, 1.0)
+    assert rate[0] == pytest.approx(0.4) and rate[1] == 0.0 and rate[2] > 0.0
+    s.accept(velocity(0.0, r=0.2), LIMIT, LIVE, 0.2)                # no acceleration: back to the stream's rate
+    assert s.nu_d_dot(LIVE, 1.0)[0] == 0.0
+
+
+def test_after_a_loss_nu_d_ramps_from_the_last_twist_and_its_rate_is_the_ramps():
+    s = stream()
+    s.accept(velocity(0.4, 0.2), LIMIT, NONE, 0.0)
+    assert s.expired(1.01, 1.0) and not s.expired(0.99, 1.0)
+    s.lose(1.0)
+    assert s.lost_at_s == 1.0 and np.all(s.twist == 0)
+    np.testing.assert_allclose(s.nu_d(RAMPING, 1.5, 1.0), [0.2, 0.1, 0.0])
+    np.testing.assert_allclose(s.nu_d_dot(RAMPING, 1.0), [-0.4, -0.2, 0.0])
+    assert s.ramp_factor(2.0, 1.0) == 0.0 and s.ramp_factor(1.25, 1.0) == pytest.approx(0.75)
+    np.testing.assert_allclose(s.nu_d(SetpointStream.STOPPED, 2.5, 1.0), 0.0)
+    assert s.ramp_factor(1.0, 0.0) == 0.0                            # no ramp: zero at once
