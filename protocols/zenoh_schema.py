@@ -31,7 +31,7 @@ import struct
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Any, cast
+from typing import Any, TypeVar, cast, overload
 
 _OptTwist = tuple[float | None, float | None, float | None, float | None, float | None, float | None]
 
@@ -414,7 +414,16 @@ def _exact(kind: Kind, body: memoryview, size: int) -> None:
         raise SchemaError(f"{kind.name} body must be {size} bytes, got {len(body)}")
 
 
-def decode(data: bytes, expect: type[Payload] | None = None) -> Payload:
+_PayloadT = TypeVar("_PayloadT", bound=Payload)
+
+
+@overload
+def decode(data: bytes, expect: None = None) -> Payload: ...
+@overload
+def decode(data: bytes, expect: type[_PayloadT]) -> _PayloadT: ...
+
+
+def decode(data: bytes, expect: type[_PayloadT] | None = None) -> Payload:
     """The payload in ``data``; with ``expect``, also checks it is that class. Raises only SchemaError."""
     _, kind = peek_header(data)
     body = memoryview(data)[HEADER_SIZE:]
