@@ -8,12 +8,20 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from gcs_bridge.model import VehicleFileError, load_vehicle
 from gcs_bridge.model.vehicle_file import parse_override
 from gcs_bridge.transports.udp import LinkError
+
+if TYPE_CHECKING:
+    from gcs_bridge.can_link import CanLinkConfig
+    from gcs_bridge.model import VehicleParams
+    from gcs_bridge.service import SigningOptions, ZenohOptions
+
+Pick = Callable[[str, object], object]   # a flag's value, else the profile's, else the default
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 DEFAULT_PAPER_VEHICLE = CONFIG_DIR / "vehicles" / "as500.toml"
@@ -23,10 +31,10 @@ class UsageError(Exception):
     """A person's mistake on the command line; the message is one sentence."""
 
 
-def _progress_bar(label: str):  # type: ignore[no-untyped-def]
+def _progress_bar(label: str) -> Callable[[float], None]:
     def show(fraction: float) -> None:
         width = 30
-        filled = int(round(width * fraction))
+        filled = round(width * fraction)
         sys.stderr.write(f"\r{label} [{'#' * filled}{'.' * (width - filled)}] {fraction * 100:5.1f}%")
         if fraction >= 1.0:
             sys.stderr.write("\n")
@@ -55,7 +63,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
         raise UsageError(f"{args.vehicle}: the paper's runs need a 6-DOF vehicle with a [wrench_box]")
     started = time.perf_counter()
     results = simulate(params, PAPER_RUNS, duration_s=args.duration, dt=args.dt,
-                       record_every=max(1, int(round(0.01 / args.dt))),
+                       record_every=max(1, round(0.01 / args.dt)),
                        case2_scales_weight=args.case2_scales_weight,
                        progress=None if args.quiet else _progress_bar("simulating 8 runs"))
     sim_s = time.perf_counter() - started
@@ -66,7 +74,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
           f"wrote {out}/ (metrics.md, metrics.csv, series/*.csv{'' if args.no_figures else ', fig*.png'})")
     if args.check_step:
         fine = simulate(params, PAPER_RUNS, duration_s=args.duration, dt=args.dt / 2,
-                        record_every=2 * max(1, int(round(0.01 / args.dt))),
+                        record_every=2 * max(1, round(0.01 / args.dt)),
                         case2_scales_weight=args.case2_scales_weight,
                         progress=None if args.quiet else _progress_bar("same at dt/2"))
         print("step check: max |ν(dt) − ν(dt/2)| over the samples of each run (all; after the first second)")
@@ -89,24 +97,27 @@ def cmd_run(args: argparse.Namespace) -> int:
         value = getattr(args, name)
         return value if value is not None else profile.get(name, default)
 
-    gcs = [parse_link(text) for text in (args.gcs or profile.get("gcs", ["udpout:127.0.0.1:14550"]))]
-    vehicle_link = parse_link(str(pick("vehicle_link", "udpin:127.0.0.1:14560")))
-    floor_rate = float(pick("floor_rate", 50.0))  # type: ignore[arg-type]
-    sp_timeout = float(pick("setpoint_timeout", 1.0))  # type: ignore[arg-type]
-    tlm_timeout = float(pick("telemetry_timeout", 0.3))  # type: ignore[arg-type]
-    system_id = int(pick("system_id", 1))  # type: ignore[call-overload]
+    gcs_texts = args.gcs or profile.get("gcs", ["udpout:127.0.0.1:14550"])
+    if not isinstance(gcs_texts, list):
+        raise UsageError(f"gcs must be a list of links, got {gcs_texts!r}")
+    gcs = [parse_link(_text("gcs", text)) for text in gcs_texts]
+    vehicle_link = parse_link(_text("vehicle_link", pick("vehicle_link", "udpin:127.0.0.1:14560")))
+    floor_rate = _number("floor_rate", pick("floor_rate", 50.0))
+    sp_timeout = _number("setpoint_timeout", pick("setpoint_timeout", 1.0))
+    tlm_timeout = _number("telemetry_timeout", pick("telemetry_timeout", 0.3))
+    system_id = _integer("system_id", pick("system_id", 1))
     for name, value, low, high in (("--floor-rate", floor_rate, 1.0, 2000.0),
                                    ("--setpoint-timeout", sp_timeout, 0.05, 10.0),
                                    ("--telemetry-timeout", tlm_timeout, 0.02, 5.0), ("--system-id", system_id, 1, 255)):
         if not low <= value <= high:
             raise UsageError(f"{name} must be between {low:g} and {high:g}, got {value:g}")
-    output = str(pick("output", "hil"))
+    output = _text("output", pick("output", "hil"))
     if output not in ("hil", "do_set_actuator", "dronecan"):
         raise UsageError(f"--output must be hil, do_set_actuator or dronecan, got {output!r}")
     vehicle_path = args.vehicle or profile.get("vehicle")
     if not vehicle_path:
         raise UsageError("--vehicle is required (a file in configs/vehicles/)")
-    params = load_vehicle(vehicle_path, _overrides(args))
+    params = load_vehicle(_text("vehicle", vehicle_path), _overrides(args))
     from gcs_bridge.core.assembly import build_vehicle
 
     build_vehicle(params)  # cross-section checks: one clear sentence before any socket opens
@@ -130,7 +141,25 @@ def cmd_run(args: argparse.Namespace) -> int:
 SIGNING_KEY_ENV = "GCS_BRIDGE_SIGNING_KEY"
 
 
-def _signing_options(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+def _text(name: str, value: object) -> str:
+    if not isinstance(value, str):
+        raise UsageError(f"{name} must be a string, got {value!r}")
+    return value
+
+
+def _number(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise UsageError(f"{name} must be a number, got {value!r}")
+    return float(value)
+
+
+def _integer(name: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise UsageError(f"{name} must be an integer, got {value!r}")
+    return value
+
+
+def _signing_options(args: argparse.Namespace) -> SigningOptions | None:
     """The GCS-link signing key from a file or the environment, never from the command line itself."""
     import os
 
@@ -168,7 +197,7 @@ def _allow_list(text: str | None) -> frozenset[int] | None:
     return ids
 
 
-def _zenoh_options(args: argparse.Namespace, params):  # type: ignore[no-untyped-def]
+def _zenoh_options(args: argparse.Namespace, params: VehicleParams) -> ZenohOptions | None:
     if not args.zenoh:
         return None
     from gcs_bridge.service import ZenohOptions
@@ -190,7 +219,7 @@ PROFILE_KEYS = {"vehicle", "gcs", "vehicle_link", "output", "floor_rate", "setpo
                 "can_esc_timeout"}
 
 
-def _can_config(params, pick):  # type: ignore[no-untyped-def]
+def _can_config(params: VehicleParams, pick: Pick) -> CanLinkConfig:
     """--output dronecan: the CAN bus and the ESC slots of the vehicle's thrusters."""
     from gcs_bridge.can_link import CanConfigError, CanLinkConfig, parse_can_bus
     from gcs_bridge.core.esc_health import EscHealthConfig
@@ -199,14 +228,17 @@ def _can_config(params, pick):  # type: ignore[no-untyped-def]
         raise UsageError(f"--output dronecan needs a vehicle with [[thrusters]]; {params.name} has a wrench box")
     slots = tuple(t.esc_index for t in params.thrusters)
     bitrate = pick("can_bitrate", None)
-    esc_timeout = float(pick("can_esc_timeout", 1.2))
+    channel = pick("can_channel", None)
+    esc_timeout = _number("can_esc_timeout", pick("can_esc_timeout", 1.2))
     try:
-        bus = parse_can_bus(str(pick("can_interface", "socketcan")), pick("can_channel", None),
-                            None if bitrate is None else int(bitrate))
+        bus = parse_can_bus(_text("can_interface", pick("can_interface", "socketcan")),
+                            None if channel is None else _text("can_channel", channel),
+                            None if bitrate is None else _integer("can_bitrate", bitrate))
         if not (esc_timeout == 0 or 0.05 <= esc_timeout <= 60):
             raise CanConfigError(f"--can-esc-timeout must be 0 (no ESC feedback) or 0.05..60 s, got {esc_timeout:g}")
         return CanLinkConfig(bus=bus, n_esc=max(slots) + 1, esc_of_thruster=slots,
-                             node_id=int(pick("can_node_id", 10)), max_rate_hz=float(pick("can_rate", 200.0)),
+                             node_id=_integer("can_node_id", pick("can_node_id", 10)),
+                             max_rate_hz=_number("can_rate", pick("can_rate", 200.0)),
                              esc_feedback=esc_timeout > 0,
                              health=EscHealthConfig(silence_timeout_s=esc_timeout or 1.2))
     except CanConfigError as exc:
@@ -277,7 +309,8 @@ def build_parser() -> argparse.ArgumentParser:
                      "GCS system ids, e.g. 255,245")
     run.add_argument("--signing-key-file", metavar="FILE", help="MAVLink 2 signing on the GCS link with the key "
                      f"(passphrase or 64 hex digits) in FILE; or set ${SIGNING_KEY_ENV}")
-    run.add_argument("--signing-state", metavar="FILE", help="keep the replay-protection timestamps here across restarts")
+    run.add_argument("--signing-state", metavar="FILE",
+                     help="keep the replay-protection timestamps here across restarts")
     run.add_argument("--zenoh", action="store_true", help="publish state and take setpoints on zenoh (docs/zenoh.md)")
     run.add_argument("--zenoh-name", help="vehicle name in the zenoh key space (default: from the vehicle file)")
     run.add_argument("--zenoh-rate", type=float, default=50.0, help="zenoh publish rate, Hz (50)")

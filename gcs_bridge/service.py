@@ -5,13 +5,18 @@ datagrams out. Nothing here decides anything; it moves bytes and keeps time.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import csv
 import signal
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
+
+import numpy as np
+from numpy.typing import NDArray
 
 from gcs_bridge.core import ActuatorCommand, BridgeConfig, BridgeCore, Outputs
 from gcs_bridge.model import VehicleParams
@@ -22,12 +27,18 @@ from protocols.mavlink.enums import HIL_CHANNELS
 
 if TYPE_CHECKING:
     from gcs_bridge.can_link import CanLink, CanLinkConfig
+    from gcs_bridge.core.arbitration import SetpointArbiter
+    from gcs_bridge.transports.zenoh_session import ZenohSettings
+    from gcs_bridge.zenoh_link import ZenohLink
+    from protocols.mavlink.codec import SigningConfig
+
+Emit = Callable[[Outputs, float], None]
 
 
 @dataclass(frozen=True)
 class ZenohOptions:
     vehicle_name: str
-    settings: object                       # gcs_bridge.transports.zenoh_session.ZenohSettings
+    settings: ZenohSettings
     publish_rate_hz: float = 50.0
 
 
@@ -89,8 +100,8 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
     vehicle_links: list[UdpLink] = []
     can_link: CanLink | None = None
 
-    zenoh_link = None
-    arbiter = None
+    zenoh_link: ZenohLink | None = None
+    arbiter: SetpointArbiter | None = None
     zenoh_period = 1.0 / config.zenoh.publish_rate_hz if config.zenoh is not None else 0.0
     zenoh_last = [-1e9]
 
@@ -145,10 +156,8 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
     try:
         while not stop.is_set():
             emit(core.tick(loop.time()), loop.time())
-            try:
+            with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(stop.wait(), config.tick_period_s)
-            except TimeoutError:
-                pass
     finally:
         now = loop.time()
         emit(core.shutdown(now), now)
@@ -170,45 +179,46 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
     return 0
 
 
-async def _start_can(config: CanLinkConfig, core: BridgeCore, emit,  # type: ignore[no-untyped-def]
+async def _start_can(config: CanLinkConfig, core: BridgeCore, emit: Emit,
                      loop: asyncio.AbstractEventLoop) -> CanLink:
     """The DroneCAN output: ESC health re-allocates the core; CAN events become STATUSTEXT."""
     from gcs_bridge.can_link import CanLink
 
-    def on_health(mask) -> None:  # type: ignore[no-untyped-def]
+    def on_health(mask: NDArray[np.bool_]) -> None:
         now = loop.time()
         emit(core.set_thruster_health(mask, now), now)
 
     def on_report(severity: int, text: str) -> None:
         print(f"gcs-bridge: {text}", file=sys.stderr)
-        emit(Outputs(to_gcs=[ev.StatusText(severity=severity, text=text[:50])]), loop.time())
+        emit(Outputs(to_gcs=[ev.StatusText(severity=severity, text=text[: ev.STATUSTEXT_LEN])]), loop.time())
 
     link = CanLink(config, on_health=on_health, on_report=on_report)
     await link.start()
     return link
 
 
-def _start_zenoh(options: ZenohOptions, core: BridgeCore, emit, loop: asyncio.AbstractEventLoop):  # type: ignore[no-untyped-def]
+def _start_zenoh(options: ZenohOptions, core: BridgeCore, emit: Emit,
+                 loop: asyncio.AbstractEventLoop) -> tuple[ZenohLink, SetpointArbiter]:
     """The zenoh data plane: publishes the core's state, takes cmd/velocity through the arbiter."""
     from gcs_bridge.core.arbitration import SetpointArbiter
-    from gcs_bridge.zenoh_link import ZenohLink
+    from gcs_bridge.zenoh_link import Twist6, ZenohLink
 
     arbiter = SetpointArbiter(timeout_s=core.settings.setpoint_timeout_s)
 
-    def on_twist(twist, source: str, now: float) -> None:  # type: ignore[no-untyped-def]
+    def on_twist(twist: Twist6, source: str, now: float) -> None:
         arbiter.timeout_s = core.settings.setpoint_timeout_s
         if arbiter.offer_zenoh(source, now).accepted:
             emit(core.accept_twist(twist, now), now)
 
     s = options.settings
-    link = ZenohLink(options.vehicle_name, mode=s.mode, connect=s.connect, listen=s.listen,  # type: ignore[attr-defined]
-                     multicast_scouting=s.multicast_scouting, on_twist=on_twist, loop=loop,  # type: ignore[attr-defined]
+    link = ZenohLink(options.vehicle_name, mode=s.mode, connect=s.connect, listen=s.listen,
+                     multicast_scouting=s.multicast_scouting, on_twist=on_twist, loop=loop,
                      publish_every_n=1)
     link.start(core)
     return link, arbiter
 
 
-def _signing(options: SigningOptions | None):  # type: ignore[no-untyped-def]
+def _signing(options: SigningOptions | None) -> SigningConfig | None:
     """The GCS link's signing configuration, with the replay state of the last run restored."""
     if options is None:
         return None
@@ -223,7 +233,7 @@ def _signing(options: SigningOptions | None):  # type: ignore[no-untyped-def]
     return SigningConfig(checker, link_id=options.link_id)
 
 
-def _save_signing_state(signing, path: Path) -> None:  # type: ignore[no-untyped-def]
+def _save_signing_state(signing: SigningConfig, path: Path) -> None:
     import json
 
     tmp = path.with_suffix(path.suffix + ".tmp")

@@ -39,6 +39,7 @@ router drops samples rather than stalling the control loop) and errors are count
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
 import time
@@ -108,7 +109,7 @@ class ZenohLink:
         self.position_m_N: tuple[float, float, float] | None = None
         self._session: zenoh.Session | None = None
         self._publishers: list[tuple[zenoh.Publisher, str]] = []
-        self._declared: list[object] = []
+        self._declared: list[zenoh.Subscriber[None] | zenoh.Queryable[None]] = []
         self._core: BridgeCore | None = None
         self._snapshotter: Snapshotter | None = None
         self._calls = 0
@@ -144,16 +145,12 @@ class ZenohLink:
         session, self._session = self._session, None
         if session is None:
             return
-        for obj in (*(p for p, _ in self._publishers), *self._declared):
-            try:
-                obj.undeclare()  # type: ignore[attr-defined]
-            except zenoh.ZError:
-                pass
+        for entity in (*(p for p, _ in self._publishers), *self._declared):
+            with contextlib.suppress(zenoh.ZError):
+                entity.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stubs leave undeclare untyped
         self._publishers, self._declared = [], []
-        try:
-            session.close()
-        except zenoh.ZError:
-            pass
+        with contextlib.suppress(zenoh.ZError):
+            session.close()  # type: ignore[no-untyped-call]  # zenoh's stubs leave Session.close untyped
 
     @property
     def session(self) -> zenoh.Session | None:
@@ -216,15 +213,14 @@ class ZenohLink:
             return
         try:
             cmd = zs.decode(sample.payload.to_bytes(), zs.CmdVelocity)
+            assert isinstance(cmd, zs.CmdVelocity)   # decode checked it
         except zs.SchemaError as exc:
             self.stats.commands_malformed += 1
             self._log("cmd", f"dropped a malformed zenoh velocity command on {self.cmd_key}: {exc}")
             return
         if self.loop is not None:
-            try:
+            with contextlib.suppress(RuntimeError):   # the loop is closed: we are shutting down
                 self.loop.call_soon_threadsafe(self._deliver, cmd, None)
-            except RuntimeError:   # the loop is closed: we are shutting down
-                pass
         else:
             self._deliver(cmd, self.clock())
 

@@ -142,4 +142,5 @@ def test_arbiter_in_front_of_a_core():
     core.tick(1.2)                                      # the GCS went silent: the core starts its ramp
     assert core.view().state.setpoint_lost
     assert zenoh(0.3, 1.2)
-    np.testing.assert_allclose(core.view().twist_setpoint_B, [0.3, 0, 0, 0, 0, 0])   # from zero, not the GCS's components
+    # from zero, not the GCS's components
+    np.testing.assert_allclose(core.view().twist_setpoint_B, [0.3, 0, 0, 0, 0, 0])

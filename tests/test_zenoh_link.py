@@ -23,8 +23,8 @@ import zenoh
 from gcs_bridge.core.arbitration import SetpointArbiter
 from gcs_bridge.core.bridge import BridgeCore
 from gcs_bridge.model import load_vehicle
-from gcs_bridge.zenoh_link import ZenohLink, ZenohLinkError
 from gcs_bridge.transports.zenoh_session import ZenohSettings, open_session
+from gcs_bridge.zenoh_link import ZenohLink, ZenohLinkError
 from protocols import zenoh_schema as zs
 from protocols.mavlink import events as ev
 from tests.conftest import ROOT, VEHICLES
@@ -157,9 +157,9 @@ def test_every_state_message_arrives_with_the_core_values(router):
         assert last.time_usec == odometry(n).time_usec
         np.testing.assert_allclose(last.nu, [0.1, 0, 0, 0, 0, 0.01], atol=1e-6)
         assert last.eta[:3] == (1.0, 2.0, 3.0 + n) and last.q_NB == (1.0, 0.0, 0.0, 0.0)
-        wrench = [p for p in got.decoded(link.keys["wrench"]) if p.seq == last.seq][0]
+        wrench = next(p for p in got.decoded(link.keys["wrench"]) if p.seq == last.seq)
         np.testing.assert_allclose(wrench.tau_commanded, core.view().tau_cmd)
-        status = [p for p in got.decoded(link.keys["status"]) if p.seq == last.seq][0]
+        status = next(p for p in got.decoded(link.keys["status"]) if p.seq == last.seq)
         assert isinstance(status, zs.Status) and status.armed and status.n_thrusters == 8
         assert status.counters[zs.COUNTER_NAMES.index("control_steps")] == core.counters.control_steps
         assert link.stats.publish_errors == 0
@@ -254,8 +254,7 @@ def test_config_query_answers(router):
                     return zs.decode_config(reply.ok.payload.to_bytes())
             return None
 
-        doc = None
-        assert wait_until(lambda: (doc := ask()) is not None, 10.0, 0.1)
+        assert wait_until(lambda: ask() is not None, 10.0, 0.1)
         doc = ask()
         assert doc is not None
         assert doc["vehicle"] == "rov4" and doc["vehicle_file_name"] == "bluerov2_heavy"
@@ -324,7 +323,7 @@ def test_a_restarted_router_is_reconnected_to(capsys):
 
 def test_client_without_router_is_one_sentence():
     link = ZenohLink("rov6", mode="client", connect=[f"tcp/127.0.0.1:{free_tcp_port()}"])
-    with pytest.raises(ZenohLinkError, match="cannot open a zenoh client session on tcp/127.0.0.1") as info:
+    with pytest.raises(ZenohLinkError, match=r"cannot open a zenoh client session on tcp/127\.0\.0\.1") as info:
         link.start()
     assert ".rs" not in str(info.value) and "\n" not in str(info.value)
 
@@ -347,8 +346,8 @@ def test_peer_mode_and_decimation_without_router():
     the bridge and the simulator's truth publisher to the consumer (peers do not route for each other);
     every 3rd call publishes."""
     from sim_vehicle.config import SimConfig
-    from sim_vehicle.truth_zenoh import TruthPublisher
     from sim_vehicle.simulator import SimulatedVehicle
+    from sim_vehicle.truth_zenoh import TruthPublisher
 
     endpoint, consumer_endpoint = (f"tcp/127.0.0.1:{free_tcp_port()}" for _ in range(2))
     core = armed_core()

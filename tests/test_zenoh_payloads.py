@@ -7,16 +7,16 @@ import math
 import numpy as np
 import pytest
 
-from gcs_bridge.core.arbitration import SetpointArbiter
 from gcs_bridge.core import BridgeCore
-from gcs_bridge.model import load_vehicle
-from gcs_bridge.model.kinematics import quaternion_from_euler, rotation_zyx
+from gcs_bridge.core.arbitration import SetpointArbiter
 from gcs_bridge.core.zenoh_payloads import (
     Snapshotter,
     config_document,
     euler_zyx_from_rotation,
     quaternion_from_rotation,
 )
+from gcs_bridge.model import load_vehicle
+from gcs_bridge.model.kinematics import quaternion_from_euler, rotation_zyx
 from protocols import zenoh_schema as zs
 from protocols.mavlink import events as ev
 from tests.conftest import VEHICLES
@@ -138,8 +138,8 @@ def test_config_document_is_json_ready():
 @pytest.mark.parametrize("vehicle", ["bluerov2_heavy", "cybership2"])
 def test_truth_payload_of_a_simulated_step(vehicle):
     from sim_vehicle.config import SimConfig
-    from sim_vehicle.truth_zenoh import truth_payload
     from sim_vehicle.simulator import SimulatedVehicle
+    from sim_vehicle.truth_zenoh import truth_payload
 
     params = load_vehicle(VEHICLES / f"{vehicle}.toml")
     sim = SimulatedVehicle(params, SimConfig(rate_hz=300.0))
