@@ -25,7 +25,8 @@ fleet-demo: $(STAMP)
 paper: $(STAMP)
 	MPLBACKEND=Agg $(VENV)/bin/gcs-bridge paper --out out/paper
 
-test: $(STAMP)
+# lint and type checks first (seconds), then the suite on two workers
+test: lint
 	MPLBACKEND=Agg $(PY) -m pytest -n 2 --dist loadgroup
 
 # 10^6 hostile MAVLink datagrams at a running bridge (the suite runs 10^4)
@@ -38,7 +39,7 @@ bench: $(STAMP)
 clean:
 	rm -rf $(VENV) out .pytest_cache
 
-# type checking and lint (part of `make test`)
+# ruff (rules in pyproject.toml) and mypy --strict over gcs_bridge, protocols, sim_vehicle
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy
