@@ -16,7 +16,7 @@ changes. Integrating a saturated DOF only grows a z that must later be unwound t
 classic wind-up overshoot); freezing it keeps s = ν̃ + Λz honest. ``"none"`` integrates always.
 
 ν̇_d: the setpoint source's feed-forward when it gives one, else the derivative of ν_d through a
-first-order filter, D(s) = s/(1 + s/ω_c), ω_c = 2π·cut-off, discretised exactly for a held input.
+first-order filter of `rate_filter`, D(s) = s/(1 + s/ω_c), ω_c = 2π·cut-off, discretised exactly for a held input.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs_bridge.control.law import LawOutput, VelocityLaw
+from gcs_bridge.control.rate_filter import first_order_gain
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -102,7 +103,7 @@ class VelocityController:
             if filtered is None:
                 filtered, rate = np.array(nu_d, dtype=float), np.zeros_like(nu_d, dtype=float)
             elif dt > 0:
-                alpha = -math.expm1(-2.0 * math.pi * self.derivative_cutoff_hz * dt)
+                alpha = first_order_gain(self.derivative_cutoff_hz, dt)
                 new_filtered = filtered + alpha * (nu_d - filtered)
                 rate = (new_filtered - filtered) / dt
                 filtered = new_filtered

@@ -25,7 +25,7 @@ from gcs_bridge.allocation.allocator import AllocationResult
 from gcs_bridge.core import commands as cmd
 from gcs_bridge.core import vehicle_state as vs
 from gcs_bridge.core.actuation import ZERO_CHANNELS, ActuationChain, ActuatorCommand, channels_used, encoder_for
-from gcs_bridge.core.assembly import VehicleSetup, build_vehicle
+from gcs_bridge.core.assembly import build_vehicle
 from gcs_bridge.core.parameters import ParameterService, Settings
 from gcs_bridge.core.reporting import RateLimit, StatusTexts, heartbeat
 from gcs_bridge.core.setpoints import SetpointStreamData
@@ -102,8 +102,8 @@ class BridgeCore:
     def __init__(self, params: VehicleParams, config: BridgeConfig | None = None) -> None:
         self.params = params
         self.config = config or BridgeConfig()
-        self.setup: VehicleSetup = build_vehicle(params)
-        model = self.setup.model
+        setup = build_vehicle(params)      # validates the whole file; the core keeps only what it runs
+        model = setup.model
         self.n_dof = model.n_dof
         self.dofs = params.dofs
         self.counters = Counters()
@@ -111,8 +111,8 @@ class BridgeCore:
         self.parameters = ParameterService(
             params, model, setpoint_timeout_s=self.config.setpoint_timeout_s or 1.0,
             telemetry_timeout_s=self.config.telemetry_timeout_s or 0.3,
-            n_thrusters=self.setup.actuation.n_thrusters)
-        self.actuation = ActuationChain(params, self.setup.actuation, self.parameters.controller)
+            n_thrusters=setup.actuation.n_thrusters)
+        self.actuation = ActuationChain(params, setup.actuation, self.parameters.controller)
         self._encoder = encoder_for(self.config.output, channels_used(params, self.n_dof))
         self._setpoints = SetpointStreamData(model.reduce, params.derivative_cutoff_hz)
         self._telemetry_reader = TelemetryReader(model.reduce)

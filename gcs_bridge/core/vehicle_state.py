@@ -205,6 +205,8 @@ def apply(state: VehicleState, trigger: Trigger) -> Step:
             telemetry = target
         else:
             setpoint = target
+    if not fired:
+        return Step(state, ())
     return Step(VehicleState(arming, mode, telemetry, setpoint), tuple(fired), refused)
 
 
