@@ -18,7 +18,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from protocols.mavlink.enums import AttitudeTargetTypemask, PositionTargetTypemask
+from protocols.mavlink.enums import HIL_CHANNELS, AttitudeTargetTypemask, PositionTargetTypemask
 from protocols.mavlink.events import (
     FTP_PAYLOAD_LEN,
     PARAM_ID_LEN,
@@ -651,7 +651,7 @@ _ENCODERS: dict[type, Callable[[Any], Any]] = {
         *_vec(e, "position_m", 3), *_vec(e, "velocity_m_s", 3), *_vec(e, "acceleration_m_s2", 3), e.yaw_rad,
         e.yaw_rate_rad_s),
     HilActuatorControls: lambda e: mavlink2.MAVLink_hil_actuator_controls_message(
-        e.time_usec, _vec(e, "controls", 16), e.mode, e.flags),
+        e.time_usec, _vec(e, "controls", HIL_CHANNELS), e.mode, e.flags),
     FileTransferProtocol: _e_file_transfer_protocol,
     Timesync: lambda e: mavlink2.MAVLink_timesync_message(e.tc1_ns, e.ts1_ns),
     AutopilotVersion: lambda e: mavlink2.MAVLink_autopilot_version_message(
