@@ -2,6 +2,8 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -39,9 +41,14 @@ def random_spd(rng: np.random.Generator, n: int, scale: float = 1.0) -> np.ndarr
 # what a module or session fixture holds is never counted. A resource that outlives every test on
 # purpose must be listed here, with the reason:
 #
-# PROCESS_LIFETIME_THREADS: native threads (by /proc comm name) of runtimes that libraries start once
-# per process and never stop — not owned by any test.
-PROCESS_LIFETIME_THREADS: dict[str, str] = {}
+# PROCESS_LIFETIME_THREADS: native threads (by /proc comm name) of runtimes that a library starts once
+# per process, grows on demand and never stops — not owned by any test, and allowed only once that
+# library is loaded.
+PROCESS_LIFETIME_THREADS: dict[str, tuple[str, re.Pattern[str]]] = {
+    # zenoh-runtime: its global tokio pools (ZRuntime App, Acceptor, TX, RX, Net) named "<pool>-<n>";
+    # they outlive every session (a closed session leaves them idle) and cannot be shut down from Python
+    "zenoh": ("zenoh's process-wide runtime pools", re.compile(r"(app|acc|tx|rx|net)-\d+")),
+}
 LEAK_GRACE_S = 1.0        # closing a socket, joining a thread or reaping a child may take a moment
 
 
@@ -104,6 +111,11 @@ def _describe_child(pid: int) -> str:
     return f"pid {pid} [{state}] {cmd or '(zombie)'}"
 
 
+def _process_lifetime(comm: str) -> bool:
+    return any(module in sys.modules and pattern.fullmatch(comm)
+               for module, (_, pattern) in PROCESS_LIFETIME_THREADS.items())
+
+
 def snapshot() -> Resources:
     return Resources(frozenset(threading.enumerate()), _tasks(), _sockets(), _children())
 
@@ -113,7 +125,7 @@ def leaks(before: Resources, after: Resources) -> list[str]:
     out = [f"thread {t.name!r} (daemon={t.daemon})" for t in after.threads - before.threads if t.is_alive()]
     python_tids = {t.native_id for t in after.threads}
     out += [f"native thread {tid} {_comm(tid)!r}" for tid in sorted(after.tasks - before.tasks)
-            if tid not in python_tids and _comm(tid) not in PROCESS_LIFETIME_THREADS]
+            if tid not in python_tids and not _process_lifetime(_comm(tid))]
     out += [f"socket {s}" for s in sorted(after.sockets - before.sockets)]
     out += [f"child process {_describe_child(pid)}" for pid in sorted(after.children - before.children)]
     return out
