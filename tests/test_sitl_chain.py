@@ -60,8 +60,7 @@ CONVERGENCE = [
 @pytest.mark.parametrize("vehicle,sim_flags,setpoint", CONVERGENCE, ids=[c[0] for c in CONVERGENCE])
 def test_velocity_tracking_converges_over_mavlink(vehicle, sim_flags, setpoint, ports, tmp_path):
     gcs_port, vehicle_port = ports
-    gcs = TestGcs(gcs_port)
-    with processes(("bridge", bridge_args(vehicle, gcs_port, vehicle_port)),
+    with TestGcs(gcs_port) as gcs, processes(("bridge", bridge_args(vehicle, gcs_port, vehicle_port)),
                    ("sim", sim_args(vehicle, vehicle_port, *sim_flags)), tmp=tmp_path) as procs:
         arm(gcs)
         start = time.monotonic()
@@ -87,25 +86,25 @@ def test_velocity_tracking_converges_over_mavlink(vehicle, sim_flags, setpoint, 
 
 def test_sigterm_sends_zero_thrust_before_exit(ports, tmp_path):
     gcs_port, vehicle_port = ports
-    gcs = TestGcs(gcs_port)
-    truth = tmp_path / "truth.csv"
-    # the simulator's own command timeout is long here, so only the bridge's zero command can stop it
-    with processes(("bridge", bridge_args("bluerov2_heavy", gcs_port, vehicle_port)),
-                   ("sim", sim_args("bluerov2_heavy", vehicle_port, "--actuator-timeout", "5",
-                                    "--truth-log", str(truth))), tmp=tmp_path) as procs:
-        arm(gcs)
-        stream(gcs, 2.0, lambda: velocity(gcs, 0.3, 0.0, 0.0))
-        procs[0].stop(signal.SIGTERM)
-        stopped = time.monotonic()
-        gcs.pump(0.5)
-        assert procs[0].popen.returncode == 0
-        assert "bridge stopping" in " ".join(t for _, t in texts(gcs))
-    with open(truth) as f:
-        rows = list(csv.DictReader(f))
-    force_cols = [k for k in rows[0] if k.startswith("f_")] or [k for k in rows[0] if k.startswith("tau_")]
-    assert any(any(float(r[c]) != 0 for c in force_cols) for r in rows), "thrust was on"
-    assert all(float(rows[-1][c]) == pytest.approx(0.0, abs=1e-6) for c in force_cols)
-    del stopped
+    with TestGcs(gcs_port) as gcs:
+        truth = tmp_path / "truth.csv"
+        # the simulator's own command timeout is long here, so only the bridge's zero command can stop it
+        with processes(("bridge", bridge_args("bluerov2_heavy", gcs_port, vehicle_port)),
+                       ("sim", sim_args("bluerov2_heavy", vehicle_port, "--actuator-timeout", "5",
+                                        "--truth-log", str(truth))), tmp=tmp_path) as procs:
+            arm(gcs)
+            stream(gcs, 2.0, lambda: velocity(gcs, 0.3, 0.0, 0.0))
+            procs[0].stop(signal.SIGTERM)
+            stopped = time.monotonic()
+            gcs.pump(0.5)
+            assert procs[0].popen.returncode == 0
+            assert "bridge stopping" in " ".join(t for _, t in texts(gcs))
+        with open(truth) as f:
+            rows = list(csv.DictReader(f))
+        force_cols = [k for k in rows[0] if k.startswith("f_")] or [k for k in rows[0] if k.startswith("tau_")]
+        assert any(any(float(r[c]) != 0 for c in force_cols) for r in rows), "thrust was on"
+        assert all(float(rows[-1][c]) == pytest.approx(0.0, abs=1e-6) for c in force_cols)
+        del stopped
 
 
 def test_bad_command_lines_exit_2_with_one_sentence(tmp_path):
