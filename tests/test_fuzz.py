@@ -36,8 +36,7 @@ def test_bridge_survives_ten_thousand_fuzzed_frames():
     assert result.events_to_core > 2000, result
 
 
-@pytest.mark.slow
-@pytest.mark.xdist_group("processes")
+@pytest.mark.slow   # no timing claim (each phase waits up to 2 s for the backlog): outside the processes group
 def test_the_running_bridge_survives_fuzzed_datagrams_over_udp(tmp_path):
     result = run_fuzz(2_000, seed=11, tmp=tmp_path, phase_frames=1000)
     assert result.frames_sent == 2_000

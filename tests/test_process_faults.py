@@ -45,7 +45,7 @@ def test_kill_9_of_the_bridge_stops_the_thrusters_and_a_restart_needs_an_explici
                                         "--actuator-timeout", "0.2")), tmp=tmp_path):
             with processes(("bridge", bridge_args("bluerov2_heavy", gcs_port, vehicle_port)), tmp=tmp_path) as procs:
                 arm(gcs)
-                _stream(gcs, 2.0)
+                _stream(gcs, 1.0)
                 procs[0].stop(signal.SIGKILL)          # no zero command can be sent: the ESC timeout must act
             time.sleep(0.8)
             rows = _rows(truth)
@@ -58,14 +58,14 @@ def test_kill_9_of_the_bridge_stops_the_thrusters_and_a_restart_needs_an_explici
             since = time.monotonic()
             with processes(("bridge2", bridge_args("bluerov2_heavy", gcs_port, vehicle_port)), tmp=tmp_path):
                 gcs.wait_for(lambda e: isinstance(e, ev.Heartbeat) and gcs.events[-1][0] > since)
-                _stream(gcs, 1.5)
+                _stream(gcs, 0.6)
                 beats = [e for t, e in gcs.events if isinstance(e, ev.Heartbeat) and t > since]
                 assert beats and not any(b.base_mode & 128 for b in beats)
                 outputs = [e for t, e in gcs.events if isinstance(e, ev.ActuatorOutputStatus) and t > since]
                 assert outputs and not any(any(e.actuator[:8]) for e in outputs)     # no thrust before arming
                 armed_at = time.monotonic()
                 arm(gcs)
-                _stream(gcs, 1.5)
+                _stream(gcs, 0.6)
                 outputs = [e for t, e in gcs.events if isinstance(e, ev.ActuatorOutputStatus) and t > armed_at]
                 assert any(any(e.actuator[:8]) for e in outputs)                      # thrust after arming
 
@@ -78,7 +78,7 @@ def test_kill_9_of_the_simulator_zeroes_outputs_and_the_bridge_resumes_after_re_
                        tmp=tmp_path):
             with processes(("sim", sim_args("bluerov2_heavy", vehicle_port)), tmp=tmp_path) as sims:
                 arm(gcs)
-                _stream(gcs, 1.5)
+                _stream(gcs, 0.8)
                 sims[0].stop(signal.SIGKILL)
             killed = time.monotonic()
             lost = gcs.wait_for(lambda e: isinstance(e, ev.StatusText) and "telemetry lost" in e.text, 2.0)
@@ -93,6 +93,6 @@ def test_kill_9_of_the_simulator_zeroes_outputs_and_the_bridge_resumes_after_re_
                 rows = _rows(log)
                 assert rows[-1]["armed"] == "0"          # no thrust on its own after the vehicle came back
                 arm(gcs)
-                _stream(gcs, 1.0)
+                _stream(gcs, 0.6)
                 rows = _rows(log)
                 assert rows[-1]["armed"] == "1" and any(float(rows[-1][f"cmd_{i}"]) != 0.0 for i in range(8))

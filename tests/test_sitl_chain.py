@@ -18,8 +18,10 @@ import pytest
 from protocols.mavlink import events as ev
 from tests.sitl import PY, ROOT, TestGcs, arm, bridge_args, free_udp_port, processes, sim_args
 
-# real processes on loopback: one at a time, so their timing claims do not fight each other for the cores
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("processes")]
+pytestmark = [pytest.mark.slow]
+# real-time processes on loopback with timing claims run one at a time (one xdist group), so they do not
+# fight each other for the cores; lockstep and the command line make no timing claim and run anywhere
+REAL_TIME = pytest.mark.xdist_group("processes")
 
 BODY_FRD = 12
 
@@ -84,6 +86,7 @@ def test_velocity_tracking_converges_over_mavlink(vehicle, sim_flags, setpoint, 
         assert np.all(err < 0.05 * scale + 0.005), f"{vehicle}: mean error {err} for target {target}"
 
 
+@REAL_TIME
 def test_sigterm_sends_zero_thrust_before_exit(ports, tmp_path):
     gcs_port, vehicle_port = ports
     with TestGcs(gcs_port) as gcs:
@@ -93,7 +96,7 @@ def test_sigterm_sends_zero_thrust_before_exit(ports, tmp_path):
                        ("sim", sim_args("bluerov2_heavy", vehicle_port, "--actuator-timeout", "5",
                                         "--truth-log", str(truth))), tmp=tmp_path) as procs:
             arm(gcs)
-            stream(gcs, 2.0, lambda: velocity(gcs, 0.3, 0.0, 0.0))
+            stream(gcs, 1.0, lambda: velocity(gcs, 0.3, 0.0, 0.0))
             procs[0].stop(signal.SIGTERM)
             stopped = time.monotonic()
             gcs.pump(0.5)
@@ -125,12 +128,13 @@ def test_bad_command_lines_exit_2_with_one_sentence(tmp_path):
         assert len(proc.stderr.strip().splitlines()) == 1
 
 
+@REAL_TIME
 def test_mavsdk_drives_the_vehicle_in_offboard(ports, tmp_path):
     pytest.importorskip("mavsdk")
     gcs_port, vehicle_port = ports
     with processes(("bridge", bridge_args("bluerov2_heavy", gcs_port, vehicle_port)),
                    ("sim", sim_args("bluerov2_heavy", vehicle_port)), tmp=tmp_path) as procs:
-        client = subprocess.run([PY, str(ROOT / "tests" / "mavsdk_client.py"), str(gcs_port), "6"], cwd=ROOT,
+        client = subprocess.run([PY, str(ROOT / "tests" / "mavsdk_client.py"), str(gcs_port), "4.5"], cwd=ROOT,
                                 capture_output=True, text=True, timeout=90)
         lines = [line for line in client.stdout.splitlines() if line.startswith("{")]
         assert lines, client.stdout + client.stderr + procs[0].stderr
