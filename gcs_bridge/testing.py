@@ -42,7 +42,7 @@ import heapq
 import math
 import random
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from os import PathLike
 from pathlib import Path
 from typing import TypeVar
@@ -93,18 +93,25 @@ def vehicle_params(vehicle: VehicleParams | str | PathLike[str]) -> VehicleParam
 
 @dataclass(frozen=True, slots=True)
 class LinkImpairment:
-    """What one direction of an in-memory link does to datagrams: a fixed ``delay_s`` and a random
-    ``loss`` probability drawn from its own generator seeded with ``seed`` (so a run is reproducible)."""
+    """What one direction of an in-memory link does to datagrams (as ``tools/udp_impair.py`` does to
+    UDP): a fixed ``delay_s`` plus a uniform random ``jitter_s`` (datagrams overtake each other when the
+    jitter exceeds their spacing), a ``loss`` probability and a ``duplicate`` probability (the copy gets
+    its own jitter). Drawn from the link's own generator seeded with ``seed``: a run is reproducible."""
 
     delay_s: float = 0.0
     loss: float = 0.0
     seed: int = 0
+    jitter_s: float = 0.0
+    duplicate: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.delay_s) and self.delay_s >= 0):
-            raise ValueError(f"delay_s must be >= 0, got {self.delay_s}")
-        if not 0.0 <= self.loss <= 1.0:
-            raise ValueError(f"loss must be in [0, 1], got {self.loss}")
+        for name in ("delay_s", "jitter_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be >= 0, got {value}")
+        for name in ("loss", "duplicate"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
 
 
 class MemoryLink:
@@ -116,7 +123,10 @@ class MemoryLink:
         imp = impairment or LinkImpairment()
         self.name = name
         self.delay_s = imp.delay_s
+        self.jitter_s = imp.jitter_s
         self.loss = imp.loss
+        self.duplicate = imp.duplicate
+        self.duplicated = 0
         self.down = False                  #: drop everything while True (a cut cable)
         self.capture: list[bytes] | None = None   #: set to a list to keep a copy of every datagram sent
         self.sent = 0
@@ -125,6 +135,7 @@ class MemoryLink:
         self._drop_next = 0
         self._rng = random.Random(imp.seed)
         self._queue: list[tuple[float, int, bytes]] = []
+        self._order = 0                    # ties at one arrival time keep the sending order
 
     def drop_next(self, count: int = 1) -> None:
         """Lose the next ``count`` datagrams sent on this link."""
@@ -138,7 +149,12 @@ class MemoryLink:
             self._drop_next = max(0, self._drop_next - 1)
             self.dropped += 1
             return
-        heapq.heappush(self._queue, (now + self.delay_s, self.sent, data))
+        copies = 2 if self.duplicate > 0 and self._rng.random() < self.duplicate else 1
+        self.duplicated += copies - 1
+        for _ in range(copies):
+            jitter = self._rng.uniform(0.0, self.jitter_s) if self.jitter_s > 0 else 0.0
+            self._order += 1
+            heapq.heappush(self._queue, (now + self.delay_s + jitter, self._order, data))
 
     def next_time(self) -> float:
         """When the next queued datagram arrives (inf if none)."""
@@ -209,17 +225,19 @@ class MemoryGcs:
     def arm_when_ready(self, timeout_s: float = 2.0) -> None:
         """Heartbeat, OFFBOARD and ARM, repeated every 0.1 s of pair time until the bridge acknowledges
         the arm (it refuses until vehicle telemetry flows). Raises AssertionError after ``timeout_s``."""
-        end = self._pair.now + timeout_s
+        since = self._pair.now
+        end = since + timeout_s
         while True:
-            since = self._pair.now
             self.heartbeat()
             self.set_offboard()
             self.arm()
-            if (MAV_CMD_COMPONENT_ARM_DISARM, 0) in self.acks(since):
+            if (MAV_CMD_COMPONENT_ARM_DISARM, 0) in self.acks(since):   # acks may come late on a slow link
                 return
             if self._pair.now >= end:
                 raise AssertionError(f"the bridge did not accept arming within {timeout_s} s: {self.texts()}")
             self._pair.run(0.1)
+            if (MAV_CMD_COMPONENT_ARM_DISARM, 0) in self.acks(since):
+                return
 
     def velocity(self, u: float, v: float, w: float, yaw_rate: float = 0.0, *, frame: int = MAV_FRAME_BODY_FRD,
                  type_mask: int = VELOCITY_ONLY) -> None:
@@ -515,7 +533,7 @@ def _reseeded(impairment: LinkImpairment | None, offset: int) -> LinkImpairment 
     """The impairment of the reverse direction: the same delay and loss, its own random sequence."""
     if impairment is None:
         return None
-    return LinkImpairment(impairment.delay_s, impairment.loss, impairment.seed + offset)
+    return replace(impairment, seed=impairment.seed + offset)
 
 
 @pytest.fixture
