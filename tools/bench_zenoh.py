@@ -102,7 +102,7 @@ def main() -> int:
         core.on_gcs(ev.CommandLong(command=400, params=(1.0, 0, 0, 0, 0, 0, 0), target_system=1,
                                    target_component=1), 0.0)
         core.accept_twist((0.3, 0.1, None, None, None, 0.1), 0.0)
-        snap = Snapshotter(core)
+        snap = Snapshotter(core.params)
         period_ns = int(1e9 / args.rate)
 
         def paced(n: int, body) -> None:  # type: ignore[no-untyped-def]
@@ -154,7 +154,7 @@ def main() -> int:
 
         def snapshot_only() -> None:
             t0 = time.perf_counter_ns()
-            snap.encoded(core, k * 1e-3)
+            snap.encoded(core.view(), k * 1e-3)
             samples.setdefault("snapshot + encode only (5 payloads)", []).append(time.perf_counter_ns() - t0)
 
         run("no zenoh", None)
