@@ -13,7 +13,7 @@ from protocols.mavlink import events as ev
 from sim_vehicle.config import SimConfig, ThrusterFailure
 
 SETPOINT = (0.25, 0.1, 0.1, 0.15)        # u, v, w, r  (p = q = 0 held)
-FAIL_AT_S, SETTLE_S, END_S = 4.0, 4.0, 20.0
+FAIL_AT_S, SETTLE_S, END_S = 4.0, 4.0, 14.0      # RMS over the 6 s after settling (ODOMETRY at 33-50 Hz)
 TARGET = np.array([SETPOINT[0], SETPOINT[1], SETPOINT[2], 0.0, 0.0, SETPOINT[3]])
 
 
@@ -33,7 +33,7 @@ def _run(failed: int | None) -> tuple[float, SystemPair]:
         pair.gcs.param_set("THR_FAILED", float(1 << failed))
     pair.run(END_S - pair.vehicle.t_s, every=lambda p: p.gcs.velocity(*SETPOINT))
     errors = _errors(pair, FAIL_AT_S + SETTLE_S, END_S + 1.0)
-    assert len(errors) > 10
+    assert len(errors) >= 150
     assert pair.unanswered_steps == 0
     return float(np.sqrt(np.mean(np.square(errors)))), pair
 
