@@ -184,6 +184,13 @@ def test_ftp_is_refused_so_mavproxy_falls_back_to_param_list(rov):
     assert nak.payload[3] == 129   # NAK opcode
 
 
+@pytest.mark.parametrize("opcode", [128, 129])   # ACK, NAK: replies, which a GCS should never send to a vehicle
+def test_an_ftp_reply_from_the_gcs_is_dropped_not_answered(rov, opcode):
+    reply = ev.FileTransferProtocol(target_system=1, target_component=1,
+                                    payload=bytes([7, 0, 0, opcode]) + bytes(247), **GCS)
+    assert rov.on_gcs(reply, 0.0).to_gcs == []
+
+
 def test_commands_stay_finite_and_bounded_on_wild_telemetry(rov):
     armed_core(rov)
     rng = np.random.default_rng(0)

@@ -35,7 +35,7 @@ from gcs_bridge.model import VehicleParams
 from protocols.mavlink import events as ev
 from protocols.mavlink.codec import addressed_to_us
 from protocols.mavlink.enums import HIL_CHANNELS, MavProtocolCapability, MavResult, MavSeverity, MessageId
-from protocols.mavlink.ftp import ftp_nak
+from protocols.mavlink.ftp import ftp_is_request, ftp_nak
 from protocols.mavlink.setpoints import (
     ManualTwist,
     RatesCommand,
@@ -234,8 +234,8 @@ class BridgeCore:
             out.to_gcs.extend(self.parameters.request_read(event))
         elif isinstance(event, ev.ParamSet):
             self._param_set(event, now, out)
-        elif isinstance(event, ev.FileTransferProtocol):
-            out.to_gcs.append(ftp_nak(event))
+        elif isinstance(event, ev.FileTransferProtocol) and ftp_is_request(event):
+            out.to_gcs.append(ftp_nak(event))     # no MAVLink-FTP here; a stray ACK/NAK is not answered
         return out
 
     def accept_twist(self, twist: tuple[float | None, ...], now: float) -> Outputs:
