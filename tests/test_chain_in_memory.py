@@ -45,7 +45,7 @@ def test_velocity_tracking_converges_over_mavlink(vehicle, sim, setpoint):
     target[[0, 1, 2, 5]] = setpoint
     odometry = pair.gcs.timed(ev.Odometry)
     late = [body_twist(o) for t, o in odometry if t > pair.now - 3.0]
-    assert len(late) >= 75                              # forwarded at ≤ 50 Hz (≥ 25 Hz of 100 Hz)
+    assert 148 <= len(late) <= 151                      # 100 Hz telemetry forwarded at 50 Hz
     err = np.abs(np.mean(late, axis=0) - target)
     scale = np.maximum(np.abs(target), 0.05)
     assert np.all(err < 0.05 * scale + 0.005), f"{vehicle}: mean error {err} for target {target}"
@@ -121,7 +121,7 @@ def test_failsafes_fire_within_their_timeouts_and_recover():
     after = [c for t, c in pair.vehicle_commands if t >= t_tlm]
     assert after and all(not any(c.controls) and not c.mode & ARMED_FLAG for c in after)   # zero, at the floor rate
     floor = 1.0 / pair.core.config.floor_rate_hz
-    assert len(after) >= 1.2 / (floor + TICK)           # at the floor rate, as the 5 ms ticks can see it
+    assert len(after) >= 1.2 / floor - 1                # at the floor rate (on the 5 ms tick grid too)
     beats = pair.gcs.of_type(ev.Heartbeat, t_tlm)
     assert beats and all(b.system_status == MAV_STATE_CRITICAL and not b.base_mode & ARMED_FLAG for b in beats)
     pair.resume_vehicle()

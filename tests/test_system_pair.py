@@ -38,7 +38,7 @@ def test_the_clock_moves_only_when_told_and_the_ticks_keep_the_service_period():
     pair.run(1.0)
     assert pair.now == 1.0 and pair.vehicle.step_index == 101          # steps at 0, 0.01, ..., 1.0
     assert len(pair.gcs.of_type(ev.Heartbeat)) == 2                     # t = 0 and t = 1 s
-    assert 9 <= len(pair.gcs.of_type(ev.ActuatorOutputStatus)) <= 11   # 10 Hz, as the 5 ms ticks see it
+    assert len(pair.gcs.of_type(ev.ActuatorOutputStatus)) == 11        # 10 Hz: t = 0, 0.1, ..., 1.0
     pair.step(5)
     assert pair.vehicle.step_index == 106 and pair.now == pytest.approx(1.05)
 

@@ -27,7 +27,7 @@ from gcs_bridge.core import vehicle_state as vs
 from gcs_bridge.core.actuation import ZERO_CHANNELS, ActuationChain, ActuatorCommand, channels_used, encoder_for
 from gcs_bridge.core.assembly import build_vehicle
 from gcs_bridge.core.parameters import ParameterService, Settings
-from gcs_bridge.core.reporting import RateLimit, StatusTexts, heartbeat
+from gcs_bridge.core.reporting import RateLimit, StatusTexts, elapsed, heartbeat
 from gcs_bridge.core.setpoints import SetpointStreamData
 from gcs_bridge.core.telemetry import Rejected, TelemetryReader, TelemetrySample
 from gcs_bridge.core.view import BridgeView, Counters
@@ -124,7 +124,7 @@ class BridgeCore:
         self._last_command: ActuatorCommand | None = None    # what was last sent, and when
         self._last_command_s: float | None = None
         self._last_heartbeat_s: float | None = None
-        self._last_status_s = -math.inf
+        self._last_status_s: float | None = None
         self._max_twist_full = self._full_limits()
 
     # ---------------------------------------------------------------- observers
@@ -380,19 +380,18 @@ class BridgeCore:
             self._fire(vs.Trigger.TELEMETRY_TIMEOUT, now, out)
         floor = 1.0 / self.config.floor_rate_hz
         last = self._last_command
-        if tel is not None and last is not None and self._last_command_s is not None and \
-                now - self._last_command_s >= floor:
+        if tel is not None and last is not None and elapsed(now, self._last_command_s, floor):
             # re-send the last answer as it was; after arming, wait for the next telemetry to compute one
             # (a stale disarmed answer marked armed would race a lockstep simulator's step)
             if not self.state.armed or not self.state.telemetry_live:
                 self._emit(ActuatorCommand.zero(tel.time_usec), now, out)
             elif last.armed:
                 self._emit(last, now, out)
-        if self._last_heartbeat_s is None or now - self._last_heartbeat_s >= self.config.heartbeat_period_s:
+        if elapsed(now, self._last_heartbeat_s, self.config.heartbeat_period_s):
             self._last_heartbeat_s = now
             out.to_gcs.append(self.heartbeat())
             out.to_gcs.append(ev.SysStatus())
-        if now - self._last_status_s >= self.config.actuator_status_period_s:
+        if elapsed(now, self._last_status_s, self.config.actuator_status_period_s):
             self._last_status_s = now
             channels = last.channels.tolist() if last is not None else [0.0] * HIL_CHANNELS
             out.to_gcs.append(ev.ActuatorOutputStatus(time_usec=tel.time_usec if tel else 0, active=HIL_CHANNELS,

@@ -4,8 +4,6 @@ rate limit on telemetry forwarded to the GCS.
 
 from __future__ import annotations
 
-import math
-
 from gcs_bridge.core.commands import PX4_MAIN_MODE
 from gcs_bridge.core.vehicle_state import Mode, VehicleState
 from protocols.mavlink import events as ev
@@ -13,6 +11,14 @@ from protocols.mavlink.enums import MAV_TYPE_BY_KIND, MavAutopilot, MavModeFlag,
 
 #: PX4 AUTO sub-mode LOITER (custom_mode bits 24..31): what HOLD is reported as
 PX4_AUTO_LOITER = 3
+#: rounding in differences of clock readings: a period that has elapsed but for this much has elapsed
+#: (without it a 20 ms period on a 5 ms tick grid fires every 25 ms whenever the difference rounds down)
+CLOCK_EPS_S = 1e-6
+
+
+def elapsed(now: float, since: float | None, period_s: float) -> bool:
+    """Whether ``period_s`` has passed since ``since`` (None: never happened, so yes)."""
+    return since is None or now - since >= period_s - CLOCK_EPS_S
 
 
 def heartbeat(state: VehicleState, kind: str) -> ev.Heartbeat:
@@ -40,7 +46,7 @@ class StatusTexts:
 
     def text(self, now: float, key: str, severity: MavSeverity, text: str, *,
              force: bool = False) -> list[ev.StatusText]:
-        if not force and now - self._last_s.get(key, -math.inf) < self.min_interval_s:
+        if not force and not elapsed(now, self._last_s.get(key), self.min_interval_s):
             return []
         self._last_s[key] = now
         return [ev.StatusText(severity=severity, text=text[: ev.STATUSTEXT_LEN])]
@@ -56,11 +62,10 @@ class RateLimit:
         self._last_s: dict[str, float] = {}
 
     def due(self, key: str, now: float) -> bool:
-        last = self._last_s.get(key)
-        if last is not None and now - last < self.period_s:
+        if not elapsed(now, self._last_s.get(key), self.period_s):
             return False
         self._last_s[key] = now
         return True
 
 
-__all__ = ["PX4_AUTO_LOITER", "RateLimit", "StatusTexts", "heartbeat"]
+__all__ = ["CLOCK_EPS_S", "PX4_AUTO_LOITER", "RateLimit", "StatusTexts", "elapsed", "heartbeat"]
