@@ -56,6 +56,7 @@ from gcs_bridge.model import VehicleParams, load_vehicle
 from gcs_bridge.model.plant import NU
 from protocols.mavlink import events as ev
 from protocols.mavlink.codec import MavlinkCodec, SigningConfig
+from protocols.mavlink.enums import MavCmd, MavComponent, MavFrame, MavModeFlag, MavParamType
 from protocols.mavlink.signing import SignatureChecker
 from sim_vehicle.config import SimConfig
 from sim_vehicle.simulator import SimulatedVehicle, StepRecord
@@ -69,13 +70,8 @@ VEHICLES_DIR = Path(__file__).resolve().parent.parent / "configs" / "vehicles"
 SERVICE_TICK_PERIOD_S = 0.005
 #: Unix time of the pair's clock zero: signing timestamps are ``UNIX_EPOCH_S + now`` (never the wall clock)
 UNIX_EPOCH_S = 1_800_000_000.0
-SIMULATOR_COMPONENT_ID = 1          # what `sim_vehicle.node` speaks from (MAV_COMP_ID_AUTOPILOT1)
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-MAV_CMD_DO_SET_MODE = 176
-MAV_FRAME_BODY_FRD = 12
 VELOCITY_ONLY = 1479                # type_mask: velocities and yaw rate used, everything else ignored
-PARAM_TYPE_REAL32 = 9
-ARMED_FLAG = 128                    # MAV_MODE_FLAG_SAFETY_ARMED
+ARMED_FLAG = MavModeFlag.SAFETY_ARMED
 
 __all__ = ["SERVICE_TICK_PERIOD_S", "UNIX_EPOCH_S", "VEHICLES_DIR", "LinkImpairment",
            "MemoryGcs", "MemoryLink", "SystemPair", "system_pair", "system_pair_factory", "vehicle_params"]
@@ -214,13 +210,13 @@ class MemoryGcs:
         self.send(ev.Heartbeat(type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4))
 
     def arm(self) -> None:
-        self.command(MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        self.command(MavCmd.COMPONENT_ARM_DISARM, 1.0)
 
     def disarm(self) -> None:
-        self.command(MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
+        self.command(MavCmd.COMPONENT_ARM_DISARM, 0.0)
 
     def set_offboard(self) -> None:
-        self.command(MAV_CMD_DO_SET_MODE, 1.0, 6.0)
+        self.command(MavCmd.DO_SET_MODE, 1.0, 6.0)
 
     def arm_when_ready(self, timeout_s: float = 2.0) -> None:
         """Heartbeat, OFFBOARD and ARM, repeated every 0.1 s of pair time until the bridge acknowledges
@@ -231,15 +227,15 @@ class MemoryGcs:
             self.heartbeat()
             self.set_offboard()
             self.arm()
-            if (MAV_CMD_COMPONENT_ARM_DISARM, 0) in self.acks(since):   # acks may come late on a slow link
+            if (MavCmd.COMPONENT_ARM_DISARM, 0) in self.acks(since):   # acks may come late on a slow link
                 return
             if self._pair.now >= end:
                 raise AssertionError(f"the bridge did not accept arming within {timeout_s} s: {self.texts()}")
             self._pair.run(0.1)
-            if (MAV_CMD_COMPONENT_ARM_DISARM, 0) in self.acks(since):
+            if (MavCmd.COMPONENT_ARM_DISARM, 0) in self.acks(since):
                 return
 
-    def velocity(self, u: float, v: float, w: float, yaw_rate: float = 0.0, *, frame: int = MAV_FRAME_BODY_FRD,
+    def velocity(self, u: float, v: float, w: float, yaw_rate: float = 0.0, *, frame: int = MavFrame.BODY_FRD,
                  type_mask: int = VELOCITY_ONLY) -> None:
         """SET_POSITION_TARGET_LOCAL_NED with velocities and yaw rate (body FRD, only those used by default)."""
         self.send(ev.SetPositionTargetLocalNed(time_boot_ms=int(self._pair.now * 1000) % 2**32,
@@ -252,7 +248,7 @@ class MemoryGcs:
         self.send(ev.ManualControl(target=self.target_system, x=x, y=y, z=z, r=r))
 
     def param_set(self, name: str, value: float) -> None:
-        self.send(ev.ParamSet(param_id=name, value=value, param_type=PARAM_TYPE_REAL32,
+        self.send(ev.ParamSet(param_id=name, value=value, param_type=MavParamType.REAL32,
                               target_system=self.target_system, target_component=self.target_component))
 
     def request_params(self) -> list[ev.ParamValue]:
@@ -322,7 +318,7 @@ class SystemPair:
         self._signing_key = signing_key
         self.bridge_alive = True
         self._start_core(None)
-        self.sim_codec = MavlinkCodec(self.sim_config.system_id, SIMULATOR_COMPONENT_ID)
+        self.sim_codec = MavlinkCodec(self.sim_config.system_id, MavComponent.AUTOPILOT1)
         gcs_signing = (SigningConfig(SignatureChecker(signing_key), link_id=gcs_signing_link_id)
                        if signing_key is not None else None)
         self.gcs_to_bridge = MemoryLink("gcs→bridge", gcs_link)

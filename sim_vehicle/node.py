@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, TextIO
 
 from gcs_bridge.transports.udp import LinkError, LinkSpec, LinkStats, UdpLink
 from protocols.mavlink import HilActuatorControls, MavlinkCodec, MavlinkEvent, MavlinkStats
-from protocols.mavlink.enums import MavModeFlag
+from protocols.mavlink.enums import MavComponent, MavModeFlag
 from sim_vehicle.lockstep import LockstepGate, LockstepStats
 from sim_vehicle.simulator import CommandStats, PlantDiverged, SimulatedVehicle
 
@@ -32,7 +32,6 @@ if TYPE_CHECKING:
     from sim_vehicle.esc_emulation import EscBankStats
     from sim_vehicle.truth_zenoh import TruthPublisher
 
-COMPONENT_ID = 1                 # MAV_COMP_ID_AUTOPILOT1: what a GCS expects a vehicle to speak from
 REALTIME_MAX_LAG_S = 0.5         # further behind than this: give up catching up, count an overrun
 
 
@@ -74,7 +73,7 @@ class VehicleNode:
         self.truth_log = truth_log
         self.truth_zenoh = truth_zenoh   # a started TruthPublisher, or None (ground truth on zenoh)
         self.config = vehicle.config
-        self.codec = MavlinkCodec(self.config.system_id, COMPONENT_ID)
+        self.codec = MavlinkCodec(self.config.system_id, MavComponent.AUTOPILOT1)
         self.gate = LockstepGate(self.config.lockstep_resend_s)
         self.summary = RunSummary()
         self._link: UdpLink | None = None

@@ -462,6 +462,7 @@ def test_enums_match_pymavlink():
     from protocols.mavlink.enums import (
         MavAutopilot,
         MavCmd,
+        MavComponent,
         MavEstimatorType,
         MavModeFlag,
         MavParamType,
@@ -479,7 +480,8 @@ def test_enums_match_pymavlink():
         assert getattr(pymav, f"ATTITUDE_TARGET_TYPEMASK_{flag.name}") == flag
     for frame in MavFrame:
         assert getattr(pymav, f"MAV_FRAME_{frame.name}") == frame
-    for enum, prefix in ((MavType, "MAV_TYPE_"), (MavAutopilot, "MAV_AUTOPILOT_"), (MavModeFlag, "MAV_MODE_FLAG_"),
+    for enum, prefix in ((MavType, "MAV_TYPE_"), (MavComponent, "MAV_COMP_ID_"), (MavAutopilot, "MAV_AUTOPILOT_"),
+                         (MavModeFlag, "MAV_MODE_FLAG_"),
                          (MavState, "MAV_STATE_"), (MavResult, "MAV_RESULT_"), (MavCmd, "MAV_CMD_"),
                          (MavSeverity, "MAV_SEVERITY_"), (MavEstimatorType, "MAV_ESTIMATOR_TYPE_"),
                          (MavParamType, "MAV_PARAM_TYPE_"), (MavProtocolCapability, "MAV_PROTOCOL_CAPABILITY_"),

@@ -111,6 +111,13 @@ MAV_TYPE_BY_KIND = {"rov": MavType.SUBMARINE, "surface_vessel": MavType.SURFACE_
                     "airship": MavType.AIRSHIP, "hovercraft": MavType.GROUND_ROVER}
 
 
+class MavComponent(IntEnum):
+    """MAV_COMPONENT ids the project speaks from or to."""
+
+    AUTOPILOT1 = 1        # what a GCS expects a vehicle to speak from (MAVSDK finds only this one)
+    MISSIONPLANNER = 190  # the usual component of a GCS
+
+
 class MavAutopilot(IntEnum):
     GENERIC = 0
     ARDUPILOTMEGA = 3
