@@ -1,5 +1,8 @@
-"""Velocity tracking over impaired links (tools/udp_impair.py on both links): with 30 % loss plus
-duplication, reordering and 50 ms jitter, the RMS tracking error stays within 2x the clean run's."""
+"""Velocity tracking over impaired links (tools/udp_impair.py on both links, real processes): with 30 %
+loss plus duplication, reordering and 50 ms jitter, the RMS tracking error stays within 2x the clean
+run's. The clean run is the in-memory pair's (tests/test_impaired_links_in_memory.py, same vehicle and
+profile: on the simulator's clock, so it is the best the chain can do); the in-memory file also makes the
+clean-vs-impaired comparison exactly, with the same impairments."""
 
 from __future__ import annotations
 
@@ -13,13 +16,13 @@ import pytest
 from protocols.mavlink import events as ev
 from protocols.mavlink.enums import MavFrame
 from tests.sitl import ROOT, TestGcs, arm, free_udp_port, processes, sim_args
+from tests.test_impaired_links_in_memory import DURATION_S, PROFILE
+from tests.test_impaired_links_in_memory import _run as run_in_memory
 
 # real processes on loopback: one at a time, so their timing claims do not fight each other for the cores
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("processes")]
 
 IMPAIRED = ["--loss", "0.3", "--duplicate", "0.05", "--reorder", "0.05", "--jitter", "0.05", "--seed", "3"]
-PROFILE = [(0.0, (0.3, 0.1, 0.0, 0.2)), (5.0, (-0.2, 0.0, 0.1, -0.1))]   # (start s, (u, v, w, r))
-DURATION_S = 10.0
 
 
 def _run(tmp_path, name: str, impair: list[str]) -> tuple[float, str]:
@@ -69,7 +72,7 @@ def _run(tmp_path, name: str, impair: list[str]) -> tuple[float, str]:
 
 
 def test_tracking_over_lossy_jittery_links_stays_within_twice_the_clean_error(tmp_path):
-    clean, _ = _run(tmp_path, "clean", [])
+    clean, _ = run_in_memory(None)
     impaired, report = _run(tmp_path, "impaired", IMPAIRED)
     dropped = int(report.split("dropped=")[1].split(",")[0])
     received = int(report.split("received=")[1].split(",")[0])
