@@ -80,7 +80,7 @@ def test_dronecan_chain_tracks_detects_a_failed_esc_reallocates_and_stops_on_sig
     gcs_port, vehicle_port, can_port = free_udp_port(), free_udp_port(), free_tcp_port()
     gcs = TestGcs(gcs_port)
     log = tmp_path / "truth.csv"
-    fail_at = 9.0
+    fail_at = 6.0
     # --actuator-timeout (each ESC's command timeout) is long here: only the bridge's zero can stop them fast
     sim = sim_args("bluerov2_heavy", vehicle_port, "--can", f"socketcand:127.0.0.1:{can_port}",
                    "--fail-esc", f"0@{fail_at}:silent", "--truth-log", str(log), "--actuator-timeout", "5")
