@@ -43,7 +43,8 @@ from tests.conftest import ROOT, VEHICLES
 from tests.test_layering import IO_MODULES, _violations
 
 # real processes / sessions on loopback with timing checks: kept on one worker
-pytestmark = pytest.mark.xdist_group("processes")
+# real-time process tests make timing claims: they run on one worker, away from each other
+REAL_TIME = pytest.mark.xdist_group("processes")
 
 
 ARMED = MavModeFlag.SAFETY_ARMED
@@ -476,6 +477,7 @@ def test_lockstep_waits_for_a_bridge_that_starts_later(tmp_path):
     assert resends >= 1
 
 
+@REAL_TIME
 def test_real_time_thrust_stops_after_the_actuator_timeout(tmp_path):
     rate, timeout = 50.0, 0.2
     dt = 1 / rate
@@ -509,6 +511,7 @@ def test_real_time_thrust_stops_after_the_actuator_timeout(tmp_path):
     assert truth["tau_X_N"][live][5] > 0 and truth["tau_Y_N"][live][5] > 0   # M3 pushes forward-right
 
 
+@REAL_TIME
 def test_sigterm_ends_a_real_time_run_cleanly(tmp_path):
     double = BridgeDouble()
     log = tmp_path / "sig.csv"

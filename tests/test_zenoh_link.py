@@ -29,8 +29,8 @@ from protocols import zenoh_schema as zs
 from protocols.mavlink import events as ev
 from tests.conftest import ROOT, VEHICLES
 
-# real processes / sessions on loopback with timing checks: kept on one worker
-pytestmark = pytest.mark.xdist_group("processes")
+# the router-restart test times a reconnection: it runs on the worker that keeps the real-time tests
+REAL_TIME = pytest.mark.xdist_group("processes")
 
 
 ROUTER = str(ROOT / "tools" / "zenoh_router.py")
@@ -273,6 +273,7 @@ def test_config_query_answers(router):
         link.close()
 
 
+@REAL_TIME
 def test_a_restarted_router_is_reconnected_to(capsys):
     """Stop the router for 3.5 s, start it again on the same port: both clients reconnect by themselves
     (zenoh's default back-off would find it only at its 7 s attempt; ZenohSettings retries every
