@@ -116,3 +116,14 @@ def test_a_typical_session_walks_through_the_table():
 def test_the_documented_table_is_the_code():
     doc = (ROOT / "docs" / "vehicle-state.md").read_text()
     assert vs.markdown_table() in doc, "regenerate with: .venv/bin/python tools/state_table.py"
+
+
+def test_every_reaction_of_the_bridge_names_a_row_of_the_table():
+    """A reaction keyed by a misspelt or removed row would never run."""
+    from gcs_bridge.core.bridge import BridgeCore
+
+    names = {row.name for row in vs.TRANSITIONS}
+    assert set(BridgeCore.REACTIONS) <= names
+    # the rows that change what the thrusters do all have a reaction
+    assert {"armed", "disarmed", "disarmed_shutdown", "disarmed_telemetry_lost", "telemetry_lost",
+            "telemetry_back", "setpoint_lost", "setpoint_cleared_for_hold"} <= set(BridgeCore.REACTIONS)

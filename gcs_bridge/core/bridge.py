@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -162,40 +164,70 @@ class BridgeCore:
         return step
 
     def _on_transition(self, name: str, step: vs.Step, now: float, out: Outputs) -> None:
-        say = self._statustexts.text
-        if name == "armed":
-            self.actuation.reset(self.parameters.controller)
-            out.to_gcs.extend(say(now, "arm", MavSeverity.INFO, "armed", force=True))
-        elif name == "arm_refused_no_telemetry":
-            out.to_gcs.extend(say(now, "arm", MavSeverity.WARNING, "arming refused: no vehicle telemetry", force=True))
-        elif name in ("disarmed", "disarmed_shutdown"):
-            self.actuation.reset(self.parameters.controller)
-            self._send_zero(now, out)
-            if name == "disarmed":
-                out.to_gcs.extend(say(now, "arm", MavSeverity.INFO, "disarmed", force=True))
-        elif name == "disarmed_telemetry_lost":
-            self.actuation.reset(self.parameters.controller)    # the zero goes out with "telemetry_lost"
-        elif name == "telemetry_lost":
-            # zero at once; the arming row disarms too: a vehicle that comes back (a rebooted autopilot, a
-            # restarted simulator) gets thrust again only after the operator arms it again
-            self.counters.telemetry_timeouts += 1
-            self._send_zero(now, out)
-            text = "vehicle telemetry lost: thrusters zeroed"
-            if "disarmed_telemetry_lost" in step:
-                text += ", disarmed"
-            out.to_gcs.extend(say(now, "telemetry", MavSeverity.CRITICAL, text, force=True))
-        elif name == "telemetry_back":
-            self.actuation.reset(self.parameters.controller)    # resume without a wound-up z
-            out.to_gcs.extend(say(now, "telemetry", MavSeverity.INFO, "vehicle telemetry back", force=True))
-        elif name == "setpoint_lost":
-            self.counters.setpoint_timeouts += 1
-            self._setpoints.lose(self.settings.setpoint_timeout_s)
-            out.to_gcs.extend(say(now, "setpoint_lost", MavSeverity.WARNING,
-                                  "setpoint stream lost: ramping to zero twist", force=True))
-        elif name == "setpoint_back":
-            out.to_gcs.extend(say(now, "setpoint_back", MavSeverity.INFO, "setpoint stream back", force=True))
-        elif name == "setpoint_cleared_for_hold":
-            self._setpoints.clear()
+        reaction = self.REACTIONS.get(name)
+        if reaction is not None:
+            reaction(self, step, now, out)
+
+    def _armed(self, step: vs.Step, now: float, out: Outputs) -> None:
+        self.actuation.reset(self.parameters.controller)
+        out.to_gcs.extend(self._statustexts.text(now, "arm", MavSeverity.INFO, "armed", force=True))
+
+    def _arm_refused(self, step: vs.Step, now: float, out: Outputs) -> None:
+        out.to_gcs.extend(self._statustexts.text(now, "arm", MavSeverity.WARNING,
+                                                 "arming refused: no vehicle telemetry", force=True))
+
+    def _disarmed(self, step: vs.Step, now: float, out: Outputs) -> None:
+        self.actuation.reset(self.parameters.controller)
+        self._send_zero(now, out)
+        if "disarmed" in step:
+            out.to_gcs.extend(self._statustexts.text(now, "arm", MavSeverity.INFO, "disarmed", force=True))
+
+    def _disarmed_telemetry_lost(self, step: vs.Step, now: float, out: Outputs) -> None:
+        self.actuation.reset(self.parameters.controller)    # the zero goes out with "telemetry_lost"
+
+    def _telemetry_lost(self, step: vs.Step, now: float, out: Outputs) -> None:
+        # zero at once; the arming row disarms too: a vehicle that comes back (a rebooted autopilot, a
+        # restarted simulator) gets thrust again only after the operator arms it again
+        self.counters.telemetry_timeouts += 1
+        self._send_zero(now, out)
+        text = "vehicle telemetry lost: thrusters zeroed"
+        if "disarmed_telemetry_lost" in step:
+            text += ", disarmed"
+        out.to_gcs.extend(self._statustexts.text(now, "telemetry", MavSeverity.CRITICAL, text, force=True))
+
+    def _telemetry_back(self, step: vs.Step, now: float, out: Outputs) -> None:
+        self.actuation.reset(self.parameters.controller)    # resume without a wound-up z
+        out.to_gcs.extend(self._statustexts.text(now, "telemetry", MavSeverity.INFO, "vehicle telemetry back",
+                                                 force=True))
+
+    def _setpoint_lost(self, step: vs.Step, now: float, out: Outputs) -> None:
+        self.counters.setpoint_timeouts += 1
+        self._setpoints.lose(self.settings.setpoint_timeout_s)
+        out.to_gcs.extend(self._statustexts.text(now, "setpoint_lost", MavSeverity.WARNING,
+                                                 "setpoint stream lost: ramping to zero twist", force=True))
+
+    def _setpoint_back(self, step: vs.Step, now: float, out: Outputs) -> None:
+        out.to_gcs.extend(self._statustexts.text(now, "setpoint_back", MavSeverity.INFO, "setpoint stream back",
+                                                 force=True))
+
+    def _setpoint_cleared(self, step: vs.Step, now: float, out: Outputs) -> None:
+        self._setpoints.clear()
+
+    #: what each transition of the state table means for the bridge (rows not named here change only the
+    #: state: the modes, the first telemetry and setpoint, the end of the ramp; a refused setpoint is
+    #: answered where it is offered)
+    REACTIONS: ClassVar[dict[str, Callable[[BridgeCore, vs.Step, float, Outputs], None]]] = {
+        "armed": _armed,
+        "arm_refused_no_telemetry": _arm_refused,
+        "disarmed": _disarmed,
+        "disarmed_shutdown": _disarmed,
+        "disarmed_telemetry_lost": _disarmed_telemetry_lost,
+        "telemetry_lost": _telemetry_lost,
+        "telemetry_back": _telemetry_back,
+        "setpoint_lost": _setpoint_lost,
+        "setpoint_back": _setpoint_back,
+        "setpoint_cleared_for_hold": _setpoint_cleared,
+    }
 
     def _send_zero(self, now: float, out: Outputs) -> None:
         tel = self._telemetry
