@@ -164,7 +164,7 @@ def _signing_options(args: argparse.Namespace) -> SigningOptions | None:
     import os
 
     from gcs_bridge.service import SigningOptions
-    from protocols.mavlink.signing import key_from_text
+    from protocols.mavlink.signing import RAW_KEY_PREFIX, SignatureChecker, key_from_text, looks_like_raw_key
 
     text = None
     if args.signing_key_file:
@@ -178,11 +178,26 @@ def _signing_options(args: argparse.Namespace) -> SigningOptions | None:
         if args.signing_state:
             raise UsageError("--signing-state needs a key (--signing-key-file or $" + SIGNING_KEY_ENV + ")")
         return None
+    where = args.signing_key_file or "$" + SIGNING_KEY_ENV
     try:
         key = key_from_text(text)
-    except ValueError:
-        raise UsageError("the signing key is empty") from None
-    return SigningOptions(key=key, state_path=Path(args.signing_state) if args.signing_state else None)
+    except ValueError as exc:
+        raise UsageError(f"{where}: {exc}") from None
+    if looks_like_raw_key(text):
+        print(f"gcs-bridge: note: {where} holds 64 hex digits; they are a passphrase (hashed, as MAVProxy "
+              f"does); write {RAW_KEY_PREFIX}<64 hex digits> for a raw key", file=sys.stderr)
+    state_path = Path(args.signing_state) if args.signing_state else None
+    state = None
+    if state_path is not None and state_path.exists():
+        import json
+
+        try:
+            state = json.loads(state_path.read_text())
+            SignatureChecker.from_state(key, state)
+        except (OSError, ValueError) as exc:
+            raise UsageError(f"{state_path}: not a signing state file ({exc}); move it away to start "
+                             "afresh") from None
+    return SigningOptions(key=key, state_path=state_path, state=state)
 
 
 def _allow_list(text: str | None) -> frozenset[int] | None:
@@ -308,9 +323,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--gcs-allow", metavar="IDS", help="accept setpoints, commands and PARAM_SET only from these "
                      "GCS system ids, e.g. 255,245")
     run.add_argument("--signing-key-file", metavar="FILE", help="MAVLink 2 signing on the GCS link with the key "
-                     f"(passphrase or 64 hex digits) in FILE; or set ${SIGNING_KEY_ENV}")
+                     "in FILE: a passphrase, hashed as MAVProxy does (make one with tools/signing_key.py), or "
+                     f"hex:<64 hex digits> for a raw key; or set ${SIGNING_KEY_ENV}")
     run.add_argument("--signing-state", metavar="FILE",
-                     help="keep the replay-protection timestamps here across restarts")
+                     help="keep the replay-protection timestamps here across restarts and crashes "
+                     "(written every few seconds and on every new stream)")
     run.add_argument("--zenoh", action="store_true", help="publish state and take setpoints on zenoh (docs/zenoh.md)")
     run.add_argument("--zenoh-name", help="vehicle name in the zenoh key space (default: from the vehicle file)")
     run.add_argument("--zenoh-rate", type=float, default=50.0, help="zenoh publish rate, Hz (50)")

@@ -7,13 +7,18 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import csv
+import dataclasses
+import functools
+import json
+import math
+import os
 import signal
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,8 +27,8 @@ from gcs_bridge.core import ActuatorCommand, BridgeConfig, BridgeCore, Outputs
 from gcs_bridge.model import VehicleParams
 from gcs_bridge.transports.udp import LinkSpec, UdpLink
 from protocols.mavlink import events as ev
-from protocols.mavlink.codec import MavlinkCodec
-from protocols.mavlink.enums import HIL_CHANNELS
+from protocols.mavlink.codec import MavlinkCodec, MavlinkStats
+from protocols.mavlink.enums import HIL_CHANNELS, MavSeverity
 
 if TYPE_CHECKING:
     from gcs_bridge.can_link import CanLink, CanLinkConfig
@@ -45,8 +50,29 @@ class ZenohOptions:
 @dataclass(frozen=True)
 class SigningOptions:
     key: bytes                             # 32-byte secret (never logged)
-    state_path: Path | None = None         # where the replay timestamps survive a restart
+    state_path: Path | None = None         # where the replay timestamps survive a restart or a crash
     link_id: int = 0
+    state: Mapping[str, Any] | None = None  # what state_path held at start (`SignatureChecker.state`)
+
+
+#: at most one "command ignored" STATUSTEXT per link and this period: an operator learns why, a flood
+#: of bad frames does not become a flood of replies
+REJECTION_NOTICE_PERIOD_S = 2.0
+UNSIGNED_NOTICE = "unsigned command ignored: signing required"
+BAD_SIGNATURE_NOTICE = "signed command ignored: wrong signing key"
+
+
+@dataclass
+class LinkSigningCounters:
+    """Frames one GCS link refused because of signing (also in its SYS_STATUS errors_count1..3)."""
+
+    unsigned: int = 0
+    bad_signature: int = 0
+    replayed: int = 0
+    notice_sent_s: float = -math.inf
+
+    def summary(self) -> str:
+        return f"{self.unsigned} unsigned, {self.bad_signature} bad signature, {self.replayed} replayed refused"
 
 
 @dataclass(frozen=True)
@@ -93,6 +119,7 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
     core = BridgeCore(params, config.bridge)
     bridge_cfg = config.bridge
     signing = _signing(config.signing)
+    state_path = config.signing.state_path if config.signing is not None else None
     gcs_codec = MavlinkCodec(bridge_cfg.system_id, bridge_cfg.component_id, signing=signing)
     vehicle_codec = MavlinkCodec(bridge_cfg.system_id, bridge_cfg.component_id)
     log = _StepLog(config.log_path, core) if config.log_path else None
@@ -105,9 +132,20 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
     zenoh_period = 1.0 / config.zenoh.publish_rate_hz if config.zenoh is not None else 0.0
     zenoh_last = [-1e9]
 
+    signing_counters = [LinkSigningCounters() for _ in config.gcs_links]
+
+    def encode_for_gcs(event: ev.MavlinkEvent) -> bytes:
+        return gcs_codec.encode(event, time.time()) if signing is not None else gcs_codec.encode(event)
+
     def emit(out: Outputs, now: float) -> None:
         for event in out.to_gcs:
-            data = gcs_codec.encode(event, time.time()) if signing is not None else gcs_codec.encode(event)
+            if isinstance(event, ev.SysStatus) and signing is not None:
+                # each link's own refusals, in the autopilot-specific error counters
+                for link, counters in zip(gcs_links, signing_counters, strict=True):
+                    link.send(encode_for_gcs(dataclasses.replace(event, errors_count=(
+                        counters.unsigned, counters.bad_signature, counters.replayed, event.errors_count[3]))))
+                continue
+            data = encode_for_gcs(event)
             for link in gcs_links:
                 link.send(data)
         for event in out.to_vehicle:
@@ -120,13 +158,35 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
             if log is not None:
                 log.write(now, core, command)
 
-    def on_gcs(data: bytes) -> None:
+    def on_gcs(index: int, data: bytes) -> None:
         now = loop.time()
-        for event in gcs_codec.feed(data, now):
+        link, before = gcs_links[index], gcs_codec.stats
+        events = gcs_codec.feed(data, now)
+        after = gcs_codec.stats
+        if link.source is not None and (after.signature_ok > before.signature_ok if signing is not None
+                                        else after.frames_ok > before.frames_ok):
+            link.learn_peer(link.source)     # only a sender that authenticated gets the telemetry
+        if signing is not None:
+            _count_refusals(link, signing_counters[index], before, after, now)
+        for event in events:
             out = core.on_gcs(event, now)
             emit(out, now)
             if arbiter is not None and out.setpoint_accepted:
                 arbiter.mavlink_setpoint(now)   # a live MAVLink stream has priority over zenoh
+
+    def _count_refusals(link: UdpLink, counters: LinkSigningCounters, before: MavlinkStats,
+                        after: MavlinkStats, now: float) -> None:
+        unsigned = after.unsigned_rejected - before.unsigned_rejected
+        bad = after.bad_signature - before.bad_signature
+        counters.unsigned += unsigned
+        counters.bad_signature += bad
+        counters.replayed += after.replayed - before.replayed
+        notice = UNSIGNED_NOTICE if unsigned else BAD_SIGNATURE_NOTICE if bad else None
+        if notice is None or link.source is None or now - counters.notice_sent_s < REJECTION_NOTICE_PERIOD_S:
+            return
+        counters.notice_sent_s = now
+        print(f"gcs-bridge: {link.spec} from {link.source[0]}:{link.source[1]}: {notice}", file=sys.stderr)
+        link.send_to(encode_for_gcs(ev.StatusText(severity=MavSeverity.WARNING, text=notice)), link.source)
 
     def on_vehicle(data: bytes) -> None:
         now = loop.time()
@@ -138,8 +198,8 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
                 zenoh_last[0] = now
                 zenoh_link.publish(core, now, arbiter)   # ... then the zenoh snapshot, at ≤ publish_rate_hz
 
-    for spec in config.gcs_links:
-        gcs_links.append(await UdpLink.open(spec, on_gcs))
+    for index, spec in enumerate(config.gcs_links):
+        gcs_links.append(await UdpLink.open(spec, functools.partial(on_gcs, index), learn_peers=False))
     vehicle_links.append(await UdpLink.open(config.vehicle_link, on_vehicle))
     if config.can is not None:
         can_link = await _start_can(config.can, core, emit, loop)
@@ -156,6 +216,8 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
     try:
         while not stop.is_set():
             emit(core.tick(loop.time()), loop.time())
+            if signing is not None and state_path is not None and signing.checker.save_due():
+                _save_signing_state(signing, state_path)
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(stop.wait(), config.tick_period_s)
     finally:
@@ -169,13 +231,16 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
             link.close()
         if zenoh_link is not None:
             zenoh_link.close()
-        if signing is not None and config.signing is not None and config.signing.state_path is not None:
-            _save_signing_state(signing, config.signing.state_path)
+        if signing is not None and state_path is not None:
+            _save_signing_state(signing, state_path)
         if log is not None:
             log.close()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.remove_signal_handler(sig)
     print(f"gcs-bridge: stopped; {core.counters}", file=sys.stderr)
+    if signing is not None:
+        for spec, counters in zip(config.gcs_links, signing_counters, strict=True):
+            print(f"gcs-bridge: signing on {spec}: {counters.summary()}", file=sys.stderr)
     return 0
 
 
@@ -219,23 +284,29 @@ def _start_zenoh(options: ZenohOptions, core: BridgeCore, emit: Emit,
 
 
 def _signing(options: SigningOptions | None) -> SigningConfig | None:
-    """The GCS link's signing configuration, with the replay state of the last run restored."""
+    """The GCS link's signing configuration, with the replay state of the last run restored and the
+    local timestamp the larger of the system clock and the stored one (the signing guide's rule)."""
     if options is None:
         return None
-    import json
-
     from protocols.mavlink.codec import SigningConfig
-    from protocols.mavlink.signing import SignatureChecker
+    from protocols.mavlink.signing import SignatureChecker, timestamp_from_unix
 
-    checker = SignatureChecker(options.key)
-    if options.state_path is not None and options.state_path.exists():
-        checker = SignatureChecker.from_state(options.key, json.loads(options.state_path.read_text()))
+    checker = (SignatureChecker.from_state(options.key, options.state) if options.state is not None
+               else SignatureChecker(options.key))
+    checker.advance_clock(timestamp_from_unix(time.time()))
     return SigningConfig(checker, link_id=options.link_id)
 
 
 def _save_signing_state(signing: SigningConfig, path: Path) -> None:
-    import json
-
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(signing.checker.state()))
-    tmp.replace(path)
+    """Write the replay state atomically (a crash leaves the old file or the new one, never half)."""
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with open(tmp, "w") as f:
+            json.dump(signing.checker.state(), f)
+            f.flush()
+            os.fsync(f.fileno())
+        tmp.replace(path)
+    except OSError as exc:
+        print(f"gcs-bridge: cannot save the signing state to {path} ({exc.strerror}); retrying",
+              file=sys.stderr)
+    signing.checker.mark_saved()   # also after a failure: retry at the next period, not every tick

@@ -4,17 +4,16 @@ timestamp does not lock the real sender out (pymavlink's own check would); state
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import struct
 
 import pytest
 
 from protocols.mavlink import events as ev
 from protocols.mavlink.codec import MavlinkCodec, SigningConfig
-from protocols.mavlink.signing import SignatureChecker, key_from_text, timestamp_from_unix
+from protocols.mavlink.signing import SignatureChecker, key_from_text, looks_like_raw_key, timestamp_from_unix
 
-KEY = key_from_text("correct horse battery staple")
-OTHER = key_from_text("not the key")
+KEY = key_from_text("correct-horse-battery-staple")
+OTHER = key_from_text("not-the-key")
 SETPOINT = ev.SetPositionTargetLocalNed(time_boot_ms=0, coordinate_frame=12, type_mask=1479,
                                         velocity_m_s=(0.3, 0, 0), target_system=1, target_component=1)
 T0 = 1_765_000_000.0   # a Unix time in 2025
@@ -28,11 +27,22 @@ def bridge(**kw):
     return MavlinkCodec(1, 1, signing=SigningConfig(SignatureChecker(KEY), **kw))
 
 
-def test_key_from_text():
-    assert key_from_text("00" * 32) == bytes(32)
-    assert key_from_text("pass") == hashlib.sha256(b"pass").digest()   # MAVProxy's `signing setup pass`
-    with pytest.raises(ValueError):
-        key_from_text("  ")
+def test_key_from_text_hashes_every_passphrase_as_mavproxy_does_and_takes_raw_keys_only_marked():
+    from MAVProxy.modules.mavproxy_signing import SigningModule
+
+    def mavproxy_key(passphrase: str) -> bytes:   # MAVProxy's own derivation, called unbound
+        return bytes(SigningModule.passphrase_to_key(None, passphrase))
+
+    for passphrase in ("pass", "correct-horse-battery-staple", "00" * 32, "hex-is-not-a-prefix"):
+        assert key_from_text(passphrase + "\n") == mavproxy_key(passphrase), passphrase
+    # 64 bare hex digits are a passphrase like any other; a raw key must say so
+    assert key_from_text("00" * 32) != bytes(32)
+    assert looks_like_raw_key("00" * 32) and not looks_like_raw_key("pass")
+    assert key_from_text("hex:" + "00" * 32) == bytes(32)
+    assert key_from_text("HEX:" + "ab" * 32) == bytes([0xAB]) * 32
+    for bad in ("  ", "hex:" + "00" * 31, "hex:" + "zz" * 32, "two words", "caf\u00e9", "tab\there"):
+        with pytest.raises(ValueError):
+            key_from_text(bad)
 
 
 def float32(x: float) -> float:
@@ -108,3 +118,63 @@ def test_a_new_stream_older_than_a_minute_is_rejected():
     assert rx.feed(gcs(link_id=2).encode(SETPOINT, T0 - 120), 0.0) == []       # another link, 2 min old
     assert len(rx.feed(gcs(link_id=3).encode(SETPOINT, T0 - 30), 0.0)) == 1
     assert timestamp_from_unix(T0 + 1) - timestamp_from_unix(T0) == 100_000
+
+
+def test_each_refusal_is_counted_under_its_reason():
+    rx, tx = bridge(), gcs()
+    rx.feed(MavlinkCodec(255, 190).encode(SETPOINT), 0.0)                        # unsigned
+    rx.feed(gcs(OTHER).encode(SETPOINT, T0), 0.0)                                 # another key
+    frame = tx.encode(SETPOINT, T0 + 1)
+    rx.feed(frame, 0.0)
+    rx.feed(frame, 0.0)                                                           # replayed
+    s = rx.stats
+    assert (s.unsigned_rejected, s.bad_signature, s.replayed, s.signature_ok) == (1, 1, 1, 1)
+
+
+def test_a_new_stream_more_than_a_minute_behind_the_local_clock_is_refused_state_or_not():
+    """The local timestamp is the clock the shell tells (and every timestamp signed or accepted): a
+    capture older than a minute is refused even by a checker that never saw its stream."""
+    capture = gcs().encode(SETPOINT, T0)
+    restarted = SignatureChecker(KEY)
+    restarted.advance_clock(timestamp_from_unix(T0 + 61))                     # restarted 61 s later
+    fresh_bridge = MavlinkCodec(1, 1, signing=SigningConfig(restarted))
+    assert fresh_bridge.feed(capture, 0.0) == []
+    assert fresh_bridge.stats.replayed == 1
+    sooner = SignatureChecker(KEY)
+    sooner.advance_clock(timestamp_from_unix(T0 + 59))
+    assert len(MavlinkCodec(1, 1, signing=SigningConfig(sooner)).feed(capture, 0.0)) == 1
+    # what the bridge signs moves its local clock too (one local timestamp per system, as the spec has it)
+    signer = bridge()
+    signer.encode(ev.Heartbeat(type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4), T0 + 61)
+    assert signer.feed(capture, 0.0) == []
+
+
+def test_the_local_timestamp_at_start_is_the_larger_of_the_clock_and_the_stored_one():
+    stored = SignatureChecker(KEY, newest=timestamp_from_unix(T0 + 3600))       # the clock was set back
+    restored = SignatureChecker.from_state(KEY, stored.state())
+    restored.advance_clock(timestamp_from_unix(T0))
+    assert restored.newest == timestamp_from_unix(T0 + 3600)
+    later = SignatureChecker.from_state(KEY, SignatureChecker(KEY, newest=timestamp_from_unix(T0)).state())
+    later.advance_clock(timestamp_from_unix(T0 + 10))
+    assert later.newest == timestamp_from_unix(T0 + 10)
+
+
+def test_the_state_is_due_for_saving_on_every_new_stream_and_every_few_seconds():
+    from protocols.mavlink.signing import STATE_SAVE_PERIOD, UNITS_PER_S
+
+    checker = SignatureChecker(KEY)
+    checker.advance_clock(timestamp_from_unix(T0))
+    assert checker.save_due()                                                     # never saved
+    checker.mark_saved()
+    assert not checker.save_due()
+    assert checker.check(gcs(link_id=1).encode(SETPOINT, T0)) is None             # a new stream
+    assert checker.save_due()
+    checker.mark_saved()
+    assert checker.check(gcs(link_id=1).encode(SETPOINT, T0 + 0.5)) is None       # a known stream
+    assert not checker.save_due()
+    checker.advance_clock(timestamp_from_unix(T0) + STATE_SAVE_PERIOD)
+    assert checker.save_due()
+    assert STATE_SAVE_PERIOD <= 60 * UNITS_PER_S                                  # the guide's minimum
+    checker.mark_saved()
+    assert checker.check(gcs(OTHER, link_id=3).encode(SETPOINT, T0 + 9)) == "bad signature"
+    assert not checker.save_due(), "a forged frame is no new stream"

@@ -7,6 +7,7 @@ link); one process test checks what only the command line does: ``--signing-key-
 
 from __future__ import annotations
 
+import signal
 import time
 
 import pytest
@@ -17,7 +18,7 @@ from protocols.mavlink.codec import MavlinkCodec, SigningConfig
 from protocols.mavlink.signing import SignatureChecker, is_signed, key_from_text
 from tests.sitl import TestGcs, bridge_args, free_udp_port, processes
 
-PASSPHRASE = "a long and secret test passphrase"
+PASSPHRASE = "a-long-and-secret-test-passphrase"
 KEY = key_from_text(PASSPHRASE)
 ARM = ev.CommandLong(command=400, params=(1.0,) + (0.0,) * 6, target_system=1, target_component=1)
 
@@ -37,7 +38,7 @@ def test_the_bridge_signs_what_it_sends_and_the_gcs_verifies_it():
     assert pair.gcs.of_type(ev.Heartbeat), "the bridge's signed heartbeat verifies at the GCS"
     assert pair.gcs.codec.stats.signature_rejected == 0
     # a GCS with another key rejects all of it
-    stranger = MavlinkCodec(255, 190, signing=SigningConfig(SignatureChecker(key_from_text("another key"))))
+    stranger = MavlinkCodec(255, 190, signing=SigningConfig(SignatureChecker(key_from_text("another-key"))))
     assert [e for f in frames for e in stranger.feed(f, 0.0) if not isinstance(e, ev.Heartbeat)] == []
 
 
@@ -45,7 +46,7 @@ def test_unsigned_and_forged_commands_are_ignored_and_signed_ones_accepted():
     pair = _signed_pair()
     t0 = pair.now
     pair.gcs.send_raw(MavlinkCodec(255, 190).encode(ARM))                 # unsigned: no COMMAND_ACK at all
-    forger = MavlinkCodec(255, 190, signing=SigningConfig(SignatureChecker(key_from_text("not the key")), link_id=2))
+    forger = MavlinkCodec(255, 190, signing=SigningConfig(SignatureChecker(key_from_text("not-the-key")), link_id=2))
     pair.gcs.send_raw(forger.encode(ARM, 1.9e9))                           # forged (and from the future)
     pair.run(0.5)
     assert pair.gcs.acks(t0) == [] and not pair.bridge_view().armed
@@ -86,7 +87,8 @@ def test_a_captured_frame_replayed_is_refused_also_after_a_restart_with_the_stat
     pair.gcs.send(ARM)                                                    # ... and a fresh signed command works
     pair.run(0.3)
     assert (400, 0) in pair.gcs.acks(t3)
-    # without the state the same capture would have armed it: the state file is what protects a restart
+    # without the state, a capture younger than a minute is accepted again: within the margin, the
+    # state file is what protects a restart
     pair.kill_bridge()
     pair.start_bridge(signing_state=None)
     pair.run(0.5)
@@ -94,6 +96,28 @@ def test_a_captured_frame_replayed_is_refused_also_after_a_restart_with_the_stat
     pair.gcs.send_raw(captured)
     pair.run(0.3)
     assert (400, 0) in pair.gcs.acks(t4)
+
+
+def test_without_a_state_file_a_capture_older_than_a_minute_is_refused():
+    """The new-stream rule against the local clock: past the one-minute margin nothing replays."""
+    pair = _signed_pair()
+    captured = pair.gcs.encode(ARM)
+    pair.gcs.send_raw(captured)
+    pair.run(0.2)
+    assert (400, 0) in pair.gcs.acks()
+    pair.gcs.disarm()
+    pair.run(61.0)                                    # the capture is now older than a minute
+    pair.kill_bridge()
+    pair.start_bridge(signing_state=None)             # a crash with no state at all
+    pair.run(0.5)
+    t1 = pair.now
+    pair.gcs.send_raw(captured)
+    pair.run(0.3)
+    assert pair.gcs.acks(t1) == [] and not pair.bridge_view().armed
+    assert pair.bridge_gcs_codec.stats.replayed == 1
+    pair.gcs.send(ARM)                                # the operator's fresh command still works
+    pair.run(0.3)
+    assert (400, 0) in pair.gcs.acks(t1)
 
 
 # --- the command line: key file and state file ---------------------------------------------------
@@ -163,3 +187,55 @@ def test_signing_key_file_and_state_file_of_the_running_bridge(tmp_path):
             gcs.send(ARM)
             _pump(gcs, vehicle, 0.5)
             assert (400, 0) in _acks(gcs, t3)
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("processes")
+def test_a_capture_is_refused_after_kill_9_and_a_restart_with_or_without_the_state_file(tmp_path):
+    """The crash the clean-exit save missed: the state is on disk before the process dies."""
+    key_file, state = tmp_path / "key", tmp_path / "signing-state.json"
+    key_file.write_text(PASSPHRASE + "\n")
+    gcs_port, vehicle_port = free_udp_port(), free_udp_port()
+    flags = ("--signing-key-file", str(key_file), "--signing-state", str(state))
+    with TestGcs(gcs_port) as gcs, FakeVehicle(vehicle_port) as vehicle:
+        gcs.codec = MavlinkCodec(255, 190, signing=SigningConfig(SignatureChecker(KEY), link_id=2))
+        with processes(("bridge", bridge_args("bluerov2_heavy", gcs_port, vehicle_port, *flags)),
+                       tmp=tmp_path) as (bridge,):
+            _pump(gcs, vehicle, 0.8)
+            assert gcs.peer is not None
+            t1 = time.monotonic()
+            captured = gcs.codec.encode(ARM, time.time())
+            gcs.sock.sendto(captured, gcs.peer)
+            _pump(gcs, vehicle, 0.3)
+            assert (400, 0) in _acks(gcs, t1)
+            bridge.stop(signal.SIGKILL)
+        assert "[255, 190, 2," in state.read_text(), "the new stream was saved before the crash"
+        killed_at = time.monotonic()
+        with processes(("bridge2", bridge_args("bluerov2_heavy", gcs_port, vehicle_port, *flags)), tmp=tmp_path):
+            gcs.peer = None
+            _pump(gcs, vehicle, 0.8)
+            assert gcs.peer is not None
+            t2 = time.monotonic()
+            gcs.sock.sendto(captured, gcs.peer)
+            _pump(gcs, vehicle, 0.3)
+            assert _acks(gcs, t2) == [], "replayed into a bridge restarted after kill -9"
+            gcs.send(ARM)
+            _pump(gcs, vehicle, 0.3)
+            assert (400, 0) in _acks(gcs, t2)
+        restart_s = time.monotonic() - killed_at
+        # no state file at all: a capture older than the one-minute margin is refused (one stamped 61 s
+        # back stands for waiting a minute, which a test should not)
+        old_capture = MavlinkCodec(255, 190, signing=SigningConfig(SignatureChecker(KEY), link_id=3)).encode(
+            ARM, time.time() - 61)
+        no_state = ("--signing-key-file", str(key_file))
+        with processes(("bridge3", bridge_args("bluerov2_heavy", gcs_port, vehicle_port, *no_state)),
+                       tmp=tmp_path) as (bridge3,):
+            gcs.peer = None
+            _pump(gcs, vehicle, 0.8)
+            t3 = time.monotonic()
+            gcs.sock.sendto(old_capture, gcs.peer)
+            _pump(gcs, vehicle, 0.3)
+            assert _acks(gcs, t3) == []
+            bridge3.stop()
+        assert "1 replayed refused" in bridge3.stderr, bridge3.stderr[-400:]
+    print(f"kill -9 to refused replay: {restart_s:.2f} s")

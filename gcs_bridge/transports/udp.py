@@ -1,19 +1,27 @@
 """UDP links in pymavlink/MAVProxy notation (``udpin:HOST:PORT`` listens, ``udpout:HOST:PORT`` sends),
 as asyncio datagram endpoints. Shared by the bridge and the simulator; knows nothing of MAVLink.
 
-``udpin`` binds HOST:PORT and answers whoever sent last (a GCS or a vehicle that connects to us);
-``udpout`` binds an ephemeral port and sends to HOST:PORT (and accepts replies from there only).
+``udpin`` binds HOST:PORT and sends to every peer seen within `PEER_IDLE_S` (as pymavlink's udpin sends
+to every peer; idle ones expire, so one that went away stops costing datagrams). By default every
+datagram makes its sender a peer; with ``learn_peers=False`` only the owner's `learn_peer` does — the
+bridge calls it for a datagram that authenticated, so garbage from another port cannot redirect or
+starve the telemetry. ``udpout`` binds an ephemeral port and sends to HOST:PORT (and accepts replies
+from there only).
 """
 
 from __future__ import annotations
 
 import asyncio
 import ipaddress
+import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import cast
 
 LINK_MODES = ("udpin", "udpout")
+PEER_IDLE_S = 5.0   # a GCS sends HEARTBEAT at 1 Hz: five missed and it is gone
+MAX_PEERS = 16      # a bound on fan-out whatever learns peers
 
 
 class LinkError(ValueError):
@@ -56,28 +64,63 @@ class LinkStats:
     tx_dropped_no_peer: int = 0   # udpin before anyone has spoken to us
     tx_errors: int = 0
     rx_foreign: int = 0           # udpout: datagrams from an address we do not talk to
+    peers_learned: int = 0        # udpin: peers added (a returning peer after it expired counts again)
+    peers_expired: int = 0
+
+
+Address = tuple[str, int]
 
 
 @dataclass(eq=False)
 class UdpLink(asyncio.DatagramProtocol):
-    """One UDP link. ``on_datagram(data, now)`` is called for every accepted datagram."""
+    """One UDP link. ``on_datagram(data)`` is called for every accepted datagram; during the call
+    `source` is its sender."""
 
     spec: LinkSpec
     on_datagram: Callable[[bytes], None]
+    learn_peers: bool = True
+    clock: Callable[[], float] = time.monotonic
     stats: LinkStats = field(default_factory=LinkStats)
-    peer: tuple[str, int] | None = None
+    peers: dict[Address, float] = field(default_factory=dict)   # address -> last seen (clock)
+    source: Address | None = None
     _transport: asyncio.DatagramTransport | None = None
 
     @classmethod
-    async def open(cls, spec: LinkSpec, on_datagram: Callable[[bytes], None]) -> UdpLink:
+    async def open(cls, spec: LinkSpec, on_datagram: Callable[[bytes], None], *,
+                   learn_peers: bool = True) -> UdpLink:
         loop = asyncio.get_running_loop()
-        link = cls(spec, on_datagram)
+        link = cls(spec, on_datagram, learn_peers=learn_peers)
         if spec.mode == "udpin":
             await loop.create_datagram_endpoint(lambda: link, local_addr=(spec.host, spec.port))
         else:
-            link.peer = (spec.host, spec.port)
+            link.peers[(spec.host, spec.port)] = math.inf
             await loop.create_datagram_endpoint(lambda: link, local_addr=(spec.host, 0))
         return link
+
+    @property
+    def peer(self) -> Address | None:
+        """The most recently seen peer (for udpout: the one address we talk to)."""
+        return max(self.peers, key=self.peers.__getitem__) if self.peers else None
+
+    def learn_peer(self, address: Address) -> None:
+        """Add or refresh ``address`` as a peer (udpin; a udpout link talks to its address only)."""
+        if self.spec.mode != "udpin":
+            return
+        address = (str(address[0]), int(address[1]))
+        if address not in self.peers:
+            self._expire_idle_peers()
+            if len(self.peers) >= MAX_PEERS:
+                del self.peers[min(self.peers, key=self.peers.__getitem__)]
+            self.stats.peers_learned += 1
+        self.peers[address] = self.clock()
+
+    def _expire_idle_peers(self) -> None:
+        if self.spec.mode != "udpin":
+            return
+        cutoff = self.clock() - PEER_IDLE_S
+        for address in [a for a, seen in self.peers.items() if seen < cutoff]:
+            del self.peers[address]
+            self.stats.peers_expired += 1
 
     @property
     def local_address(self) -> tuple[str, int]:
@@ -90,25 +133,42 @@ class UdpLink(asyncio.DatagramProtocol):
         self._transport = cast(asyncio.DatagramTransport, transport)
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        if self.spec.mode == "udpout" and addr[:2] != self.peer:
+        source = (str(addr[0]), int(addr[1]))
+        if self.spec.mode == "udpout" and source not in self.peers:
             self.stats.rx_foreign += 1
             return
-        if self.spec.mode == "udpin":
-            self.peer = addr[:2]
+        if self.spec.mode == "udpin" and self.learn_peers:
+            self.learn_peer(source)
         self.stats.rx_datagrams += 1
-        self.on_datagram(data)
+        self.source = source
+        try:
+            self.on_datagram(data)
+        finally:
+            self.source = None
 
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable on loopback when the other side is not up yet: count, keep going
         self.stats.tx_errors += 1
 
     def send(self, data: bytes) -> bool:
-        """Send one datagram; False (and counted) if there is nobody to send to or the socket refused."""
-        if self._transport is None or self.peer is None:
+        """Send one datagram to every live peer; False (and counted) if there is nobody to send to or
+        the socket refused."""
+        self._expire_idle_peers()
+        if self._transport is None or not self.peers:
+            self.stats.tx_dropped_no_peer += 1
+            return False
+        sent = False
+        for address in self.peers:
+            sent = self.send_to(data, address) or sent
+        return sent
+
+    def send_to(self, data: bytes, address: Address) -> bool:
+        """Send one datagram to ``address`` only (a reply to a sender that is not a peer)."""
+        if self._transport is None:
             self.stats.tx_dropped_no_peer += 1
             return False
         try:
-            self._transport.sendto(data, self.peer)
+            self._transport.sendto(data, address)
         except OSError:
             self.stats.tx_errors += 1
             return False

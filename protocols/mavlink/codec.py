@@ -3,9 +3,11 @@
 Wire input never raises: garbage, bad CRCs, cut-off frames, unknown ids and non-finite values are
 dropped and counted in :class:`MavlinkStats`. Encoding an invalid event is our bug and raises ValueError.
 
-Signing is not implemented yet. The seam: the codec owns the one ``MAVLink`` object whose ``signing``
-state both directions would share; signed frames are accepted unverified and counted. (When it is
-added, verify the signature *before* recording the timestamp; pymavlink does it the other way round.)
+Signing (`SigningConfig`): incoming frames are checked by `SignatureChecker`, which verifies the
+signature *before* it records the timestamp (pymavlink does it the other way round); outgoing frames are
+signed by a second pymavlink object that never parses. Every timestamp the codec signs with also
+advances the checker's local timestamp, the reference of the new-stream rule. Without signing, signed
+frames are accepted unverified and counted.
 """
 
 from __future__ import annotations
@@ -74,6 +76,10 @@ class MavlinkStats:
     decode_errors: int = 0  #: pymavlink or a converter raised anyway; data dropped
     signed_unverified: int = 0  #: signed frames accepted without verification (signing not configured)
     signature_rejected: int = 0  #: signing on: unsigned (not exempt), forged, replayed or too old
+    signature_ok: int = 0  #: signing on: frames whose signature verified and were fresh
+    unsigned_rejected: int = 0  #: signing on: unsigned frames of a message that must be signed
+    bad_signature: int = 0  #: signing on: the signature does not match the key (forged, or another key)
+    replayed: int = 0  #: signing on: a timestamp already seen, or a new stream older than a minute
     mavlink1_frames: int = 0
     rx_seq_lost: int = 0  #: frames missing according to each sender's sequence numbers
     frames_encoded: int = 0
@@ -175,6 +181,7 @@ class MavlinkCodec:
             if self._signing is not None:
                 stamp = timestamp_from_unix(now_unix_s) if now_unix_s is not None else 0
                 self._tx.signing.timestamp = max(stamp, self._tx.signing.timestamp + 1)
+                self._signing.checker.advance_clock(self._tx.signing.timestamp)
             frame: bytes = message.pack(self._tx)  # pymavlink is untyped; pack returns bytes
         except (struct.error, OverflowError, TypeError) as exc:
             raise ValueError(f"cannot encode {type(event).__name__}: {exc}") from exc
@@ -213,7 +220,15 @@ class MavlinkCodec:
             exempt = rejection == "unsigned" and message.get_msgId() in self._signing.allow_unsigned
             if rejection is not None and not exempt:
                 stats.signature_rejected += 1
+                if rejection == "unsigned":
+                    stats.unsigned_rejected += 1
+                elif rejection == "bad signature":
+                    stats.bad_signature += 1
+                else:
+                    stats.replayed += 1
                 return None
+            if rejection is None:
+                stats.signature_ok += 1
         if raw[0] == _MAVLINK1_MARKER:
             stats.mavlink1_frames += 1
         elif raw[2] & _IFLAG_SIGNED and self._signing is None:
