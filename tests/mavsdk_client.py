@@ -30,11 +30,17 @@ def main() -> int:
     samples: list[tuple[float, float, float, float]] = []
     telemetry.subscribe_odometry(lambda o, _ud=None: samples.append(
         (time.monotonic(), o.velocity_body.x_m_s, o.velocity_body.y_m_s, o.velocity_body.z_m_s)))
+    armable: list[bool] = []
+    telemetry.subscribe_health(lambda h, _ud=None: armable.append(bool(h.is_armable)))
     param = Param(system)
     report["TR_KD_U"] = param.get_param_float("TR_KD_U")
     param.set_param_float("MAX_U", 0.9)
     report["MAX_U_after_set"] = param.get_param_float("MAX_U")
     action = Action(system)
+    deadline = time.monotonic() + 10.0
+    while not (armable and armable[-1]) and time.monotonic() < deadline:   # SYS_STATUS PREARM_CHECK health
+        time.sleep(0.1)
+    report["is_armable_before_arm"] = bool(armable and armable[-1])
     for _ in range(20):                     # the bridge refuses to arm until vehicle telemetry flows
         try:
             action.arm()
@@ -51,9 +57,21 @@ def main() -> int:
     except Exception as exc:  # noqa: BLE001
         report["offboard_start"] = str(exc)
     t0 = time.monotonic()
+    rate_set_at = None
     while time.monotonic() - t0 < hold_s:
         offboard.set_velocity_body(VelocityBodyYawspeed(0.4, 0.0, 0.0, 0.0))
         time.sleep(0.05)
+        if rate_set_at is None and time.monotonic() - t0 > hold_s - 3.0:
+            try:                            # MAV_CMD_SET_MESSAGE_INTERVAL(ODOMETRY, 200 ms), then its ACK
+                telemetry.set_rate_odometry(5.0)
+                report["set_rate_odometry"] = "ok"
+            except Exception as exc:  # noqa: BLE001 - MAVSDK raises TelemetryError
+                report["set_rate_odometry"] = str(exc)
+            rate_set_at = time.monotonic()
+    if rate_set_at is not None:
+        window = [s[0] for s in samples if s[0] > rate_set_at + 0.5]
+        if len(window) >= 2:
+            report["odometry_hz_after_set_rate"] = (len(window) - 1) / (window[-1] - window[0])
     late = [s for s in samples if s[0] > t0 + hold_s - 2.0]
     report["forward_m_s_last_2s"] = sum(s[1] for s in late) / len(late) if late else None
     report["samples"] = len(samples)

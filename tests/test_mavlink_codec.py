@@ -470,6 +470,7 @@ def test_enums_match_pymavlink():
         MavResult,
         MavSeverity,
         MavState,
+        MavSysStatusSensor,
         MavType,
         MessageId,
     )
@@ -484,7 +485,8 @@ def test_enums_match_pymavlink():
                          (MavModeFlag, "MAV_MODE_FLAG_"),
                          (MavState, "MAV_STATE_"), (MavResult, "MAV_RESULT_"), (MavCmd, "MAV_CMD_"),
                          (MavSeverity, "MAV_SEVERITY_"), (MavEstimatorType, "MAV_ESTIMATOR_TYPE_"),
-                         (MavParamType, "MAV_PARAM_TYPE_"), (MavProtocolCapability, "MAV_PROTOCOL_CAPABILITY_"),
+                         (MavParamType, "MAV_PARAM_TYPE_"), (MavSysStatusSensor, "MAV_SYS_STATUS_"),
+                         (MavProtocolCapability, "MAV_PROTOCOL_CAPABILITY_"),
                          (MessageId, "MAVLINK_MSG_ID_")):
         for member in enum:
             assert getattr(pymav, f"{prefix}{member.name}") == member, f"{prefix}{member.name}"

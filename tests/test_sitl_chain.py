@@ -139,8 +139,12 @@ def test_mavsdk_drives_the_vehicle_in_offboard(ports, tmp_path):
         lines = [line for line in client.stdout.splitlines() if line.startswith("{")]
         assert lines, client.stdout + client.stderr + procs[0].stderr
         report = json.loads(lines[-1])
+    print(f"MAVSDK report: {report}")
     assert report.get("armed") is True, report
     assert report["offboard_start"] == "ok" and report["offboard_stop"] == "ok", report
     assert report["TR_KD_U"] > 0 and report["MAX_U_after_set"] == pytest.approx(0.9)
     assert report["forward_m_s_last_2s"] == pytest.approx(0.4, abs=0.04), report
     assert not math.isnan(report["forward_m_s_last_2s"])
+    assert report["is_armable_before_arm"] is True, report          # SYS_STATUS PREARM_CHECK health
+    assert report["set_rate_odometry"] == "ok", report
+    assert report["odometry_hz_after_set_rate"] == pytest.approx(5.0, rel=0.1), report

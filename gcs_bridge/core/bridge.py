@@ -29,8 +29,9 @@ from gcs_bridge.core import vehicle_state as vs
 from gcs_bridge.core.actuation import ZERO_CHANNELS, ActuationChain, ActuatorCommand, channels_used, encoder_for
 from gcs_bridge.core.assembly import build_vehicle
 from gcs_bridge.core.parameters import ParameterService, Settings
-from gcs_bridge.core.reporting import RateLimit, StatusTexts, elapsed, heartbeat
+from gcs_bridge.core.reporting import StatusTexts, elapsed, heartbeat, sys_status
 from gcs_bridge.core.setpoints import SetpointStreamData
+from gcs_bridge.core.streams import MessageStreams, StreamDefaults
 from gcs_bridge.core.telemetry import Rejected, TelemetryReader, TelemetrySample
 from gcs_bridge.core.view import BridgeView, Counters
 from gcs_bridge.model import VehicleParams
@@ -55,8 +56,9 @@ BoolArray = NDArray[np.bool_]
 _CONTROLLING = (ev.SetPositionTargetLocalNed, ev.SetAttitudeTarget, ev.ManualControl, ev.CommandLong,
                 ev.CommandInt, ev.ParamSet)
 _TELEMETRY = (ev.Odometry, ev.Attitude, ev.AttitudeQuaternion, ev.LocalPositionNed)
-_FORWARD_KEY = {ev.Odometry: "odometry", ev.Attitude: "attitude", ev.AttitudeQuaternion: "attitude",
-                ev.LocalPositionNed: "local_position"}
+_FORWARDED_AS: dict[type[ev.MavlinkEvent], MessageId] = {
+    ev.Odometry: MessageId.ODOMETRY, ev.Attitude: MessageId.ATTITUDE,
+    ev.AttitudeQuaternion: MessageId.ATTITUDE_QUATERNION, ev.LocalPositionNed: MessageId.LOCAL_POSITION_NED}
 
 
 @dataclass
@@ -119,14 +121,15 @@ class BridgeCore:
         self._setpoints = SetpointStreamData(model.reduce, params.derivative_cutoff_hz)
         self._telemetry_reader = TelemetryReader(model.reduce)
         self._statustexts = StatusTexts(self.config.statustext_min_interval_s)
-        self._forwarding = RateLimit(self.config.forward_period_s)
+        self._streams = MessageStreams(StreamDefaults(
+            telemetry_period_s=self.config.forward_period_s, sys_status_period_s=self.config.heartbeat_period_s,
+            actuator_status_period_s=self.config.actuator_status_period_s))
         self._telemetry: TelemetrySample | None = None
         self._nu_d: Array = np.zeros(self.n_dof)
         self._last_control: _LastControl | None = None
         self._last_command: ActuatorCommand | None = None    # what was last sent, and when
         self._last_command_s: float | None = None
         self._last_heartbeat_s: float | None = None
-        self._last_status_s: float | None = None
         self._max_twist_full = self._full_limits()
 
     # ---------------------------------------------------------------- observers
@@ -266,6 +269,8 @@ class BridgeCore:
             out.to_gcs.extend(self.parameters.request_read(event))
         elif isinstance(event, ev.ParamSet):
             self._param_set(event, now, out)
+        elif isinstance(event, ev.Timesync) and event.tc1_ns == 0:   # a request: answer with our clock
+            out.to_gcs.append(ev.Timesync(tc1_ns=round(now * 1e9), ts1_ns=event.ts1_ns))
         elif isinstance(event, ev.FileTransferProtocol) and ftp_is_request(event):
             out.to_gcs.append(ftp_nak(event))     # no MAVLink-FTP here; a stray ACK/NAK is not answered
         return out
@@ -325,6 +330,8 @@ class BridgeCore:
                 out.to_gcs.append(ev.AutopilotVersion(capabilities=MavProtocolCapability.MAVLINK2))
             else:
                 result = MavResult.UNSUPPORTED
+        elif isinstance(request, cmd.SetMessageInterval):
+            result = self._streams.set_interval(request.message_id, request.interval_us)
         elif isinstance(request, cmd.Unsupported):
             result = MavResult.DENIED if request.invalid_argument else MavResult.UNSUPPORTED
         out.to_gcs.append(ev.CommandAck(command=command, result=result))
@@ -357,17 +364,17 @@ class BridgeCore:
         if sample is Rejected.INVALID:
             self.counters.non_finite_telemetry += 1
             return out
-        key = _FORWARD_KEY[type(event)]
+        message_id = _FORWARDED_AS[type(event)]
         if isinstance(event, ev.LocalPositionNed):
-            self._forward(key, event, now, out)
+            self._forward(message_id, event, now, out)
         if isinstance(sample, TelemetrySample):
             self._control(sample, now, out)
         if not isinstance(event, ev.LocalPositionNed):
-            self._forward(key, event, now, out)
+            self._forward(message_id, event, now, out)
         return out
 
-    def _forward(self, key: str, event: ev.MavlinkEvent, now: float, out: Outputs) -> None:
-        if self._forwarding.due(key, now):
+    def _forward(self, message_id: MessageId, event: ev.MavlinkEvent, now: float, out: Outputs) -> None:
+        if self._streams.due(message_id, now):
             out.to_gcs.append(event)
 
     def _control(self, sample: TelemetrySample, now: float, out: Outputs) -> None:
@@ -422,9 +429,9 @@ class BridgeCore:
         if elapsed(now, self._last_heartbeat_s, self.config.heartbeat_period_s):
             self._last_heartbeat_s = now
             out.to_gcs.append(self.heartbeat())
-            out.to_gcs.append(ev.SysStatus())
-        if elapsed(now, self._last_status_s, self.config.actuator_status_period_s):
-            self._last_status_s = now
+        if self._streams.due(MessageId.SYS_STATUS, now):
+            out.to_gcs.append(sys_status(self.state, thrusters_healthy=bool(self.actuation.healthy.all())))
+        if self._streams.due(MessageId.ACTUATOR_OUTPUT_STATUS, now):
             channels = last.channels.tolist() if last is not None else [0.0] * HIL_CHANNELS
             out.to_gcs.append(ev.ActuatorOutputStatus(time_usec=tel.time_usec if tel else 0, active=HIL_CHANNELS,
                                                       actuator=(*channels, *([0.0] * HIL_CHANNELS))))

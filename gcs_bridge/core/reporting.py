@@ -7,7 +7,14 @@ from __future__ import annotations
 from gcs_bridge.core.commands import PX4_MAIN_MODE
 from gcs_bridge.core.vehicle_state import Mode, VehicleState
 from protocols.mavlink import events as ev
-from protocols.mavlink.enums import MAV_TYPE_BY_KIND, MavAutopilot, MavModeFlag, MavSeverity, MavState
+from protocols.mavlink.enums import (
+    MAV_TYPE_BY_KIND,
+    MavAutopilot,
+    MavModeFlag,
+    MavSeverity,
+    MavState,
+    MavSysStatusSensor,
+)
 
 #: PX4 AUTO sub-mode LOITER (custom_mode bits 24..31): what HOLD is reported as
 PX4_AUTO_LOITER = 3
@@ -35,6 +42,25 @@ def heartbeat(state: VehicleState, kind: str) -> ev.Heartbeat:
                         custom_mode=custom_mode, system_status=status)
 
 
+#: what SYS_STATUS says is there: thruster outputs and the arming check
+_PRESENT = MavSysStatusSensor.SENSOR_MOTOR_OUTPUTS | MavSysStatusSensor.PREARM_CHECK
+#: health is 1 = "no error" for every bit, present or not (MAVProxy reads a 0 GEOFENCE health bit as a
+#: fence breach); the bits the bridge knows to be failing are cleared
+_ALL_HEALTHY = 0xFFFFFFFF
+
+
+def sys_status(state: VehicleState, *, thrusters_healthy: bool) -> ev.SysStatus:
+    """SYS_STATUS: PREARM_CHECK healthy exactly when an ARM would be accepted (MAVSDK's ``is_armable``),
+    MOTOR_OUTPUTS healthy while no thruster is failed."""
+    failing = 0     # plain ints: ~ of an IntFlag member complements only the enum's own bits
+    if not state.telemetry_live:
+        failing |= int(MavSysStatusSensor.PREARM_CHECK)
+    if not thrusters_healthy:
+        failing |= int(MavSysStatusSensor.SENSOR_MOTOR_OUTPUTS)
+    health = _ALL_HEALTHY & ~failing
+    return ev.SysStatus(sensors_present=int(_PRESENT), sensors_enabled=int(_PRESENT), sensors_health=health)
+
+
 class StatusTexts:
     """STATUSTEXT at most once per ``min_interval_s`` per key, unless forced (state changes are)."""
 
@@ -52,20 +78,4 @@ class StatusTexts:
         return [ev.StatusText(severity=severity, text=text[: ev.STATUSTEXT_LEN])]
 
 
-class RateLimit:
-    """At most one event per key every ``period_s`` (telemetry forwarded to the GCS)."""
-
-    __slots__ = ("_last_s", "period_s")
-
-    def __init__(self, period_s: float) -> None:
-        self.period_s = period_s
-        self._last_s: dict[str, float] = {}
-
-    def due(self, key: str, now: float) -> bool:
-        if not elapsed(now, self._last_s.get(key), self.period_s):
-            return False
-        self._last_s[key] = now
-        return True
-
-
-__all__ = ["CLOCK_EPS_S", "PX4_AUTO_LOITER", "RateLimit", "StatusTexts", "elapsed", "heartbeat"]
+__all__ = ["CLOCK_EPS_S", "PX4_AUTO_LOITER", "StatusTexts", "elapsed", "heartbeat", "sys_status"]

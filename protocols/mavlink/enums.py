@@ -195,6 +195,14 @@ class MavParamType(IntEnum):
     REAL32 = 9
 
 
+class MavSysStatusSensor(IntFlag):
+    """SYS_STATUS onboard_control_sensors_* bits the bridge reports (present / enabled / health)."""
+
+    SENSOR_MOTOR_OUTPUTS = 1 << 15
+    GEOFENCE = 1 << 20
+    PREARM_CHECK = 1 << 28   # healthy exactly when an arm request would be accepted (MAVSDK's is_armable)
+
+
 class MavProtocolCapability(IntFlag):
     MAVLINK2 = 1 << 13
 
@@ -205,10 +213,14 @@ class MessageId(IntEnum):
     HEARTBEAT = 0
     SYS_STATUS = 1
     ATTITUDE = 30
+    ATTITUDE_QUATERNION = 31
     LOCAL_POSITION_NED = 32
-    ODOMETRY = 331
+    TIMESYNC = 111
     AUTOPILOT_VERSION = 148
     HOME_POSITION = 242
+    EXTENDED_SYS_STATE = 245
+    ODOMETRY = 331
+    ACTUATOR_OUTPUT_STATUS = 375
 
 
 #: HIL_ACTUATOR_CONTROLS carries this many normalised channels (the PX4 simulator convention)

@@ -1,0 +1,117 @@
+"""What a GCS asks of the bridge's streams, answered as PX4 answers: SET_MESSAGE_INTERVAL per message,
+SYS_STATUS health that says whether an arm would be accepted, TIMESYNC. In memory, on the pair's clock."""
+
+from __future__ import annotations
+
+import pytest
+
+from gcs_bridge.core.streams import STOPPED, MessageStreams, StreamDefaults
+from gcs_bridge.testing import SystemPair
+from protocols.mavlink import events as ev
+from protocols.mavlink.enums import MavCmd, MavResult, MavSysStatusSensor, MessageId
+
+SET_INTERVAL = MavCmd.SET_MESSAGE_INTERVAL
+PREARM = int(MavSysStatusSensor.PREARM_CHECK)
+
+
+def rate_hz(pair: SystemPair, kind: type[ev.MavlinkEvent], since: float) -> float:
+    """Mean rate of ``kind`` from half a second after ``since`` (a changed rate starts at the next message)."""
+    times = [t for t, _ in pair.gcs.timed(kind, since + 0.5)]
+    assert len(times) >= 2, f"{kind.__name__}: {len(times)} messages"
+    return (len(times) - 1) / (times[-1] - times[0])
+
+
+def test_set_message_interval_sets_stops_and_restores_each_stream():
+    pair = SystemPair("bluerov2_heavy")            # the simulator sends ODOMETRY at 100 Hz
+    pair.run(1.0)
+    t = pair.now
+    pair.run(2.0)
+    assert rate_hz(pair, ev.Odometry, t) == pytest.approx(50.0, rel=0.02)   # the default: 50 Hz forwarded
+    pair.gcs.command(SET_INTERVAL, MessageId.ODOMETRY, 200_000)            # 5 Hz, as MAVSDK's set_rate_odometry(5)
+    assert (SET_INTERVAL, MavResult.ACCEPTED) in pair.gcs.acks(t)
+    t = pair.now
+    pair.run(4.0)
+    assert rate_hz(pair, ev.Odometry, t) == pytest.approx(5.0, rel=0.03)
+    assert rate_hz(pair, ev.Attitude, t) == pytest.approx(50.0, rel=0.02)     # the other streams keep theirs
+    pair.gcs.command(SET_INTERVAL, MessageId.ACTUATOR_OUTPUT_STATUS, -1)      # -1: stop
+    t = pair.now
+    pair.run(1.0)
+    assert pair.gcs.of_type(ev.ActuatorOutputStatus, t + 1e-9) == []
+    pair.gcs.command(SET_INTERVAL, MessageId.ODOMETRY, 0)                     # 0: the default again
+    t = pair.now
+    pair.run(2.0)
+    assert rate_hz(pair, ev.Odometry, t) == pytest.approx(50.0, rel=0.02)
+    pair.gcs.command(SET_INTERVAL, MessageId.ODOMETRY, 1_000)                 # faster than the vehicle sends
+    t = pair.now
+    pair.run(2.0)
+    assert rate_hz(pair, ev.Odometry, t) == pytest.approx(100.0, rel=0.02)
+
+
+@pytest.mark.parametrize("message_id, interval_us, result", [
+    (MessageId.HEARTBEAT, 100_000, MavResult.DENIED),        # the heartbeat keeps its 1 Hz
+    (9999, 100_000, MavResult.FAILED),                       # not a stream of the bridge
+    (MessageId.ODOMETRY, -2, MavResult.DENIED),
+    (MessageId.ODOMETRY, float("nan"), MavResult.DENIED),
+    (MessageId.SYS_STATUS, 500_000, MavResult.ACCEPTED),
+])
+def test_set_message_interval_results(message_id, interval_us, result):
+    streams = MessageStreams(StreamDefaults(0.02, 1.0, 0.1))
+    before = dict(streams.periods_s)
+    assert streams.set_interval(message_id, interval_us) == result
+    if result != MavResult.ACCEPTED:
+        assert streams.periods_s == before                    # a refused request changes nothing
+    else:
+        assert streams.periods_s[message_id] == pytest.approx(interval_us * 1e-6)
+
+
+def test_a_stopped_stream_never_goes_out():
+    streams = MessageStreams(StreamDefaults(0.02, 1.0, 0.1))
+    streams.set_interval(MessageId.ODOMETRY, -1)
+    assert streams.periods_s[MessageId.ODOMETRY] == STOPPED
+    assert not any(streams.due(MessageId.ODOMETRY, k * 0.5) for k in range(100))
+    assert streams.due(MessageId.ATTITUDE, 0.0)
+
+
+def test_sys_status_prearm_health_says_whether_an_arm_would_be_accepted():
+    pair = SystemPair("bluerov2_heavy")
+    pair.vehicle_to_bridge.down = True                    # no telemetry yet: an arm would be refused
+    pair.run(1.5)
+    (first, *_) = pair.gcs.of_type(ev.SysStatus)
+    assert first.sensors_present & PREARM and first.sensors_enabled & PREARM
+    assert not first.sensors_health & PREARM
+    assert first.sensors_health & (1 << 20)               # GEOFENCE "healthy": MAVProxy reads 0 as a breach
+    pair.gcs.arm()
+    assert (MavCmd.COMPONENT_ARM_DISARM, MavResult.TEMPORARILY_REJECTED) in pair.gcs.acks()
+    pair.vehicle_to_bridge.down = False
+    t = pair.now
+    pair.run(1.5)
+    assert all(s.sensors_health & PREARM for s in pair.gcs.of_type(ev.SysStatus, t + 0.1))
+    pair.gcs.arm()
+    assert (MavCmd.COMPONENT_ARM_DISARM, MavResult.ACCEPTED) in pair.gcs.acks(pair.now - 1e-9)
+    pair.pause_vehicle()                                  # telemetry lost: not armable any more
+    t = pair.now
+    pair.run(2.0)
+    late = pair.gcs.of_type(ev.SysStatus, t + 0.5)
+    assert late and not any(s.sensors_health & PREARM for s in late)
+
+
+def test_a_failed_thruster_clears_the_motor_outputs_health_bit():
+    pair = SystemPair("bluerov2_heavy")
+    pair.run(1.5)
+    motors = int(MavSysStatusSensor.SENSOR_MOTOR_OUTPUTS)
+    assert all(s.sensors_health & motors for s in pair.gcs.of_type(ev.SysStatus))
+    pair.gcs.param_set("THR_FAILED", 4.0)
+    t = pair.now
+    pair.run(1.5)
+    late = pair.gcs.of_type(ev.SysStatus, t)
+    assert late and not any(s.sensors_health & motors for s in late)
+
+
+def test_timesync_requests_are_answered_with_the_bridge_clock_and_replies_are_not():
+    pair = SystemPair("bluerov2_heavy")
+    pair.run(0.5)
+    pair.gcs.send(ev.Timesync(tc1_ns=0, ts1_ns=123_456_789))
+    (reply,) = pair.gcs.of_type(ev.Timesync)
+    assert reply.ts1_ns == 123_456_789 and reply.tc1_ns == round(pair.now * 1e9)
+    pair.gcs.send(ev.Timesync(tc1_ns=5, ts1_ns=6))        # a reply from the GCS: nothing to answer
+    assert len(pair.gcs.of_type(ev.Timesync)) == 1
