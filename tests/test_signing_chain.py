@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import signal
 import time
+from pathlib import Path
 
 import pytest
 
@@ -239,3 +240,53 @@ def test_a_capture_is_refused_after_kill_9_and_a_restart_with_or_without_the_sta
             bridge3.stop()
         assert "1 replayed refused" in bridge3.stderr, bridge3.stderr[-400:]
     print(f"kill -9 to refused replay: {restart_s:.2f} s")
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("processes")
+def test_mavproxy_with_a_tool_made_key_file_works_signed(tmp_path):
+    """The real MAVProxy, headless, started with the very line tools/signing_key.py prints: its signed
+    arm is accepted by the bridge, and the bridge's signed frames pass its check (allow_unsigned 0) and
+    come out of its --out port."""
+    import os
+    import re
+    import shutil
+    import subprocess
+    import sys
+
+    pytest.importorskip("MAVProxy")
+    bin_dir = os.path.dirname(sys.executable)
+    if shutil.which("mavproxy.py", path=bin_dir) is None:
+        pytest.skip("mavproxy.py is not installed next to this Python")
+    key_file = tmp_path / "gcs.key"
+    made = subprocess.run([sys.executable, "tools/signing_key.py", str(key_file)], capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parent.parent, check=True)
+    line = next(x.strip() for x in made.stdout.splitlines() if x.strip().startswith("mavproxy.py --master"))
+    gcs_port, vehicle_port, out_port = free_udp_port(), free_udp_port(), free_udp_port()
+    line = line.replace("udpin:127.0.0.1:14550", f"udpin:127.0.0.1:{gcs_port}")
+    arm_every_half_second = "repeat add 0.5 long MAV_CMD_COMPONENT_ARM_DISARM 1"
+    line = re.sub(r'set allow_unsigned 0"$', f'set allow_unsigned 0; {arm_every_half_second}"', line)
+    line += f" --out=udpout:127.0.0.1:{out_port} --daemon --no-state"
+    env = {**os.environ, "PATH": bin_dir + os.pathsep + os.environ.get("PATH", "")}
+    flags = ("--signing-key-file", str(key_file))
+    bridge_cmd = bridge_args("bluerov2_heavy", gcs_port, vehicle_port, *flags)
+    with TestGcs(out_port) as forwarded, FakeVehicle(vehicle_port) as vehicle, \
+            processes(("bridge", bridge_cmd), tmp=tmp_path) as (bridge,), open(tmp_path / "mavproxy.out", "wb") as log:
+        mavproxy = subprocess.Popen(["bash", "-c", "exec " + line], cwd=tmp_path, env=env, stdin=subprocess.DEVNULL,
+                                    stdout=log, stderr=subprocess.STDOUT)
+        try:
+            end = time.monotonic() + 10.0
+            while time.monotonic() < end:
+                _pump(forwarded, vehicle, 0.1)
+                beats = forwarded.of_type(ev.Heartbeat)
+                if beats and beats[-1].base_mode & ARMED_FLAG:
+                    break
+        finally:
+            mavproxy.terminate()
+            mavproxy.wait(5)
+        out = (tmp_path / "mavproxy.out").read_text(errors="replace")
+        assert "Setup signing key" in out, out[-600:]
+        assert beats and beats[-1].base_mode & ARMED_FLAG, ("MAVProxy's signed arm had no effect", out[-600:])
+        assert forwarded.codec.stats.signed_unverified > 0, "what MAVProxy forwarded is the bridge's signed frames"
+        bridge.stop()
+    assert "0 unsigned, 0 bad signature, 0 replayed refused" in bridge.stderr, bridge.stderr[-400:]
