@@ -7,6 +7,7 @@ link); one process test checks what only the command line does: ``--signing-key-
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import time
 from pathlib import Path
@@ -290,3 +291,79 @@ def test_mavproxy_with_a_tool_made_key_file_works_signed(tmp_path):
         assert forwarded.codec.stats.signed_unverified > 0, "what MAVProxy forwarded is the bridge's signed frames"
         bridge.stop()
     assert "0 unsigned, 0 bad signature, 0 replayed refused" in bridge.stderr, bridge.stderr[-400:]
+
+
+def _recv_frames(sock, codec: MavlinkCodec, seconds: float) -> list[ev.MavlinkEvent]:  # type: ignore[no-untyped-def]
+    sock.settimeout(0.01)
+    events: list[ev.MavlinkEvent] = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        try:
+            data = sock.recv(65536)
+        except TimeoutError:
+            continue
+        events.extend(codec.feed(data, 0.0))
+    return events
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("processes")
+def test_on_udpin_junk_cannot_steer_telemetry_and_unsigned_commands_are_told_why(tmp_path):
+    """Signing on a udpin GCS link: only a sender whose signature verifies becomes a peer. A junk byte
+    every 10 ms from another port neither redirects nor starves the keyed client; an unsigned command
+    gets one STATUSTEXT back (rate-limited) and is counted in the SYS_STATUS the keyed client sees."""
+    import socket
+
+    key_file = tmp_path / "key"
+    key_file.write_text(PASSPHRASE + "\n")
+    gcs_port, vehicle_port = free_udp_port(), free_udp_port()
+    args = ["-m", "gcs_bridge.cli", "run", "--vehicle", "configs/vehicles/bluerov2_heavy.toml",
+            "--gcs", f"udpin:127.0.0.1:{gcs_port}", "--vehicle-link", f"udpin:127.0.0.1:{vehicle_port}",
+            "--signing-key-file", str(key_file)]
+    keyed_codec = MavlinkCodec(255, 190, signing=SigningConfig(SignatureChecker(KEY), link_id=2))
+    heartbeat = ev.Heartbeat(type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4)
+    bridge_addr = ("127.0.0.1", gcs_port)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as keyed, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as junk, FakeVehicle(vehicle_port) as vehicle, \
+            processes(("bridge", args), tmp=tmp_path) as (bridge,):
+        keyed.bind(("127.0.0.1", 0))
+        junk.bind(("127.0.0.1", 0))
+        junk.setblocking(False)
+        end = time.monotonic() + 5.0
+        got: list[ev.MavlinkEvent] = []
+        while not got and time.monotonic() < end:           # wait for the bridge to listen and learn us
+            vehicle.tick()
+            keyed.sendto(keyed_codec.encode(heartbeat, time.time()), bridge_addr)
+            got = _recv_frames(keyed, keyed_codec, 0.1)
+        assert got, "the keyed client gets telemetry"
+
+        def window(seconds: float, *, with_junk: bool) -> int:
+            frames, end = 0, time.monotonic() + seconds
+            next_beat = 0.0
+            while time.monotonic() < end:
+                vehicle.tick()
+                if with_junk:
+                    junk.sendto(b"\x00", bridge_addr)
+                if time.monotonic() >= next_beat:
+                    keyed.sendto(keyed_codec.encode(heartbeat, time.time()), bridge_addr)
+                    next_beat = time.monotonic() + 0.5
+                frames += len(_recv_frames(keyed, keyed_codec, 0.01))
+            return frames
+
+        clean = window(1.0, with_junk=False)
+        jammed = window(1.0, with_junk=True)
+        assert jammed >= 0.5 * clean > 0, (clean, jammed)
+        with contextlib.suppress(BlockingIOError):
+            assert junk.recv(65536) == b"", "the junk sender got telemetry"
+        # twenty unsigned arms from the junk port: refused, counted, one STATUSTEXT back to that port
+        unsigned = MavlinkCodec(255, 191)
+        for _ in range(20):
+            junk.sendto(unsigned.encode(ARM), bridge_addr)
+        junk.settimeout(1.0)
+        texts = [e.text for e in _recv_frames(junk, MavlinkCodec(255, 191), 1.0) if isinstance(e, ev.StatusText)]
+        assert texts == ["unsigned command ignored: signing required"]
+        status = [e for e in _recv_frames(keyed, keyed_codec, 1.5) if isinstance(e, ev.SysStatus)]
+        assert status and status[-1].errors_count[0] == 20, status[-1:]
+        bridge.stop()
+    assert "20 unsigned, 0 bad signature, 0 replayed refused" in bridge.stderr, bridge.stderr[-400:]
+    print(f"keyed client: {clean} frames/s clean, {jammed} frames/s with junk every 10 ms")
