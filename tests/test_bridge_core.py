@@ -379,3 +379,15 @@ def test_the_view_is_a_snapshot_that_later_calls_do_not_change(rov):
     assert np.array_equal(before.channels, channels) and np.array_equal(before.nu_d, nu_d)
     assert before.counters.setpoints_accepted == accepted == rov.view().counters.setpoints_accepted - 1
     assert rov.view().nu_d[0] == pytest.approx(-0.3)
+
+
+def test_an_absolute_yaw_setpoint_is_refused_with_its_reason_not_flown_in_part(rov):
+    armed_core(rov)
+    rov.on_gcs(velocity_body(0.2, 0.0, 0.0), 0.0)
+    with_yaw = ev.SetPositionTargetLocalNed(time_boot_ms=0, coordinate_frame=8, type_mask=1479 & ~1024,
+                                            velocity_m_s=(0.5, 0.0, 0.0), yaw_rad=1.0, target_system=1,
+                                            target_component=1, **GCS)
+    out = rov.on_gcs(with_yaw, 0.05)
+    assert not out.setpoint_accepted and rov.counters.setpoints_rejected == 1
+    assert any("absolute yaw is not flown" in t for t in texts(out))
+    assert rov.view().twist_setpoint_B[0] == pytest.approx(0.2)     # the last flyable setpoint still holds

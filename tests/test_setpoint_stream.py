@@ -74,3 +74,25 @@ def test_after_a_loss_nu_d_ramps_from_the_last_twist_and_its_rate_is_the_ramps()
     assert s.ramp_factor(2.0, 1.0) == 0.0 and s.ramp_factor(1.25, 1.0) == pytest.approx(0.75)
     np.testing.assert_allclose(s.nu_d(SetpointStream.STOPPED, 2.5, 1.0), 0.0)
     assert s.ramp_factor(1.0, 0.0) == 0.0                            # no ramp: zero at once
+
+
+def test_a_component_the_mask_ignores_is_zero_not_the_last_value_sent():
+    s = stream()
+    s.accept(velocity(0.3, r=0.4), LIMIT, NONE, 0.0)                # MAVSDK: mask 1479, yaw rate in use
+    s.accept(velocity(0.3, r=None), LIMIT, LIVE, 0.05)              # MAVProxy: mask 4039, yaw rate ignored
+    np.testing.assert_allclose(s.twist, [0.3, 0, 0, 0, 0, 0])
+    s.accept(RatesCommand(body_rates_rad_s=(0.1, 0.2, 0.3), thrust=0.5), LIMIT, LIVE, 0.1)
+    s.accept(RatesCommand(body_rates_rad_s=(None, 0.2, 0.3), thrust=None), LIMIT, LIVE, 0.15)
+    np.testing.assert_allclose(s.twist, [0.3, 0, 0, 0, 0.2, 0.3])   # p ignored: zero; u from the velocity stream
+
+
+def test_what_a_velocity_controller_cannot_fly_is_named():
+    from gcs_bridge.core.setpoints import unflyable
+
+    yaw = TwistCommand(linear_m_s_B=(0.3, 0.0, 0.0), yaw_rate_rad_s=None, linear_accel_m_s2_B=None,
+                       coordinate_frame=MavFrame.BODY_FRD, yaw_rad=1.0)
+    assert "absolute yaw" in (unflyable(yaw) or "")
+    attitude = RatesCommand(body_rates_rad_s=(0.0, 0.0, 0.1), thrust=0.5, q=(1.0, 0.0, 0.0, 0.0))
+    assert "attitude" in (unflyable(attitude) or "")
+    assert unflyable(velocity(0.3, r=0.1)) is None
+    assert unflyable(RatesCommand(body_rates_rad_s=(0.0, 0.0, 0.1), thrust=0.5)) is None   # MAVSDK's thrust

@@ -30,7 +30,7 @@ from gcs_bridge.core.actuation import ZERO_CHANNELS, ActuationChain, ActuatorCom
 from gcs_bridge.core.assembly import build_vehicle
 from gcs_bridge.core.parameters import ParameterService, Settings
 from gcs_bridge.core.reporting import StatusTexts, elapsed, heartbeat, sys_status
-from gcs_bridge.core.setpoints import SetpointStreamData
+from gcs_bridge.core.setpoints import SetpointStreamData, unflyable
 from gcs_bridge.core.streams import MessageStreams, StreamDefaults
 from gcs_bridge.core.telemetry import Rejected, TelemetryReader, TelemetrySample
 from gcs_bridge.core.view import BridgeView, Counters
@@ -293,6 +293,9 @@ class BridgeCore:
     def _offer_setpoint(self, setpoint: TwistCommand | RatesCommand | ManualTwist | SetpointRejected, now: float,
                         out: Outputs) -> None:
         say = self._statustexts.text
+        reason = unflyable(setpoint) if not isinstance(setpoint, SetpointRejected) else None
+        if reason is not None:
+            setpoint = SetpointRejected(reason=reason)
         if isinstance(setpoint, SetpointRejected):
             self.counters.setpoints_rejected += 1
             out.to_gcs.extend(say(now, "setpoint_rejected", MavSeverity.WARNING,

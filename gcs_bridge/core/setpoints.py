@@ -1,8 +1,13 @@
 """The setpoint stream (pure): intake and clamping, ν̇_d from the stream, and the ramp after its loss.
 
 Setpoints arrive as partial body twists (MAVLink SET_POSITION_TARGET_LOCAL_NED, SET_ATTITUDE_TARGET,
-MANUAL_CONTROL, a zenoh command): each sets only the components it carries, over the full 6-DOF twist
-[u, v, w, p, q, r] (body FRD); the controlled DOFs are selected from it at the end.
+MANUAL_CONTROL, a zenoh command) over the full 6-DOF twist [u, v, w, p, q, r] (body FRD); the
+controlled DOFs are selected from it at the end. What the mask says is what a message means: a
+SET_POSITION_TARGET_LOCAL_NED sets u, v, w and r and a SET_ATTITUDE_TARGET sets p, q and r, each a
+component its type_mask ignores to zero — an ignored component is never a stale one from an earlier
+message. The other components keep their values, so a velocity stream and a body-rate stream combine.
+MANUAL_CONTROL and zenoh commands set the axes they carry. What the bridge cannot fly — an absolute
+yaw, an attitude target — is refused with the reason (`unflyable`), never dropped in silence.
 
 ν̇_d is the stream's own derivative: the difference of successive setpoints over their arrival
 interval through the first-order filter of `gcs_bridge.control.rate_filter`, held between arrivals.
@@ -36,6 +41,21 @@ _ZERO6 = np.zeros(6)
 _ZERO6.flags.writeable = False
 
 
+#: the components of the 6-DOF twist each mask-carrying message sets (ignored ones to zero)
+TWIST_COMPONENTS = (0, 1, 2, 5)    # SET_POSITION_TARGET_LOCAL_NED: vx, vy, vz, yaw_rate
+RATE_COMPONENTS = (3, 4, 5)        # SET_ATTITUDE_TARGET: body roll, pitch, yaw rates
+
+
+def unflyable(cmd: TwistCommand | RatesCommand | ManualTwist) -> str | None:
+    """Why a velocity controller cannot follow ``cmd`` as sent, or None. (SET_ATTITUDE_TARGET's thrust,
+    which MAVSDK always sends, has no meaning for a fully actuated vehicle and is not looked at.)"""
+    if isinstance(cmd, TwistCommand) and cmd.yaw_rad is not None:
+        return "absolute yaw is not flown: set YAW_IGNORE (1024), send yaw_rate"
+    if isinstance(cmd, RatesCommand) and cmd.q is not None:
+        return "attitude targets are not flown: set ATTITUDE_IGNORE (128), send body rates"
+    return None
+
+
 @dataclass(frozen=True, slots=True)
 class Intake:
     """What one accepted setpoint did."""
@@ -67,11 +87,9 @@ class SetpointStreamData:
         twist = self.twist.copy() if live else np.zeros(6)
         feed_forward: Array | None = None
         if isinstance(cmd, TwistCommand):
-            for i, value in enumerate(cmd.linear_m_s_B or (None, None, None)):
-                if value is not None:
-                    twist[i] = value
-            if cmd.yaw_rate_rad_s is not None:
-                twist[5] = cmd.yaw_rate_rad_s
+            u, v, w = cmd.linear_m_s_B or (None, None, None)
+            for i, value in zip(TWIST_COMPONENTS, (u, v, w, cmd.yaw_rate_rad_s), strict=True):
+                twist[i] = 0.0 if value is None else value
             if cmd.linear_accel_m_s2_B is not None:
                 feed_forward = np.zeros(6)
                 feed_forward[:3] = [a or 0.0 for a in cmd.linear_accel_m_s2_B]
@@ -80,9 +98,8 @@ class SetpointStreamData:
                 if value is not None:
                     twist[i] = value
         else:
-            for i, value in enumerate(cmd.body_rates_rad_s):
-                if value is not None:
-                    twist[3 + i] = value
+            for i, value in zip(RATE_COMPONENTS, cmd.body_rates_rad_s, strict=True):
+                twist[i] = 0.0 if value is None else value
         clamped = np.clip(twist, -limit, limit)
         if live and self.received_s is not None:
             gap = now - self.received_s
@@ -141,4 +158,4 @@ class SetpointStreamData:
         return self._reduce(_ZERO6)
 
 
-__all__ = ["MIN_RATE_INTERVAL_S", "Intake", "SetpointStreamData"]
+__all__ = ["MIN_RATE_INTERVAL_S", "RATE_COMPONENTS", "TWIST_COMPONENTS", "Intake", "SetpointStreamData", "unflyable"]
