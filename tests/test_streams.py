@@ -115,3 +115,19 @@ def test_timesync_requests_are_answered_with_the_bridge_clock_and_replies_are_no
     assert reply.ts1_ns == 123_456_789 and reply.tc1_ns == round(pair.now * 1e9)
     pair.gcs.send(ev.Timesync(tc1_ns=5, ts1_ns=6))        # a reply from the GCS: nothing to answer
     assert len(pair.gcs.of_type(ev.Timesync)) == 1
+
+
+def test_autopilot_version_names_what_the_bridge_implements_and_a_stable_uid():
+    from protocols.mavlink.enums import MavProtocolCapability as Cap
+
+    def version(vehicle: str) -> ev.AutopilotVersion:
+        pair = SystemPair(vehicle)
+        pair.gcs.command(MavCmd.REQUEST_MESSAGE, MessageId.AUTOPILOT_VERSION)
+        (answer,) = pair.gcs.of_type(ev.AutopilotVersion)
+        return answer
+
+    rov, rov_again, ship = version("bluerov2_heavy"), version("bluerov2_heavy"), version("cybership2")
+    assert rov.capabilities & Cap.MAVLINK2 and rov.capabilities & Cap.SET_POSITION_TARGET_LOCAL_NED
+    assert rov.capabilities & Cap.SET_ATTITUDE_TARGET and rov.capabilities & Cap.COMMAND_INT
+    assert not rov.capabilities & (1 << 5) and not rov.capabilities & (1 << 2)   # no FTP, no missions
+    assert rov.uid == rov_again.uid != ship.uid and rov.uid != 0

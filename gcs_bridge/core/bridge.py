@@ -29,7 +29,7 @@ from gcs_bridge.core import vehicle_state as vs
 from gcs_bridge.core.actuation import ZERO_CHANNELS, ActuationChain, ActuatorCommand, channels_used, encoder_for
 from gcs_bridge.core.assembly import build_vehicle
 from gcs_bridge.core.parameters import ParameterService, Settings
-from gcs_bridge.core.reporting import StatusTexts, elapsed, heartbeat, sys_status
+from gcs_bridge.core.reporting import StatusTexts, autopilot_version, elapsed, heartbeat, sys_status
 from gcs_bridge.core.setpoints import SetpointStreamData, unflyable
 from gcs_bridge.core.streams import MessageStreams, StreamDefaults
 from gcs_bridge.core.telemetry import Rejected, TelemetryReader, TelemetrySample
@@ -37,7 +37,7 @@ from gcs_bridge.core.view import BridgeView, Counters
 from gcs_bridge.model import VehicleParams
 from protocols.mavlink import events as ev
 from protocols.mavlink.codec import addressed_to_us
-from protocols.mavlink.enums import HIL_CHANNELS, MavProtocolCapability, MavResult, MavSeverity, MessageId
+from protocols.mavlink.enums import HIL_CHANNELS, MavResult, MavSeverity, MessageId
 from protocols.mavlink.ftp import ftp_is_request, ftp_nak
 from protocols.mavlink.setpoints import (
     ManualTwist,
@@ -330,7 +330,7 @@ class BridgeCore:
             if request.message_id == MessageId.HOME_POSITION:
                 out.to_gcs.append(ev.HomePosition())
             elif request.message_id == MessageId.AUTOPILOT_VERSION:
-                out.to_gcs.append(ev.AutopilotVersion(capabilities=MavProtocolCapability.MAVLINK2))
+                out.to_gcs.append(autopilot_version(self.params.name, self.config.system_id))
             else:
                 result = MavResult.UNSUPPORTED
         elif isinstance(request, cmd.SetMessageInterval):

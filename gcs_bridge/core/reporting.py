@@ -1,8 +1,10 @@
-"""What the bridge tells the GCS about itself (pure): HEARTBEAT, rate-limited STATUSTEXT, and the
-rate limit on telemetry forwarded to the GCS.
+"""What the bridge tells the GCS about itself (pure): HEARTBEAT, SYS_STATUS, AUTOPILOT_VERSION,
+rate-limited STATUSTEXT, and the clock-rounding rule every timer of the core uses.
 """
 
 from __future__ import annotations
+
+import hashlib
 
 from gcs_bridge.core.commands import PX4_MAIN_MODE
 from gcs_bridge.core.vehicle_state import Mode, VehicleState
@@ -11,6 +13,7 @@ from protocols.mavlink.enums import (
     MAV_TYPE_BY_KIND,
     MavAutopilot,
     MavModeFlag,
+    MavProtocolCapability,
     MavSeverity,
     MavState,
     MavSysStatusSensor,
@@ -61,6 +64,20 @@ def sys_status(state: VehicleState, *, thrusters_healthy: bool) -> ev.SysStatus:
     return ev.SysStatus(sensors_present=int(_PRESENT), sensors_enabled=int(_PRESENT), sensors_health=health)
 
 
+#: what the bridge really implements (AUTOPILOT_VERSION.capabilities): float parameters, COMMAND_INT,
+#: body-rate and local velocity setpoints, MAVLink 2 — no missions, no FTP
+CAPABILITIES = (MavProtocolCapability.PARAM_FLOAT | MavProtocolCapability.COMMAND_INT
+                | MavProtocolCapability.SET_ATTITUDE_TARGET | MavProtocolCapability.SET_POSITION_TARGET_LOCAL_NED
+                | MavProtocolCapability.MAVLINK2)
+
+
+def autopilot_version(vehicle_name: str, system_id: int) -> ev.AutopilotVersion:
+    """AUTOPILOT_VERSION with the capabilities above and a uid that is stable for one vehicle and system
+    id (a GCS keys its per-vehicle settings on it)."""
+    uid = int.from_bytes(hashlib.blake2b(f"{vehicle_name}/{system_id}".encode(), digest_size=8).digest(), "little")
+    return ev.AutopilotVersion(capabilities=int(CAPABILITIES), uid=uid)
+
+
 class StatusTexts:
     """STATUSTEXT at most once per ``min_interval_s`` per key, unless forced (state changes are)."""
 
@@ -78,4 +95,5 @@ class StatusTexts:
         return [ev.StatusText(severity=severity, text=text[: ev.STATUSTEXT_LEN])]
 
 
-__all__ = ["CLOCK_EPS_S", "PX4_AUTO_LOITER", "StatusTexts", "elapsed", "heartbeat", "sys_status"]
+__all__ = ["CAPABILITIES", "CLOCK_EPS_S", "PX4_AUTO_LOITER", "StatusTexts", "autopilot_version", "elapsed", "heartbeat",
+           "sys_status"]

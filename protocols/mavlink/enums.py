@@ -204,6 +204,10 @@ class MavSysStatusSensor(IntFlag):
 
 
 class MavProtocolCapability(IntFlag):
+    PARAM_FLOAT = 1 << 1
+    COMMAND_INT = 1 << 3
+    SET_ATTITUDE_TARGET = 1 << 6
+    SET_POSITION_TARGET_LOCAL_NED = 1 << 7
     MAVLINK2 = 1 << 13
 
 
