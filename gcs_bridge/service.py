@@ -196,6 +196,9 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
             emit(core.on_vehicle(event, now), now)   # the actuator datagram goes out first ...
             if zenoh_link is not None and isinstance(event, ev.Odometry) and now - zenoh_last[0] >= zenoh_period:
                 zenoh_last[0] = now
+                zenoh_link.signing_counters = (sum(c.unsigned for c in signing_counters),
+                                               sum(c.bad_signature for c in signing_counters),
+                                               sum(c.replayed for c in signing_counters))
                 zenoh_link.publish(core, now, arbiter)   # ... then the zenoh snapshot, at ≤ publish_rate_hz
 
     for index, spec in enumerate(config.gcs_links):

@@ -107,6 +107,8 @@ class ZenohLink:
         self.cmd_key = zs.bridge_key(self.vehicle, zs.CMD_VELOCITY_TOPIC)
         self.config_key = zs.bridge_key(self.vehicle, zs.CONFIG_TOPIC)
         self.position_m_N: tuple[float, float, float] | None = None
+        # frames the GCS links refused because of signing (the shell keeps this current): Status carries it
+        self.signing_counters: tuple[int, int, int] = (0, 0, 0)
         self._session: zenoh.Session | None = None
         self._publishers: list[tuple[zenoh.Publisher, str]] = []
         self._declared: list[zenoh.Subscriber[None] | zenoh.Queryable[None]] = []
@@ -195,7 +197,7 @@ class ZenohLink:
         snapshotter = self._snapshotter
         assert snapshotter is not None
         try:
-            payloads = snapshotter.encoded(core.view(), now, arbiter, self.position_m_N)
+            payloads = snapshotter.encoded(core.view(), now, arbiter, self.position_m_N, self.signing_counters)
             for (publisher, _), payload in zip(self._publishers, payloads, strict=True):
                 publisher.put(payload)
         except Exception as exc:   # noqa: BLE001 - the control loop must never see a zenoh error

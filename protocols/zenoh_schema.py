@@ -35,8 +35,8 @@ from typing import Any, TypeVar, cast, overload
 
 _OptTwist = tuple[float | None, float | None, float | None, float | None, float | None, float | None]
 
-SCHEMA_VERSION = 1
-SUPPORTED_VERSIONS = (1,)
+SCHEMA_VERSION = 2   # 2: Status carries the GCS link's signing refusals
+SUPPORTED_VERSIONS = (2,)
 MAGIC = b"GB"
 HEADER = struct.Struct("<2sBBI")          # magic, version, kind, body length
 HEADER_SIZE = HEADER.size                 # 8
@@ -138,6 +138,8 @@ class SetpointFlags:
 COUNTER_NAMES = ("setpoints_accepted", "setpoints_rejected", "setpoints_clamped", "foreign_target",
                  "non_finite_telemetry", "control_steps", "duplicate_telemetry", "commands_zeroed_nonfinite",
                  "telemetry_timeouts", "setpoint_timeouts", "foreign_source")
+# MAVLink frames the GCS links refused because of signing (summed over the links), in wire order
+SIGNING_COUNTER_NAMES = ("signing_unsigned", "signing_bad_signature", "signing_replayed")
 
 
 # ---------------------------------------------------------------------------------------------- payloads
@@ -210,6 +212,7 @@ class Status:
     telemetry_age_s: float
     setpoint_age_s: float
     counters: tuple[int, ...]     # COUNTER_NAMES order
+    signing_counters: tuple[int, ...] = (0, 0, 0)   # SIGNING_COUNTER_NAMES order
 
 
 @dataclass(frozen=True, slots=True)
@@ -245,7 +248,7 @@ _STATE = struct.Struct("<IB3xQ6d6d4d")
 _SETPOINT = struct.Struct("<IBBBxQ6d16s")
 _WRENCH = struct.Struct("<IB3xQ6d6d6d")
 _ACTUATORS = struct.Struct("<IB3xQII")
-_STATUS = struct.Struct(f"<IBBHQddBBBBI{len(COUNTER_NAMES)}I4x")
+_STATUS = struct.Struct(f"<IBBHQddBBBBI{len(COUNTER_NAMES)}I{len(SIGNING_COUNTER_NAMES)}I")
 _CMD = struct.Struct("<IB3xQ6d16s")
 _TRUTH = struct.Struct("<IBB2xQ6d4d6d6d")
 BODY_SIZES = {Kind.STATE: _STATE.size, Kind.SETPOINT: _SETPOINT.size, Kind.WRENCH: _WRENCH.size,
@@ -316,13 +319,15 @@ def pack_actuators(seq: int, time_usec: int, commands: Sequence[float], forces_N
 
 def pack_status(seq: int, time_usec: int, armed: bool, mode: int, failsafe: int, link: int, active_source: int,
                 controller: int, n_thrusters: int, failed_mask: int, telemetry_age_s: float,
-                setpoint_age_s: float, counters: Sequence[int]) -> bytes:
+                setpoint_age_s: float, counters: Sequence[int], signing_counters: Sequence[int] = (0, 0, 0)) -> bytes:
     if len(counters) != len(COUNTER_NAMES):
         raise SchemaError(f"status carries {len(COUNTER_NAMES)} counters, got {len(counters)}")
+    if len(signing_counters) != len(SIGNING_COUNTER_NAMES):
+        raise SchemaError(f"status carries {len(SIGNING_COUNTER_NAMES)} signing counters, got {len(signing_counters)}")
     return _fit("Status", lambda: _STATUS_W.pack(
         MAGIC, SCHEMA_VERSION, Kind.STATUS, _STATUS.size, seq, 1 if armed else 0, int(mode), failsafe,
         time_usec, telemetry_age_s, setpoint_age_s, int(active_source), int(controller), link, n_thrusters,
-        failed_mask, *(c if c <= _U32 else _U32 for c in counters)))
+        failed_mask, *(c if c <= _U32 else _U32 for c in (*counters, *signing_counters))))
 
 
 def pack_cmd_velocity(seq: int, time_usec: int, source_id: str, twist: Sequence[float | None]) -> bytes:
@@ -359,7 +364,7 @@ def encode(payload: Payload) -> bytes:
     if isinstance(p, Status):
         return pack_status(p.seq, p.time_usec, p.armed, p.mode, p.failsafe, p.link, p.active_source,
                            p.controller, p.n_thrusters, p.failed_mask, p.telemetry_age_s, p.setpoint_age_s,
-                           p.counters)
+                           p.counters, p.signing_counters)
     if isinstance(p, CmdVelocity):
         return pack_cmd_velocity(p.seq, p.time_usec, p.source_id, p.twist)
     if isinstance(p, Truth):
@@ -469,7 +474,8 @@ def _decode_body(kind: Kind, body: memoryview) -> Payload:
                       time_usec=v[4], telemetry_age_s=v[5], setpoint_age_s=v[6],
                       active_source=_enum(SetpointSource, v[7], "setpoint source"),
                       controller=_enum(Controller, v[8], "controller"), link=v[9], n_thrusters=v[10],
-                      failed_mask=v[11], counters=v[12:])
+                      failed_mask=v[11], counters=v[12:12 + len(COUNTER_NAMES)],
+                      signing_counters=v[12 + len(COUNTER_NAMES):])
     if kind is Kind.CMD_VELOCITY:
         _exact(kind, body, _CMD.size)
         v = _CMD.unpack(body)
@@ -570,6 +576,7 @@ __all__ = [
     "CONFIG_TOPIC",
     "COUNTER_NAMES",
     "SCHEMA_VERSION",
+    "SIGNING_COUNTER_NAMES",
     "SIM_ROOT",
     "TOPIC_PAYLOAD",
     "TRUTH_TOPIC",

@@ -155,3 +155,11 @@ def test_truth_payload_of_a_simulated_step(vehicle):
     for i in range(6):
         if i not in params.dof_indices:
             assert t.tau[i] == 0.0
+
+
+def test_status_carries_the_signing_refusals_the_shell_gives():
+    core = running_core("bluerov2_heavy")
+    status = zs.decode(Snapshotter(core.params).encoded(core.view(), 0.01, signing_counters=(3, 2, 1))[4])
+    assert isinstance(status, zs.Status) and status.signing_counters == (3, 2, 1)
+    unsigned_link = zs.decode(Snapshotter(core.params).encoded(core.view(), 0.01)[4])
+    assert isinstance(unsigned_link, zs.Status) and unsigned_link.signing_counters == (0, 0, 0)

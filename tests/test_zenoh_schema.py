@@ -75,14 +75,21 @@ def test_every_message_round_trips(payload):
 
 def test_layouts_are_the_documented_sizes():
     sizes = {type(p).__name__: len(zs.encode(p)) for p in examples()}
-    assert sizes == {"State": 152, "Setpoint": 88, "Wrench": 168, "Actuators": 32 + 16 * 3, "Status": 96,
+    assert sizes == {"State": 152, "Setpoint": 88, "Wrench": 168, "Actuators": 32 + 16 * 3, "Status": 104,
                      "CmdVelocity": 88, "Truth": 200 + 8 * 2}
+
+
+def test_status_carries_the_signing_counters_at_offset_92():
+    status = next(p for p in examples() if isinstance(p, zs.Status))
+    data = zs.encode(replace(status, signing_counters=(7, 8, 9)))
+    assert len(data) == 104 and struct.unpack_from("<3I", data, 92) == (7, 8, 9)
+    assert zs.decode(data).signing_counters == (7, 8, 9)  # type: ignore[union-attr]
 
 
 def test_state_bytes_are_the_documented_layout():
     p = examples()[0]
     data = zs.encode(p)
-    assert data[:8] == b"GB\x01\x01" + struct.pack("<I", 144)
+    assert data[:8] == b"GB\x02\x01" + struct.pack("<I", 144)
     assert struct.unpack_from("<IB", data, 8) == (1, 0b100011)
     assert struct.unpack_from("<Q", data, 16) == (10_000,)
     assert struct.unpack_from("<6d", data, 24) == p.nu
@@ -113,7 +120,7 @@ def _with_version(data: bytes, version: int) -> bytes:
     return data[:2] + bytes([version]) + data[3:]
 
 
-@pytest.mark.parametrize("version", [0, 2, 255])
+@pytest.mark.parametrize("version", [0, 1, 3, 255])
 def test_unknown_version_gets_a_clear_error(version):
     data = _with_version(zs.encode(examples()[0]), version)
     with pytest.raises(zs.UnsupportedVersion) as info:

@@ -105,7 +105,8 @@ class Snapshotter:
         return sum(1 << i for i, f in enumerate(flags.tolist()) if f)
 
     def encoded(self, view: BridgeView, now: float, arbiter: SetpointArbiter | None = None,
-                position_m_N: tuple[float, float, float] | None = None) -> tuple[bytes, bytes, bytes, bytes, bytes]:
+                position_m_N: tuple[float, float, float] | None = None,
+                signing_counters: tuple[int, int, int] = (0, 0, 0)) -> tuple[bytes, bytes, bytes, bytes, bytes]:
         """The five payloads (BRIDGE_TOPICS order: state, setpoint, wrench, actuators, status) of
         ``view`` at ``now`` (the shell's clock, as given to the core), encoded."""
         seq = self.seq
@@ -175,7 +176,7 @@ class Snapshotter:
             _CONTROLLERS.get(view.settings.controller, zs.Controller.TRANSFORMED), n, failed,
             now - tel.received_s if tel is not None else _NAN,
             now - setpoint_s if setpoint_s is not None else _NAN,
-            self._counters(view.counters))
+            self._counters(view.counters), signing_counters)
         return state, setpoint, wrench, actuators, status
 
     def snapshot(self, view: BridgeView, now: float, arbiter: SetpointArbiter | None = None,
