@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import socket
 import time
 from pathlib import Path
 
@@ -293,7 +294,7 @@ def test_mavproxy_with_a_tool_made_key_file_works_signed(tmp_path):
     assert "0 unsigned, 0 bad signature, 0 replayed refused" in bridge.stderr, bridge.stderr[-400:]
 
 
-def _recv_frames(sock, codec: MavlinkCodec, seconds: float) -> list[ev.MavlinkEvent]:  # type: ignore[no-untyped-def]
+def _recv_frames(sock: socket.socket, codec: MavlinkCodec, seconds: float) -> list[ev.MavlinkEvent]:
     sock.settimeout(0.01)
     events: list[ev.MavlinkEvent] = []
     end = time.monotonic() + seconds
@@ -312,8 +313,6 @@ def test_on_udpin_junk_cannot_steer_telemetry_and_unsigned_commands_are_told_why
     """Signing on a udpin GCS link: only a sender whose signature verifies becomes a peer. A junk byte
     every 10 ms from another port neither redirects nor starves the keyed client; an unsigned command
     gets one STATUSTEXT back (rate-limited) and is counted in the SYS_STATUS the keyed client sees."""
-    import socket
-
     key_file = tmp_path / "key"
     key_file.write_text(PASSPHRASE + "\n")
     gcs_port, vehicle_port = free_udp_port(), free_udp_port()
@@ -367,3 +366,22 @@ def test_on_udpin_junk_cannot_steer_telemetry_and_unsigned_commands_are_told_why
         bridge.stop()
     assert "20 unsigned, 0 bad signature, 0 replayed refused" in bridge.stderr, bridge.stderr[-400:]
     print(f"keyed client: {clean} frames/s clean, {jammed} frames/s with junk every 10 ms")
+
+
+@pytest.mark.parametrize(("key_text", "says"), [
+    ("two words\n", "contains a space"),
+    ("hex:" + "0" * 63 + "\n", "hex: followed by 64 hex digits"),
+    ("caf\u00e9\n", "printable ASCII"),
+])
+def test_a_key_file_mavproxy_would_read_differently_is_one_sentence_and_exit_2(tmp_path, key_text, says):
+    import subprocess
+    import sys
+
+    key_file = tmp_path / "key"
+    key_file.write_text(key_text, encoding="utf-8")
+    run = subprocess.run([sys.executable, "-m", "gcs_bridge.cli", "run", "--vehicle",
+                          "configs/vehicles/bluerov2_heavy.toml", "--signing-key-file", str(key_file),
+                          "--duration", "0.1"], capture_output=True, text=True,
+                         cwd=Path(__file__).resolve().parent.parent, timeout=60)
+    assert run.returncode == 2 and says in run.stderr and "Traceback" not in run.stderr, run.stderr
+    assert len(run.stderr.strip().splitlines()) == 1
