@@ -95,6 +95,11 @@ STRATEGIES: dict[type, st.SearchStrategy[ev.MavlinkEvent]] = {
     ev.FileTransferProtocol: st.builds(ev.FileTransferProtocol, target_network=u8, target_system=u8,
                                        target_component=u8, payload=st.binary(max_size=251)),
     ev.Timesync: st.builds(ev.Timesync, tc1_ns=i64, ts1_ns=i64),
+    ev.MissionRequestList: st.builds(ev.MissionRequestList, target_system=u8, target_component=u8, mission_type=u8),
+    ev.MissionCount: st.builds(ev.MissionCount, target_system=u8, target_component=u8, count=u16, mission_type=u8),
+    ev.MissionClearAll: st.builds(ev.MissionClearAll, target_system=u8, target_component=u8, mission_type=u8),
+    ev.MissionAck: st.builds(ev.MissionAck, target_system=u8, target_component=u8, type=u8, mission_type=u8),
+    ev.ExtendedSysState: st.builds(ev.ExtendedSysState, vtol_state=u8, landed_state=u8),
     ev.AutopilotVersion: st.builds(
         ev.AutopilotVersion, capabilities=u64, flight_sw_version=u32, middleware_sw_version=u32,
         os_sw_version=u32, board_version=u32, flight_custom_version=st.binary(min_size=8, max_size=8),
@@ -464,6 +469,9 @@ def test_enums_match_pymavlink():
         MavCmd,
         MavComponent,
         MavEstimatorType,
+        MavLandedState,
+        MavMissionResult,
+        MavMissionType,
         MavModeFlag,
         MavParamType,
         MavProtocolCapability,
@@ -486,6 +494,8 @@ def test_enums_match_pymavlink():
                          (MavState, "MAV_STATE_"), (MavResult, "MAV_RESULT_"), (MavCmd, "MAV_CMD_"),
                          (MavSeverity, "MAV_SEVERITY_"), (MavEstimatorType, "MAV_ESTIMATOR_TYPE_"),
                          (MavParamType, "MAV_PARAM_TYPE_"), (MavSysStatusSensor, "MAV_SYS_STATUS_"),
+                         (MavMissionType, "MAV_MISSION_TYPE_"), (MavMissionResult, "MAV_MISSION_"),
+                         (MavLandedState, "MAV_LANDED_STATE_"),
                          (MavProtocolCapability, "MAV_PROTOCOL_CAPABILITY_"),
                          (MessageId, "MAVLINK_MSG_ID_")):
         for member in enum:

@@ -32,6 +32,7 @@ from protocols.mavlink.events import (
     CommandAck,
     CommandInt,
     CommandLong,
+    ExtendedSysState,
     FileTransferProtocol,
     Heartbeat,
     HilActuatorControls,
@@ -39,6 +40,10 @@ from protocols.mavlink.events import (
     LocalPositionNed,
     ManualControl,
     MavlinkEvent,
+    MissionAck,
+    MissionClearAll,
+    MissionCount,
+    MissionRequestList,
     Odometry,
     ParamRequestList,
     ParamRequestRead,
@@ -477,6 +482,31 @@ def _d_file_transfer_protocol(m: Any, s: int, c: int) -> MavlinkEvent:
                                 source_system=s, source_component=c)
 
 
+def _d_mission_request_list(m: Any, s: int, c: int) -> MavlinkEvent:
+    return MissionRequestList(target_system=m.target_system, target_component=m.target_component,
+                              mission_type=m.mission_type, source_system=s, source_component=c)
+
+
+def _d_mission_count(m: Any, s: int, c: int) -> MavlinkEvent:
+    return MissionCount(target_system=m.target_system, target_component=m.target_component, count=m.count,
+                        mission_type=m.mission_type, source_system=s, source_component=c)
+
+
+def _d_mission_clear_all(m: Any, s: int, c: int) -> MavlinkEvent:
+    return MissionClearAll(target_system=m.target_system, target_component=m.target_component,
+                           mission_type=m.mission_type, source_system=s, source_component=c)
+
+
+def _d_mission_ack(m: Any, s: int, c: int) -> MavlinkEvent:
+    return MissionAck(target_system=m.target_system, target_component=m.target_component, type=m.type,
+                      mission_type=m.mission_type, source_system=s, source_component=c)
+
+
+def _d_extended_sys_state(m: Any, s: int, c: int) -> MavlinkEvent:
+    return ExtendedSysState(vtol_state=m.vtol_state, landed_state=m.landed_state, source_system=s,
+                            source_component=c)
+
+
 def _d_timesync(m: Any, s: int, c: int) -> MavlinkEvent:
     return Timesync(tc1_ns=m.tc1, ts1_ns=m.ts1, source_system=s, source_component=c)
 
@@ -536,6 +566,11 @@ _DECODERS: dict[int, Decoder] = {
     mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: _d_set_position_target_local_ned,
     mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS: _d_hil_actuator_controls,
     mavlink2.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: _d_file_transfer_protocol,
+    mavlink2.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: _d_mission_request_list,
+    mavlink2.MAVLINK_MSG_ID_MISSION_COUNT: _d_mission_count,
+    mavlink2.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: _d_mission_clear_all,
+    mavlink2.MAVLINK_MSG_ID_MISSION_ACK: _d_mission_ack,
+    mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: _d_extended_sys_state,
     mavlink2.MAVLINK_MSG_ID_TIMESYNC: _d_timesync,
     mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION: _d_autopilot_version,
     mavlink2.MAVLINK_MSG_ID_HOME_POSITION: _d_home_position,
@@ -668,6 +703,15 @@ _ENCODERS: dict[type, Callable[[Any], Any]] = {
     HilActuatorControls: lambda e: mavlink2.MAVLink_hil_actuator_controls_message(
         e.time_usec, _vec(e, "controls", HIL_CHANNELS), e.mode, e.flags),
     FileTransferProtocol: _e_file_transfer_protocol,
+    MissionRequestList: lambda e: mavlink2.MAVLink_mission_request_list_message(
+        e.target_system, e.target_component, e.mission_type),
+    MissionCount: lambda e: mavlink2.MAVLink_mission_count_message(e.target_system, e.target_component, e.count,
+                                                                   e.mission_type),
+    MissionClearAll: lambda e: mavlink2.MAVLink_mission_clear_all_message(e.target_system, e.target_component,
+                                                                          e.mission_type),
+    MissionAck: lambda e: mavlink2.MAVLink_mission_ack_message(e.target_system, e.target_component, e.type,
+                                                               e.mission_type),
+    ExtendedSysState: lambda e: mavlink2.MAVLink_extended_sys_state_message(e.vtol_state, e.landed_state),
     Timesync: lambda e: mavlink2.MAVLink_timesync_message(e.tc1_ns, e.ts1_ns),
     AutopilotVersion: lambda e: mavlink2.MAVLink_autopilot_version_message(
         e.capabilities, e.flight_sw_version, e.middleware_sw_version, e.os_sw_version, e.board_version,

@@ -186,6 +186,28 @@ class MavSeverity(IntEnum):
     DEBUG = 7
 
 
+class MavMissionType(IntEnum):
+    MISSION = 0
+    FENCE = 1
+    RALLY = 2
+    ALL = 255
+
+
+class MavMissionResult(IntEnum):
+    """MISSION_ACK.type."""
+
+    ACCEPTED = 0
+    ERROR = 1
+    UNSUPPORTED = 3
+    NO_SPACE = 4
+
+
+class MavLandedState(IntEnum):
+    UNDEFINED = 0
+    ON_GROUND = 1
+    IN_AIR = 2
+
+
 class MavEstimatorType(IntEnum):
     UNKNOWN = 0
     AUTOPILOT = 8

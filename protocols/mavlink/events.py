@@ -275,6 +275,44 @@ class FileTransferProtocol(MavlinkEvent):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class MissionRequestList(MavlinkEvent):
+    """MISSION_REQUEST_LIST (43): a GCS asks how many items of ``mission_type`` (MAV_MISSION_TYPE) there are."""
+
+    target_system: int = 0
+    target_component: int = 0
+    mission_type: int = 0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MissionCount(MavlinkEvent):
+    """MISSION_COUNT (44): the answer to MISSION_REQUEST_LIST, or the start of an upload."""
+
+    target_system: int = 0
+    target_component: int = 0
+    count: int = 0
+    mission_type: int = 0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MissionClearAll(MavlinkEvent):
+    """MISSION_CLEAR_ALL (45)."""
+
+    target_system: int = 0
+    target_component: int = 0
+    mission_type: int = 0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MissionAck(MavlinkEvent):
+    """MISSION_ACK (47): ``type`` MAV_MISSION_RESULT."""
+
+    target_system: int = 0
+    target_component: int = 0
+    type: int = 0
+    mission_type: int = 0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Timesync(MavlinkEvent):
     """TIMESYNC (111). A request has ``tc1_ns`` = 0; the reply sets ``tc1_ns`` and echoes ``ts1_ns``."""
 
@@ -315,6 +353,14 @@ class HomePosition(MavlinkEvent):
     q: Quat = (1.0, 0.0, 0.0, 0.0)
     approach_m: Vec3 = (0.0, 0.0, 0.0)
     time_usec: int = 0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ExtendedSysState(MavlinkEvent):
+    """EXTENDED_SYS_STATE (245): ``vtol_state`` MAV_VTOL_STATE, ``landed_state`` MAV_LANDED_STATE."""
+
+    vtol_state: int = 0
+    landed_state: int = 0
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
