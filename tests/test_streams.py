@@ -131,3 +131,36 @@ def test_autopilot_version_names_what_the_bridge_implements_and_a_stable_uid():
     assert rov.capabilities & Cap.SET_ATTITUDE_TARGET and rov.capabilities & Cap.COMMAND_INT
     assert not rov.capabilities & (1 << 5) and not rov.capabilities & (1 << 2)   # no FTP, no missions
     assert rov.uid == rov_again.uid != ship.uid and rov.uid != 0
+
+
+def test_qgc_mission_requests_get_an_empty_list_of_each_type_at_once():
+    from protocols.mavlink.enums import MavMissionResult, MavMissionType
+
+    pair = SystemPair("bluerov2_heavy")
+    pair.run(0.2)
+    for mission_type in (MavMissionType.MISSION, MavMissionType.FENCE, MavMissionType.RALLY):
+        pair.gcs.send(ev.MissionRequestList(target_system=1, target_component=1, mission_type=mission_type))
+    counts = pair.gcs.of_type(ev.MissionCount)
+    assert [(c.count, c.mission_type) for c in counts] == [(0, 0), (0, 1), (0, 2)]     # no retry needed
+    assert all((c.target_system, c.target_component) == (pair.gcs.codec.system_id, pair.gcs.codec.component_id)
+               for c in counts)
+    pair.gcs.send(ev.MissionCount(target_system=1, target_component=1, count=0, mission_type=0))   # empty upload
+    pair.gcs.send(ev.MissionCount(target_system=1, target_component=1, count=3, mission_type=0))   # a mission
+    pair.gcs.send(ev.MissionClearAll(target_system=1, target_component=1, mission_type=MavMissionType.ALL))
+    assert [(a.type, a.mission_type) for a in pair.gcs.of_type(ev.MissionAck)] == [
+        (MavMissionResult.ACCEPTED, 0), (MavMissionResult.UNSUPPORTED, 0), (MavMissionResult.ACCEPTED, 255)]
+    pair.gcs.send(ev.MissionRequestList(target_system=7, target_component=1))           # another vehicle's
+    assert len(pair.gcs.of_type(ev.MissionCount)) == 3
+
+
+def test_extended_sys_state_says_at_rest_while_disarmed_and_under_way_while_armed():
+    from protocols.mavlink.enums import MavLandedState
+
+    pair = SystemPair("bluerov2_heavy")
+    pair.run(1.5)
+    assert [s.landed_state for s in pair.gcs.of_type(ev.ExtendedSysState)] == [MavLandedState.ON_GROUND] * 2
+    pair.gcs.arm_when_ready()
+    t = pair.now
+    pair.run(2.1)
+    states = pair.gcs.of_type(ev.ExtendedSysState, t)
+    assert len(states) == 2 and all(s.landed_state == MavLandedState.IN_AIR for s in states)

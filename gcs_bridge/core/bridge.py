@@ -25,11 +25,19 @@ from numpy.typing import NDArray
 
 from gcs_bridge.allocation.allocator import AllocationResult
 from gcs_bridge.core import commands as cmd
+from gcs_bridge.core import missions
 from gcs_bridge.core import vehicle_state as vs
 from gcs_bridge.core.actuation import ZERO_CHANNELS, ActuationChain, ActuatorCommand, channels_used, encoder_for
 from gcs_bridge.core.assembly import build_vehicle
 from gcs_bridge.core.parameters import ParameterService, Settings
-from gcs_bridge.core.reporting import StatusTexts, autopilot_version, elapsed, heartbeat, sys_status
+from gcs_bridge.core.reporting import (
+    StatusTexts,
+    autopilot_version,
+    elapsed,
+    extended_sys_state,
+    heartbeat,
+    sys_status,
+)
 from gcs_bridge.core.setpoints import SetpointStreamData, unflyable
 from gcs_bridge.core.streams import MessageStreams, StreamDefaults
 from gcs_bridge.core.telemetry import Rejected, TelemetryReader, TelemetrySample
@@ -269,6 +277,8 @@ class BridgeCore:
             out.to_gcs.extend(self.parameters.request_read(event))
         elif isinstance(event, ev.ParamSet):
             self._param_set(event, now, out)
+        elif isinstance(event, ev.MissionRequestList | ev.MissionCount | ev.MissionClearAll):
+            out.to_gcs.append(missions.answer(event))
         elif isinstance(event, ev.Timesync) and event.tc1_ns == 0:   # a request: answer with our clock
             out.to_gcs.append(ev.Timesync(tc1_ns=round(now * 1e9), ts1_ns=event.ts1_ns))
         elif isinstance(event, ev.FileTransferProtocol) and ftp_is_request(event):
@@ -434,6 +444,8 @@ class BridgeCore:
             out.to_gcs.append(self.heartbeat())
         if self._streams.due(MessageId.SYS_STATUS, now):
             out.to_gcs.append(sys_status(self.state, thrusters_healthy=bool(self.actuation.healthy.all())))
+        if self._streams.due(MessageId.EXTENDED_SYS_STATE, now):
+            out.to_gcs.append(extended_sys_state(self.state))
         if self._streams.due(MessageId.ACTUATOR_OUTPUT_STATUS, now):
             channels = last.channels.tolist() if last is not None else [0.0] * HIL_CHANNELS
             out.to_gcs.append(ev.ActuatorOutputStatus(time_usec=tel.time_usec if tel else 0, active=HIL_CHANNELS,

@@ -12,6 +12,7 @@ from protocols.mavlink import events as ev
 from protocols.mavlink.enums import (
     MAV_TYPE_BY_KIND,
     MavAutopilot,
+    MavLandedState,
     MavModeFlag,
     MavProtocolCapability,
     MavSeverity,
@@ -64,6 +65,13 @@ def sys_status(state: VehicleState, *, thrusters_healthy: bool) -> ev.SysStatus:
     return ev.SysStatus(sensors_present=int(_PRESENT), sensors_enabled=int(_PRESENT), sensors_health=health)
 
 
+def extended_sys_state(state: VehicleState) -> ev.ExtendedSysState:
+    """EXTENDED_SYS_STATE: IN_AIR (under way: the thrusters are driven) while armed, else ON_GROUND (at
+    rest) — landed exactly when disarmed, as PX4's rover and airship land detectors decide; no VTOL state."""
+    landed = MavLandedState.IN_AIR if state.armed else MavLandedState.ON_GROUND
+    return ev.ExtendedSysState(vtol_state=0, landed_state=landed)
+
+
 #: what the bridge really implements (AUTOPILOT_VERSION.capabilities): float parameters, COMMAND_INT,
 #: body-rate and local velocity setpoints, MAVLink 2 — no missions, no FTP
 CAPABILITIES = (MavProtocolCapability.PARAM_FLOAT | MavProtocolCapability.COMMAND_INT
@@ -95,5 +103,5 @@ class StatusTexts:
         return [ev.StatusText(severity=severity, text=text[: ev.STATUSTEXT_LEN])]
 
 
-__all__ = ["CAPABILITIES", "CLOCK_EPS_S", "PX4_AUTO_LOITER", "StatusTexts", "autopilot_version", "elapsed", "heartbeat",
-           "sys_status"]
+__all__ = ["CAPABILITIES", "CLOCK_EPS_S", "PX4_AUTO_LOITER", "StatusTexts", "autopilot_version", "elapsed",
+           "extended_sys_state", "heartbeat", "sys_status"]

@@ -35,6 +35,7 @@ class StreamDefaults:
                 MessageId.ATTITUDE_QUATERNION: self.telemetry_period_s,
                 MessageId.LOCAL_POSITION_NED: self.telemetry_period_s,
                 MessageId.SYS_STATUS: self.sys_status_period_s,
+                MessageId.EXTENDED_SYS_STATE: self.sys_status_period_s,
                 MessageId.ACTUATOR_OUTPUT_STATUS: self.actuator_status_period_s}
 
 
