@@ -391,3 +391,21 @@ def test_an_absolute_yaw_setpoint_is_refused_with_its_reason_not_flown_in_part(r
     assert not out.setpoint_accepted and rov.counters.setpoints_rejected == 1
     assert any("absolute yaw is not flown" in t for t in texts(out))
     assert rov.view().twist_setpoint_B[0] == pytest.approx(0.2)     # the last flyable setpoint still holds
+
+
+def test_a_long_statustext_goes_out_in_chunks_not_cut(rov):
+    name = "CL_KD_U" if "classical" in rov.params.gains else "TR_KD_U"
+    out = rov.on_gcs(ev.ParamSet(param_id=name, value=float("inf"), param_type=9, target_system=1, **GCS), 0.0)
+    chunks = [e for e in out.to_gcs if isinstance(e, ev.StatusText)]
+    text = "".join(c.text for c in chunks)
+    assert text == f"{name} refused: not a finite number"           # 33 characters: one frame, id 0
+    assert [c.id for c in chunks] == [0]
+    out = rov.set_thruster_health(np.array([False] * 7 + [True]), 0.1)      # seven names: > 50 characters
+    groups: dict[int, list[ev.StatusText]] = {}
+    for e in out.to_gcs:
+        if isinstance(e, ev.StatusText) and e.id:
+            groups.setdefault(e.id, []).append(e)
+    (chunked,) = [g for g in groups.values() if g[0].text.startswith("thrusters out")]
+    assert [c.chunk_seq for c in chunked] == list(range(len(chunked))) and len(chunked) >= 2
+    names = [t.name for t in rov.params.thrusters[:7]]
+    assert "".join(c.text for c in chunked) == f"thrusters out: {', '.join(names)}"

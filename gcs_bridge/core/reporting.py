@@ -87,20 +87,25 @@ def autopilot_version(vehicle_name: str, system_id: int) -> ev.AutopilotVersion:
 
 
 class StatusTexts:
-    """STATUSTEXT at most once per ``min_interval_s`` per key, unless forced (state changes are)."""
+    """STATUSTEXT at most once per ``min_interval_s`` per key, unless forced (state changes are). A text
+    longer than one frame's 50 bytes goes out in MAVLink 2 chunks (shared ``id``, ``chunk_seq``), never cut."""
 
-    __slots__ = ("_last_s", "min_interval_s")
+    __slots__ = ("_chunk_id", "_last_s", "min_interval_s")
 
     def __init__(self, min_interval_s: float) -> None:
         self.min_interval_s = min_interval_s
         self._last_s: dict[str, float] = {}
+        self._chunk_id = 0
 
     def text(self, now: float, key: str, severity: MavSeverity, text: str, *,
              force: bool = False) -> list[ev.StatusText]:
         if not force and not elapsed(now, self._last_s.get(key), self.min_interval_s):
             return []
         self._last_s[key] = now
-        return [ev.StatusText(severity=severity, text=text[: ev.STATUSTEXT_LEN])]
+        if len(text.encode("ascii", "replace")) <= ev.STATUSTEXT_LEN:
+            return [ev.StatusText(severity=severity, text=text)]       # id 0: not chunked
+        self._chunk_id = self._chunk_id % 0xFFFF + 1
+        return ev.statustext_chunks(severity, text, self._chunk_id)
 
 
 __all__ = ["CAPABILITIES", "CLOCK_EPS_S", "PX4_AUTO_LOITER", "StatusTexts", "autopilot_version", "elapsed",
