@@ -100,6 +100,11 @@ STRATEGIES: dict[type, st.SearchStrategy[ev.MavlinkEvent]] = {
     ev.MissionClearAll: st.builds(ev.MissionClearAll, target_system=u8, target_component=u8, mission_type=u8),
     ev.MissionAck: st.builds(ev.MissionAck, target_system=u8, target_component=u8, type=u8, mission_type=u8),
     ev.ExtendedSysState: st.builds(ev.ExtendedSysState, vtol_state=u8, landed_state=u8),
+    ev.GlobalPositionInt: st.builds(ev.GlobalPositionInt, time_boot_ms=u32, latitude_deg=scaled(i32, 1e7),
+                                    longitude_deg=scaled(i32, 1e7), altitude_m=scaled(i32, 1e3),
+                                    relative_altitude_m=scaled(i32, 1e3),
+                                    velocity_m_s=st.tuples(*[scaled(i16, 100)] * 3),
+                                    heading_deg=st.none() | scaled(st.integers(0, 35999), 100)),
     ev.AutopilotVersion: st.builds(
         ev.AutopilotVersion, capabilities=u64, flight_sw_version=u32, middleware_sw_version=u32,
         os_sw_version=u32, board_version=u32, flight_custom_version=st.binary(min_size=8, max_size=8),

@@ -34,6 +34,7 @@ from protocols.mavlink.events import (
     CommandLong,
     ExtendedSysState,
     FileTransferProtocol,
+    GlobalPositionInt,
     Heartbeat,
     HilActuatorControls,
     HomePosition,
@@ -521,6 +522,14 @@ def _d_autopilot_version(m: Any, s: int, c: int) -> MavlinkEvent:
         source_system=s, source_component=c)
 
 
+def _d_global_position_int(m: Any, s: int, c: int) -> MavlinkEvent:
+    return GlobalPositionInt(time_boot_ms=m.time_boot_ms, latitude_deg=m.lat / 1e7, longitude_deg=m.lon / 1e7,
+                             altitude_m=m.alt / 1e3, relative_altitude_m=m.relative_alt / 1e3,
+                             velocity_m_s=(m.vx / 100, m.vy / 100, m.vz / 100),
+                             heading_deg=None if m.hdg == _UINT16_MAX else m.hdg / 100,
+                             source_system=s, source_component=c)
+
+
 def _d_home_position(m: Any, s: int, c: int) -> MavlinkEvent:
     return HomePosition(latitude_deg=m.latitude / 1e7, longitude_deg=m.longitude / 1e7, altitude_m=m.altitude / 1e3,
                         position_m=_f3((m.x, m.y, m.z)), q=_f4(m.q),
@@ -573,6 +582,7 @@ _DECODERS: dict[int, Decoder] = {
     mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: _d_extended_sys_state,
     mavlink2.MAVLINK_MSG_ID_TIMESYNC: _d_timesync,
     mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION: _d_autopilot_version,
+    mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: _d_global_position_int,
     mavlink2.MAVLINK_MSG_ID_HOME_POSITION: _d_home_position,
     mavlink2.MAVLINK_MSG_ID_STATUSTEXT: _d_statustext,
     mavlink2.MAVLINK_MSG_ID_ODOMETRY: _d_odometry,
@@ -655,6 +665,18 @@ def _e_file_transfer_protocol(e: FileTransferProtocol) -> Any:
                                                            _fixed_bytes(e, "payload", FTP_PAYLOAD_LEN))
 
 
+def _e_global_position_int(e: GlobalPositionInt) -> Any:
+    vx, vy, vz = (_round_int(v, 100, "velocity_m_s") for v in _vec(e, "velocity_m_s", 3))
+    if not all(-0x8000 <= v <= 0x7FFF for v in (vx, vy, vz)):
+        raise ValueError(f"GlobalPositionInt.velocity_m_s {e.velocity_m_s} does not fit int16 cm/s")
+    heading = _UINT16_MAX if e.heading_deg is None else _round_int(e.heading_deg, 100, "heading_deg") % 36000
+    return mavlink2.MAVLink_global_position_int_message(
+        e.time_boot_ms, _round_int(e.latitude_deg, 1e7, "latitude_deg"),
+        _round_int(e.longitude_deg, 1e7, "longitude_deg"),
+        _round_int(e.altitude_m, 1e3, "altitude_m"), _round_int(e.relative_altitude_m, 1e3, "relative_altitude_m"),
+        vx, vy, vz, heading)
+
+
 def _e_home_position(e: HomePosition) -> Any:
     return mavlink2.MAVLink_home_position_message(
         _round_int(e.latitude_deg, 1e7, "latitude_deg"), _round_int(e.longitude_deg, 1e7, "longitude_deg"),
@@ -717,6 +739,7 @@ _ENCODERS: dict[type, Callable[[Any], Any]] = {
         e.capabilities, e.flight_sw_version, e.middleware_sw_version, e.os_sw_version, e.board_version,
         _fixed_bytes(e, "flight_custom_version", 8), _fixed_bytes(e, "middleware_custom_version", 8),
         _fixed_bytes(e, "os_custom_version", 8), e.vendor_id, e.product_id, e.uid, _fixed_bytes(e, "uid2", 18)),
+    GlobalPositionInt: _e_global_position_int,
     HomePosition: _e_home_position,
     StatusText: _e_statustext,
     Odometry: _e_odometry,

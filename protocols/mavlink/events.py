@@ -339,6 +339,24 @@ class AutopilotVersion(MavlinkEvent):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class GlobalPositionInt(MavlinkEvent):
+    """GLOBAL_POSITION_INT (33): the filtered global position (MAVSDK's ``position``, ``velocity_ned``,
+    ``heading``).
+
+    Wire: latitude/longitude int32 degE7, altitude and relative altitude int32 mm, velocity int16 cm/s
+    (NED), heading uint16 cdeg with UINT16_MAX for unknown (``heading_deg`` None).
+    """
+
+    time_boot_ms: int = 0
+    latitude_deg: float = 0.0
+    longitude_deg: float = 0.0
+    altitude_m: float = 0.0            #: above mean sea level
+    relative_altitude_m: float = 0.0   #: above home
+    velocity_m_s: Vec3 = (0.0, 0.0, 0.0)   #: NED
+    heading_deg: float | None = None   #: 0 ≤ ψ < 360
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class HomePosition(MavlinkEvent):
     """HOME_POSITION (242). Answering it stops MAVProxy's GET_HOME_POSITION polling.
 
