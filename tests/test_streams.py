@@ -164,3 +164,39 @@ def test_extended_sys_state_says_at_rest_while_disarmed_and_under_way_while_arme
     pair.run(2.1)
     states = pair.gcs.of_type(ev.ExtendedSysState, t)
     assert len(states) == 2 and all(s.landed_state == MavLandedState.IN_AIR for s in states)
+
+
+def test_global_position_follows_the_local_position_about_the_origin_at_5_hz():
+    import math
+
+    import numpy as np
+
+    from gcs_bridge.core import BridgeConfig
+    from gcs_bridge.model.geodesy import GeodeticOrigin
+
+    origin = GeodeticOrigin(59.9, 10.7, 2.0)
+    pair = SystemPair("bluerov2_heavy", bridge=BridgeConfig(origin=origin))
+    pair.gcs.arm_when_ready()
+    t = pair.now
+
+    def stream(p: SystemPair) -> None:
+        p.gcs.velocity(0.4, 0.2, 0.1, 0.2)
+    pair.run(6.0, every=stream, every_s=0.05)
+    assert rate_hz(pair, ev.GlobalPositionInt, t) == pytest.approx(5.0, rel=0.03)
+    (last_time, fix), odometry = pair.gcs.timed(ev.GlobalPositionInt)[-1], pair.gcs.of_type(ev.Odometry)
+    (same,) = [o for o in odometry if o.time_usec // 1000 == fix.time_boot_ms]
+    north, east, down = same.position_m
+    assert (north, east, down) != (0.0, 0.0, 0.0)
+    assert (fix.latitude_deg, fix.longitude_deg) == pytest.approx(origin.to_geodetic(north, east, down)[:2], abs=1e-7)
+    assert fix.altitude_m == pytest.approx(2.0 - down, abs=1e-3) and fix.relative_altitude_m == pytest.approx(-down,
+                                                                                                              abs=1e-3)
+    w, x, y, z = same.q
+    yaw = math.degrees(math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))) % 360.0
+    assert fix.heading_deg == pytest.approx(yaw, abs=0.01)
+    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    np.testing.assert_allclose(fix.velocity_m_s, R @ np.array(same.velocity_m_s), atol=0.006)   # cm/s on the wire
+    pair.gcs.command(MavCmd.GET_HOME_POSITION)
+    (home,) = pair.gcs.of_type(ev.HomePosition, last_time)
+    assert (home.latitude_deg, home.longitude_deg, home.altitude_m) == pytest.approx((59.9, 10.7, 2.0), abs=1e-7)

@@ -35,7 +35,9 @@ from gcs_bridge.core.reporting import (
     autopilot_version,
     elapsed,
     extended_sys_state,
+    global_position,
     heartbeat,
+    home_position,
     sys_status,
 )
 from gcs_bridge.core.setpoints import SetpointStreamData, unflyable
@@ -43,6 +45,7 @@ from gcs_bridge.core.streams import MessageStreams, StreamDefaults
 from gcs_bridge.core.telemetry import Rejected, TelemetryReader, TelemetrySample
 from gcs_bridge.core.view import BridgeView, Counters
 from gcs_bridge.model import VehicleParams
+from gcs_bridge.model.geodesy import PX4_SITL_ORIGIN, GeodeticOrigin
 from protocols.mavlink import events as ev
 from protocols.mavlink.codec import addressed_to_us
 from protocols.mavlink.enums import HIL_CHANNELS, MavResult, MavSeverity, MessageId
@@ -100,6 +103,7 @@ class BridgeConfig:
     setpoint_timeout_s: float | None = None   # None: 1 s (PX4's COM_OF_LOSS_T)
     telemetry_timeout_s: float | None = None  # None: 0.3 s
     gcs_allowed_systems: frozenset[int] | None = None   # None: any GCS; else setpoints/commands/params only from these
+    origin: GeodeticOrigin = field(default_factory=lambda: GeodeticOrigin(*PX4_SITL_ORIGIN))   # of the local frame
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -338,7 +342,7 @@ class BridgeCore:
             self._fire(cmd.MODE_TRIGGER[request.mode], now, out)
         elif isinstance(request, cmd.RequestMessage):
             if request.message_id == MessageId.HOME_POSITION:
-                out.to_gcs.append(ev.HomePosition())
+                out.to_gcs.append(home_position(self.config.origin))
             elif request.message_id == MessageId.AUTOPILOT_VERSION:
                 out.to_gcs.append(autopilot_version(self.params.name, self.config.system_id))
             else:
@@ -382,6 +386,8 @@ class BridgeCore:
             self._forward(message_id, event, now, out)
         if isinstance(sample, TelemetrySample):
             self._control(sample, now, out)
+            if sample.p_N is not None and self._streams.due(MessageId.GLOBAL_POSITION_INT, now):
+                out.to_gcs.append(global_position(sample, sample.p_N, self.config.origin))
         if not isinstance(event, ev.LocalPositionNed):
             self._forward(message_id, event, now, out)
         return out

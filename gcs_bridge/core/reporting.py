@@ -5,9 +5,15 @@ rate-limited STATUSTEXT, and the clock-rounding rule every timer of the core use
 from __future__ import annotations
 
 import hashlib
+import math
+
+import numpy as np
+from numpy.typing import NDArray
 
 from gcs_bridge.core.commands import PX4_MAIN_MODE
+from gcs_bridge.core.telemetry import TelemetrySample
 from gcs_bridge.core.vehicle_state import Mode, VehicleState
+from gcs_bridge.model.geodesy import GeodeticOrigin
 from protocols.mavlink import events as ev
 from protocols.mavlink.enums import (
     MAV_TYPE_BY_KIND,
@@ -19,6 +25,8 @@ from protocols.mavlink.enums import (
     MavState,
     MavSysStatusSensor,
 )
+
+Array = NDArray[np.float64]
 
 #: PX4 AUTO sub-mode LOITER (custom_mode bits 24..31): what HOLD is reported as
 PX4_AUTO_LOITER = 3
@@ -65,6 +73,24 @@ def sys_status(state: VehicleState, *, thrusters_healthy: bool) -> ev.SysStatus:
     return ev.SysStatus(sensors_present=int(_PRESENT), sensors_enabled=int(_PRESENT), sensors_health=health)
 
 
+def global_position(sample: TelemetrySample, p_N: Array, origin: GeodeticOrigin) -> ev.GlobalPositionInt:
+    """GLOBAL_POSITION_INT of a telemetry sample whose local NED position ``p_N`` is known, about ``origin``
+    (home is the origin: the relative altitude is −z)."""
+    latitude, longitude, altitude = origin.to_geodetic(float(p_N[0]), float(p_N[1]), float(p_N[2]))
+    R = sample.R_NB
+    heading = math.degrees(math.atan2(float(R[1, 0]), float(R[0, 0]))) % 360.0
+    vn, ve, vd = (float(v) for v in sample.v_N)
+    return ev.GlobalPositionInt(time_boot_ms=sample.time_usec // 1000, latitude_deg=latitude, longitude_deg=longitude,
+                                altitude_m=altitude, relative_altitude_m=-float(p_N[2]), velocity_m_s=(vn, ve, vd),
+                                heading_deg=heading)
+
+
+def home_position(origin: GeodeticOrigin) -> ev.HomePosition:
+    """HOME_POSITION: the origin of the local frame."""
+    return ev.HomePosition(latitude_deg=origin.latitude_deg, longitude_deg=origin.longitude_deg,
+                           altitude_m=origin.altitude_m)
+
+
 def extended_sys_state(state: VehicleState) -> ev.ExtendedSysState:
     """EXTENDED_SYS_STATE: IN_AIR (under way: the thrusters are driven) while armed, else ON_GROUND (at
     rest) — landed exactly when disarmed, as PX4's rover and airship land detectors decide; no VTOL state."""
@@ -109,4 +135,4 @@ class StatusTexts:
 
 
 __all__ = ["CAPABILITIES", "CLOCK_EPS_S", "PX4_AUTO_LOITER", "StatusTexts", "autopilot_version", "elapsed",
-           "extended_sys_state", "heartbeat", "sys_status"]
+           "extended_sys_state", "global_position", "heartbeat", "home_position", "sys_status"]

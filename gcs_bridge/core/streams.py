@@ -29,11 +29,13 @@ class StreamDefaults:
     telemetry_period_s: float         # ODOMETRY, ATTITUDE(_QUATERNION), LOCAL_POSITION_NED forwarded
     sys_status_period_s: float
     actuator_status_period_s: float
+    global_position_period_s: float = 0.2    # 5 Hz, PX4's rate for GLOBAL_POSITION_INT on a normal link
 
     def periods(self) -> dict[int, float]:
         return {MessageId.ODOMETRY: self.telemetry_period_s, MessageId.ATTITUDE: self.telemetry_period_s,
                 MessageId.ATTITUDE_QUATERNION: self.telemetry_period_s,
                 MessageId.LOCAL_POSITION_NED: self.telemetry_period_s,
+                MessageId.GLOBAL_POSITION_INT: self.global_position_period_s,
                 MessageId.SYS_STATUS: self.sys_status_period_s,
                 MessageId.EXTENDED_SYS_STATE: self.sys_status_period_s,
                 MessageId.ACTUATOR_OUTPUT_STATUS: self.actuator_status_period_s}

@@ -32,12 +32,15 @@ _BODY_FRAMES = (MavFrame.BODY_FRD, MavFrame.BODY_NED, MavFrame.BODY_OFFSET_NED)
 
 @dataclass(frozen=True, slots=True, eq=False)
 class TelemetrySample:
-    """One sample: ``nu`` (controlled DOFs, body FRD, SI), ``R_NB`` (3, 3) body → NED."""
+    """One sample: ``nu`` (controlled DOFs, body FRD, SI), ``R_NB`` (3, 3) body → NED, ``v_N`` (3,) the
+    linear velocity in NED, ``p_N`` (3,) the position in the local NED frame when the vehicle sent one."""
 
     time_usec: int
     nu: Array
     R_NB: Array
     received_s: float       # arrival, on the shell's clock
+    v_N: Array
+    p_N: Array | None
 
 
 class Rejected(Enum):
@@ -68,8 +71,9 @@ class TelemetryReader:
             if self._attitude is None or self._odometry_seen:
                 return None
             R, rates = self._attitude
-            v_B = R.T @ np.asarray(event.velocity_m_s, dtype=float)
-            return TelemetrySample(event.time_boot_ms * 1000, self._reduce(np.concatenate([v_B, rates])), R, now)
+            v_N = np.asarray(event.velocity_m_s, dtype=float)
+            return TelemetrySample(event.time_boot_ms * 1000, self._reduce(np.concatenate([R.T @ v_N, rates])), R,
+                                   now, v_N, np.asarray(event.position_m, dtype=float))
         if isinstance(event, ev.Attitude):
             R = rotation_zyx(event.roll_rad, event.pitch_rad, event.yaw_rad)
         else:
@@ -89,11 +93,15 @@ class TelemetryReader:
             return Rejected.INVALID
         R = rotation_from_quaternion(q / norm)
         v = np.asarray(event.velocity_m_s, dtype=float)
-        if event.child_frame_id not in _BODY_FRAMES:
-            v = R.T @ v
+        if event.child_frame_id in _BODY_FRAMES:
+            v_B, v_N = v, R @ v
+        else:
+            v_B, v_N = R.T @ v, v
         self._odometry_seen = True
-        nu_full = np.concatenate([v, np.asarray(event.angular_velocity_rad_s, dtype=float)])
-        return TelemetrySample(event.time_usec, self._reduce(nu_full), R, now)
+        nu_full = np.concatenate([v_B, np.asarray(event.angular_velocity_rad_s, dtype=float)])
+        p = event.position_m
+        p_N = np.asarray(p, dtype=float) if event.frame_id == MavFrame.LOCAL_NED and math.isfinite(sum(p)) else None
+        return TelemetrySample(event.time_usec, self._reduce(nu_full), R, now, v_N, p_N)
 
 
 __all__ = ["Rejected", "TelemetryReader", "TelemetrySample"]
