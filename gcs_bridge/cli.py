@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from gcs_bridge.model import VehicleFileError, load_vehicle
+from gcs_bridge.model.geodesy import PX4_SITL_ORIGIN, GeodeticOrigin
 from gcs_bridge.model.vehicle_file import parse_override
 from gcs_bridge.transports.udp import LinkError
 
@@ -123,7 +124,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     build_vehicle(params)  # cross-section checks: one clear sentence before any socket opens
     can = _can_config(params, pick) if output == "dronecan" else None
     allowed = _allow_list(args.gcs_allow)
-    bridge = BridgeConfig(system_id=system_id, output=output, floor_rate_hz=floor_rate,
+    origin = _origin(_text("origin", pick("origin", ",".join(map(str, PX4_SITL_ORIGIN)))))
+    bridge = BridgeConfig(system_id=system_id, output=output, floor_rate_hz=floor_rate, origin=origin,
                           setpoint_timeout_s=sp_timeout, telemetry_timeout_s=tlm_timeout, gcs_allowed_systems=allowed)
     config = ServiceConfig(gcs_links=tuple(gcs), vehicle_link=vehicle_link, bridge=bridge,
                            duration_s=args.duration, log_path=Path(args.log) if args.log else None, can=can,
@@ -200,6 +202,15 @@ def _signing_options(args: argparse.Namespace) -> SigningOptions | None:
     return SigningOptions(key=key, state_path=state_path, state=state)
 
 
+def _origin(text: str) -> GeodeticOrigin:
+    try:
+        latitude, longitude, altitude = (float(x) for x in text.split(","))
+        return GeodeticOrigin(latitude, longitude, altitude)
+    except ValueError as exc:
+        detail = str(exc) if "origin" in str(exc) else f"expected LAT,LON,ALT in degrees and metres, got {text!r}"
+        raise UsageError(f"--origin: {detail}") from None
+
+
 def _allow_list(text: str | None) -> frozenset[int] | None:
     if not text:
         return None
@@ -229,9 +240,9 @@ def _zenoh_options(args: argparse.Namespace, params: VehicleParams) -> ZenohOpti
     return ZenohOptions(vehicle_name=name, settings=settings, publish_rate_hz=args.zenoh_rate)
 
 
-PROFILE_KEYS = {"vehicle", "gcs", "vehicle_link", "output", "floor_rate", "setpoint_timeout", "telemetry_timeout",
-                "system_id", "can_interface", "can_channel", "can_bitrate", "can_node_id", "can_rate",
-                "can_esc_timeout"}
+PROFILE_KEYS = {"vehicle", "gcs", "vehicle_link", "output", "origin", "floor_rate", "setpoint_timeout",
+                "telemetry_timeout", "system_id", "can_interface", "can_channel", "can_bitrate", "can_node_id",
+                "can_rate", "can_esc_timeout"}
 
 
 def _can_config(params: VehicleParams, pick: Pick) -> CanLinkConfig:
@@ -317,6 +328,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--setpoint-timeout", type=float, help="setpoint stream timeout, s (1.0)")
     run.add_argument("--telemetry-timeout", type=float, help="vehicle telemetry timeout, s (0.3)")
     run.add_argument("--system-id", type=int, help="MAVLink system id (1)")
+    run.add_argument("--origin", metavar="LAT,LON,ALT", help="geodetic origin of the vehicle's local frame: "
+                     "GLOBAL_POSITION_INT and HOME_POSITION (default PX4 SITL's 47.397742,8.545594,488)")
     run.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a vehicle-file key")
     run.add_argument("--duration", type=float, help="stop after this many seconds")
     run.add_argument("--log", help="write every control step to this CSV file")

@@ -111,7 +111,12 @@ def test_sigterm_sends_zero_thrust_before_exit(ports, tmp_path):
 
 
 def test_bad_command_lines_exit_2_with_one_sentence(tmp_path):
+    profile = tmp_path / "fast.toml"
+    profile.write_text('[bridge]\nvehicle = "configs/vehicles/bluerov2_heavy.toml"\nfloor_rate = "fast"\n')
     cases = [
+        (["run", "--vehicle", "configs/vehicles/bluerov2_heavy.toml", "--origin", "95,8,400"], "latitude"),
+        (["run", "--vehicle", "configs/vehicles/bluerov2_heavy.toml", "--origin", "47.4"], "LAT,LON,ALT"),
+        (["run", "--profile", str(profile)], "floor_rate must be a number"),
         (["run", "--vehicle", "configs/vehicles/bluerov2_heavy.toml", "--gcs", "tcp:1.2.3.4:5"], "udpin:HOST:PORT"),
         (["run", "--vehicle", "configs/vehicles/bluerov2_heavy.toml", "--vehicle-link", "udpin:localhost:99"],
          "not an IP address"),
