@@ -32,6 +32,14 @@ def main() -> int:
         (time.monotonic(), o.velocity_body.x_m_s, o.velocity_body.y_m_s, o.velocity_body.z_m_s)))
     armable: list[bool] = []
     telemetry.subscribe_health(lambda h, _ud=None: armable.append(bool(h.is_armable)))
+    seen: dict[str, object] = {}             # the last value of each subscription that fired
+    telemetry.subscribe_position(lambda pos, _ud=None: seen.__setitem__(
+        "position", (pos.latitude_deg, pos.longitude_deg, pos.absolute_altitude_m)))
+    telemetry.subscribe_velocity_ned(lambda v, _ud=None: seen.__setitem__(
+        "velocity_ned", (v.north_m_s, v.east_m_s, v.down_m_s)))
+    telemetry.subscribe_heading(lambda h, _ud=None: seen.__setitem__("heading_deg", h.heading_deg))
+    telemetry.subscribe_landed_state(lambda state, _ud=None: seen.__setitem__("landed_state", str(state)))
+    telemetry.subscribe_in_air(lambda in_air, _ud=None: seen.__setitem__("in_air", bool(in_air)))
     param = Param(system)
     report["TR_KD_U"] = param.get_param_float("TR_KD_U")
     param.set_param_float("MAX_U", 0.9)
@@ -72,6 +80,7 @@ def main() -> int:
         window = [s[0] for s in samples if s[0] > rate_set_at + 0.5]
         if len(window) >= 2:
             report["odometry_hz_after_set_rate"] = (len(window) - 1) / (window[-1] - window[0])
+    report["while_armed"] = dict(seen)
     late = [s for s in samples if s[0] > t0 + hold_s - 2.0]
     report["forward_m_s_last_2s"] = sum(s[1] for s in late) / len(late) if late else None
     report["samples"] = len(samples)

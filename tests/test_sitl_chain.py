@@ -153,3 +153,10 @@ def test_mavsdk_drives_the_vehicle_in_offboard(ports, tmp_path):
     assert report["is_armable_before_arm"] is True, report          # SYS_STATUS PREARM_CHECK health
     assert report["set_rate_odometry"] == "ok", report
     assert report["odometry_hz_after_set_rate"] == pytest.approx(5.0, rel=0.1), report
+    armed = report["while_armed"]                     # GLOBAL_POSITION_INT, EXTENDED_SYS_STATE decoded by MAVSDK
+    lat, lon, alt = armed["position"]                 # about the default origin, PX4 SITL's
+    assert lat == pytest.approx(47.397742, abs=1e-3) and lon == pytest.approx(8.545594, abs=1e-3), armed
+    assert alt == pytest.approx(488.0, abs=1.0), armed
+    assert armed["velocity_ned"][0] == pytest.approx(0.4, abs=0.1), armed    # heading north at the start
+    assert 0.0 <= armed["heading_deg"] < 360.0 and armed["in_air"] is True, armed
+    assert armed["landed_state"] == "2", armed        # MAVSDK's LandedState.IN_AIR: under way while armed
