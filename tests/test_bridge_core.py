@@ -332,7 +332,7 @@ def test_hold_zeroes_the_twist_and_refuses_setpoints_until_another_mode(rov):
     assert rov.on_gcs(velocity_body(0.4, 0.0, 0.0), 0.0).setpoint_accepted
     rov.on_vehicle(odometry(0.01), 0.01)
     assert rov.view().nu_d[0] == pytest.approx(0.4)
-    assert acks(rov.on_gcs(command(MAV_CMD_DO_SET_MODE, 1.0, 4.0, 0.0), 0.02)) == [(176, MAV_RESULT_ACCEPTED)]
+    assert acks(rov.on_gcs(command(MAV_CMD_DO_SET_MODE, 1.0, 4.0, 3.0), 0.02)) == [(176, MAV_RESULT_ACCEPTED)]
     hb = rov.heartbeat()
     assert hb.custom_mode == (4 << 16) | (3 << 24)          # PX4 AUTO.LOITER, which MAVSDK decodes as HOLD
     out = rov.on_gcs(velocity_body(0.4, 0.0, 0.0), 0.03)
@@ -409,3 +409,22 @@ def test_a_long_statustext_goes_out_in_chunks_not_cut(rov):
     assert [c.chunk_seq for c in chunked] == list(range(len(chunked))) and len(chunked) >= 2
     names = [t.name for t in rov.params.thrusters[:7]]
     assert "".join(c.text for c in chunked) == f"thrusters out: {', '.join(names)}"
+
+
+@pytest.mark.parametrize("params, result", [
+    ((1.0, 6.0, 0.0), MAV_RESULT_ACCEPTED),          # OFFBOARD (MAVSDK's offboard.start)
+    ((129.0, 4.0, 3.0), MAV_RESULT_ACCEPTED),        # AUTO.LOITER with the armed flag (MAVSDK's offboard.stop)
+    ((1.0, 4.0, 5.0), MAV_RESULT_UNSUPPORTED),       # AUTO.RTL (MAVSDK's return_to_launch): not flown
+    ((1.0, 4.0, 4.0), MAV_RESULT_UNSUPPORTED),       # AUTO.MISSION
+    ((1.0, 4.0, 6.0), MAV_RESULT_UNSUPPORTED),       # AUTO.LAND
+    ((1.0, 2.0, 0.0), MAV_RESULT_UNSUPPORTED),       # ALTCTL
+    ((0.0, 6.0, 0.0), MAV_RESULT_UNSUPPORTED),       # no CUSTOM_MODE_ENABLED: not a PX4 mode
+    ((1.0, math.nan, 0.0), MAV_RESULT_UNSUPPORTED),
+])
+def test_modes_the_bridge_cannot_fly_are_refused_not_mapped(rov, params, result):
+    before = rov.heartbeat().custom_mode
+    assert acks(rov.on_gcs(command(MAV_CMD_DO_SET_MODE, *params), 0.0)) == [(176, result)]
+    if result == MAV_RESULT_UNSUPPORTED:
+        assert rov.heartbeat().custom_mode == before          # the heartbeat reports the mode really flown
+    else:
+        assert rov.heartbeat().custom_mode >> 16 & 0xFF == int(params[1])

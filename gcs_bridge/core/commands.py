@@ -1,8 +1,11 @@
 """The COMMAND microservice (pure): COMMAND_LONG / COMMAND_INT → what the GCS asks for.
 
 `interpret(command, params)` decodes a command into a request the bridge carries out; the bridge
-answers every command with exactly one COMMAND_ACK. PX4's numbering is used for modes
-(DO_SET_MODE param 2 = PX4 main mode; MAVSDK decodes the flight mode from custom_mode bits 16..23).
+answers every command with exactly one COMMAND_ACK. PX4's numbering is used for modes: DO_SET_MODE
+param 1 must carry MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param 2 is the PX4 main mode and param 3 its
+sub-mode (MAVSDK decodes the flight mode from custom_mode bits 16..23 and 24..31). A mode the bridge
+cannot fly is refused, never mapped onto another: of PX4's AUTO modes only AUTO.LOITER (HOLD: zero
+twist) is flown — AUTO.RTL, MISSION, LAND, TAKEOFF … are UNSUPPORTED.
 """
 
 from __future__ import annotations
@@ -11,11 +14,14 @@ import math
 from dataclasses import dataclass
 
 from gcs_bridge.core.vehicle_state import Mode, Trigger
-from protocols.mavlink.enums import MavCmd, MessageId
+from protocols.mavlink.enums import MavCmd, MavModeFlag, MessageId
 
 #: PX4 main modes (custom_mode bits 16..23) and what each means here. AUTO (4) — MAVSDK's offboard.stop()
-#: asks for AUTO.LOITER — holds: zero twist.
+#: and hold() ask for AUTO.LOITER — holds: zero twist.
 PX4_MAIN_MODE = {Mode.MANUAL: 1, Mode.POSITION: 3, Mode.HOLD: 4, Mode.OFFBOARD: 6}
+PX4_AUTO = PX4_MAIN_MODE[Mode.HOLD]
+#: PX4 AUTO sub-mode LOITER (custom_mode bits 24..31): the only AUTO mode the bridge flies
+PX4_AUTO_LOITER = 3
 MODE_TRIGGER = {Mode.MANUAL: Trigger.MODE_MANUAL, Mode.POSITION: Trigger.MODE_POSITION,
                 Mode.OFFBOARD: Trigger.MODE_OFFBOARD, Mode.HOLD: Trigger.MODE_HOLD}
 _MODE_OF_MAIN = {main: mode for mode, main in PX4_MAIN_MODE.items()}
@@ -70,8 +76,13 @@ def interpret(command: int, params: tuple[float, ...]) -> Request:
             return Disarm()
         return Unsupported(invalid_argument=True)
     if command == MavCmd.DO_SET_MODE:
-        mode = _MODE_OF_MAIN.get(_integer(params[1]))
-        return Unsupported() if mode is None else SetMode(mode)
+        if not _integer(params[0]) & MavModeFlag.CUSTOM_MODE_ENABLED:
+            return Unsupported()             # a MAV_MODE without a custom mode: nothing the bridge flies
+        main = _integer(params[1])
+        mode = _MODE_OF_MAIN.get(main)
+        if mode is None or (main == PX4_AUTO and _integer(params[2]) != PX4_AUTO_LOITER):
+            return Unsupported()
+        return SetMode(mode)
     if command == MavCmd.REQUEST_MESSAGE:
         return RequestMessage(_integer(params[0]))
     if command == MavCmd.GET_HOME_POSITION:
@@ -83,5 +94,5 @@ def interpret(command: int, params: tuple[float, ...]) -> Request:
     return Unsupported()
 
 
-__all__ = ["MODE_TRIGGER", "PX4_MAIN_MODE", "Arm", "Disarm", "Request", "RequestMessage", "SetMessageInterval",
-           "SetMode", "Unsupported", "interpret"]
+__all__ = ["MODE_TRIGGER", "PX4_AUTO", "PX4_AUTO_LOITER", "PX4_MAIN_MODE", "Arm", "Disarm", "Request",
+           "RequestMessage", "SetMessageInterval", "SetMode", "Unsupported", "interpret"]

@@ -10,7 +10,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs_bridge.core.commands import PX4_MAIN_MODE
+from gcs_bridge.core.commands import PX4_AUTO_LOITER, PX4_MAIN_MODE
 from gcs_bridge.core.telemetry import TelemetrySample
 from gcs_bridge.core.vehicle_state import Mode, VehicleState
 from gcs_bridge.model.geodesy import GeodeticOrigin
@@ -28,8 +28,6 @@ from protocols.mavlink.enums import (
 
 Array = NDArray[np.float64]
 
-#: PX4 AUTO sub-mode LOITER (custom_mode bits 24..31): what HOLD is reported as
-PX4_AUTO_LOITER = 3
 #: rounding in differences of clock readings: a period that has elapsed but for this much has elapsed
 #: (without it a 20 ms period on a 5 ms tick grid fires every 25 ms whenever the difference rounds down)
 CLOCK_EPS_S = 1e-6
@@ -134,5 +132,5 @@ class StatusTexts:
         return ev.statustext_chunks(severity, text, self._chunk_id)
 
 
-__all__ = ["CAPABILITIES", "CLOCK_EPS_S", "PX4_AUTO_LOITER", "StatusTexts", "autopilot_version", "elapsed",
+__all__ = ["CAPABILITIES", "CLOCK_EPS_S", "StatusTexts", "autopilot_version", "elapsed",
            "extended_sys_state", "global_position", "heartbeat", "home_position", "sys_status"]
