@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs_bridge.core import ActuatorCommand, BridgeConfig, BridgeCore, Outputs
+from gcs_bridge.core.publish_schedule import PublishSchedule
 from gcs_bridge.model import VehicleParams
 from gcs_bridge.transports.udp import LinkSpec, UdpLink
 from protocols.mavlink import events as ev
@@ -129,8 +130,8 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
 
     zenoh_link: ZenohLink | None = None
     arbiter: SetpointArbiter | None = None
-    zenoh_period = 1.0 / config.zenoh.publish_rate_hz if config.zenoh is not None else 0.0
-    zenoh_last = [-1e9]
+    # deadline scheduling: the rate is publish_rate_hz, not lower by the telemetry's phase (issue 13)
+    zenoh_schedule = PublishSchedule(1.0 / config.zenoh.publish_rate_hz) if config.zenoh is not None else None
 
     signing_counters = [LinkSigningCounters() for _ in config.gcs_links]
 
@@ -194,12 +195,12 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
             if zenoh_link is not None:
                 zenoh_link.observe_vehicle(event)
             emit(core.on_vehicle(event, now), now)   # the actuator datagram goes out first ...
-            if zenoh_link is not None and isinstance(event, ev.Odometry) and now - zenoh_last[0] >= zenoh_period:
-                zenoh_last[0] = now
+            if (zenoh_link is not None and zenoh_schedule is not None and isinstance(event, ev.Odometry)
+                    and zenoh_schedule.due(now)):
                 zenoh_link.signing_counters = (sum(c.unsigned for c in signing_counters),
                                                sum(c.bad_signature for c in signing_counters),
                                                sum(c.replayed for c in signing_counters))
-                zenoh_link.publish(core, now, arbiter)   # ... then the zenoh snapshot, at ≤ publish_rate_hz
+                zenoh_link.publish(core, now, arbiter)   # ... then the zenoh snapshot, at publish_rate_hz
 
     for index, spec in enumerate(config.gcs_links):
         gcs_links.append(await UdpLink.open(spec, functools.partial(on_gcs, index), learn_peers=False))
