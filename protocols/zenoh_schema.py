@@ -140,6 +140,11 @@ COUNTER_NAMES = ("setpoints_accepted", "setpoints_rejected", "setpoints_clamped"
                  "telemetry_timeouts", "setpoint_timeouts", "foreign_source")
 # MAVLink frames the GCS links refused because of signing (summed over the links), in wire order
 SIGNING_COUNTER_NAMES = ("signing_unsigned", "signing_bad_signature", "signing_replayed")
+# the DroneCAN output (zero without CAN), in wire order: garbage frames / transfers dropped by the decoder,
+# esc.Status from a node other than the one bound to its slot, sends slower than the send timeout,
+# failed sends, RawCommands from another node
+CAN_COUNTER_NAMES = ("can_rx_garbage", "can_foreign_status", "can_late_sends", "can_send_failures",
+                     "can_foreign_raw_commands")
 
 
 # ---------------------------------------------------------------------------------------------- payloads
@@ -213,6 +218,7 @@ class Status:
     setpoint_age_s: float
     counters: tuple[int, ...]     # COUNTER_NAMES order
     signing_counters: tuple[int, ...] = (0, 0, 0)   # SIGNING_COUNTER_NAMES order
+    can_counters: tuple[int, ...] = (0, 0, 0, 0, 0)   # CAN_COUNTER_NAMES order
 
 
 @dataclass(frozen=True, slots=True)
@@ -248,7 +254,7 @@ _STATE = struct.Struct("<IB3xQ6d6d4d")
 _SETPOINT = struct.Struct("<IBBBxQ6d16s")
 _WRENCH = struct.Struct("<IB3xQ6d6d6d")
 _ACTUATORS = struct.Struct("<IB3xQII")
-_STATUS = struct.Struct(f"<IBBHQddBBBBI{len(COUNTER_NAMES)}I{len(SIGNING_COUNTER_NAMES)}I")
+_STATUS = struct.Struct(f"<IBBHQddBBBBI{len(COUNTER_NAMES)}I{len(SIGNING_COUNTER_NAMES)}I{len(CAN_COUNTER_NAMES)}I")
 _CMD = struct.Struct("<IB3xQ6d16s")
 _TRUTH = struct.Struct("<IBB2xQ6d4d6d6d")
 BODY_SIZES = {Kind.STATE: _STATE.size, Kind.SETPOINT: _SETPOINT.size, Kind.WRENCH: _WRENCH.size,
@@ -319,15 +325,18 @@ def pack_actuators(seq: int, time_usec: int, commands: Sequence[float], forces_N
 
 def pack_status(seq: int, time_usec: int, armed: bool, mode: int, failsafe: int, link: int, active_source: int,
                 controller: int, n_thrusters: int, failed_mask: int, telemetry_age_s: float,
-                setpoint_age_s: float, counters: Sequence[int], signing_counters: Sequence[int] = (0, 0, 0)) -> bytes:
+                setpoint_age_s: float, counters: Sequence[int], signing_counters: Sequence[int] = (0, 0, 0),
+                can_counters: Sequence[int] = (0, 0, 0, 0, 0)) -> bytes:
     if len(counters) != len(COUNTER_NAMES):
         raise SchemaError(f"status carries {len(COUNTER_NAMES)} counters, got {len(counters)}")
     if len(signing_counters) != len(SIGNING_COUNTER_NAMES):
         raise SchemaError(f"status carries {len(SIGNING_COUNTER_NAMES)} signing counters, got {len(signing_counters)}")
+    if len(can_counters) != len(CAN_COUNTER_NAMES):
+        raise SchemaError(f"status carries {len(CAN_COUNTER_NAMES)} CAN counters, got {len(can_counters)}")
     return _fit("Status", lambda: _STATUS_W.pack(
         MAGIC, SCHEMA_VERSION, Kind.STATUS, _STATUS.size, seq, 1 if armed else 0, int(mode), failsafe,
         time_usec, telemetry_age_s, setpoint_age_s, int(active_source), int(controller), link, n_thrusters,
-        failed_mask, *(c if c <= _U32 else _U32 for c in (*counters, *signing_counters))))
+        failed_mask, *(c if c <= _U32 else _U32 for c in (*counters, *signing_counters, *can_counters))))
 
 
 def pack_cmd_velocity(seq: int, time_usec: int, source_id: str, twist: Sequence[float | None]) -> bytes:
@@ -364,7 +373,7 @@ def encode(payload: Payload) -> bytes:
     if isinstance(p, Status):
         return pack_status(p.seq, p.time_usec, p.armed, p.mode, p.failsafe, p.link, p.active_source,
                            p.controller, p.n_thrusters, p.failed_mask, p.telemetry_age_s, p.setpoint_age_s,
-                           p.counters, p.signing_counters)
+                           p.counters, p.signing_counters, p.can_counters)
     if isinstance(p, CmdVelocity):
         return pack_cmd_velocity(p.seq, p.time_usec, p.source_id, p.twist)
     if isinstance(p, Truth):
@@ -475,7 +484,8 @@ def _decode_body(kind: Kind, body: memoryview) -> Payload:
                       active_source=_enum(SetpointSource, v[7], "setpoint source"),
                       controller=_enum(Controller, v[8], "controller"), link=v[9], n_thrusters=v[10],
                       failed_mask=v[11], counters=v[12:12 + len(COUNTER_NAMES)],
-                      signing_counters=v[12 + len(COUNTER_NAMES):])
+                      signing_counters=v[12 + len(COUNTER_NAMES):12 + len(COUNTER_NAMES) + len(SIGNING_COUNTER_NAMES)],
+                      can_counters=v[12 + len(COUNTER_NAMES) + len(SIGNING_COUNTER_NAMES):])
     if kind is Kind.CMD_VELOCITY:
         _exact(kind, body, _CMD.size)
         v = _CMD.unpack(body)
@@ -572,6 +582,7 @@ TOPIC_PAYLOAD: dict[str, type] = {"state": State, "setpoint": Setpoint, "wrench"
 __all__ = [
     "BRIDGE_ROOT",
     "BRIDGE_TOPICS",
+    "CAN_COUNTER_NAMES",
     "CMD_VELOCITY_TOPIC",
     "CONFIG_TOPIC",
     "COUNTER_NAMES",

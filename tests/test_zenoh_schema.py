@@ -75,15 +75,23 @@ def test_every_message_round_trips(payload):
 
 def test_layouts_are_the_documented_sizes():
     sizes = {type(p).__name__: len(zs.encode(p)) for p in examples()}
-    assert sizes == {"State": 152, "Setpoint": 88, "Wrench": 168, "Actuators": 32 + 16 * 3, "Status": 104,
+    assert sizes == {"State": 152, "Setpoint": 88, "Wrench": 168, "Actuators": 32 + 16 * 3, "Status": 124,
                      "CmdVelocity": 88, "Truth": 200 + 8 * 2}
 
 
 def test_status_carries_the_signing_counters_at_offset_92():
     status = next(p for p in examples() if isinstance(p, zs.Status))
     data = zs.encode(replace(status, signing_counters=(7, 8, 9)))
-    assert len(data) == 104 and struct.unpack_from("<3I", data, 92) == (7, 8, 9)
+    assert len(data) == 124 and struct.unpack_from("<3I", data, 92) == (7, 8, 9)
     assert zs.decode(data).signing_counters == (7, 8, 9)  # type: ignore[union-attr]
+
+
+def test_status_carries_the_can_counters_at_offset_104():
+    status = next(p for p in examples() if isinstance(p, zs.Status))
+    data = zs.encode(replace(status, signing_counters=(7, 8, 9), can_counters=(1, 2, 3, 4, 2**40)))
+    assert struct.unpack_from("<5I", data, 104) == (1, 2, 3, 4, 0xFFFFFFFF)   # saturating
+    decoded = zs.decode(data, expect=zs.Status)
+    assert decoded.signing_counters == (7, 8, 9) and decoded.can_counters == (1, 2, 3, 4, 0xFFFFFFFF)
 
 
 def test_state_bytes_are_the_documented_layout():

@@ -106,9 +106,11 @@ class Snapshotter:
 
     def encoded(self, view: BridgeView, now: float, arbiter: SetpointArbiter | None = None,
                 position_m_N: tuple[float, float, float] | None = None,
-                signing_counters: tuple[int, int, int] = (0, 0, 0)) -> tuple[bytes, bytes, bytes, bytes, bytes]:
+                signing_counters: tuple[int, int, int] = (0, 0, 0),
+                can_counters: tuple[int, ...] = (0, 0, 0, 0, 0)) -> tuple[bytes, bytes, bytes, bytes, bytes]:
         """The five payloads (BRIDGE_TOPICS order: state, setpoint, wrench, actuators, status) of
-        ``view`` at ``now`` (the shell's clock, as given to the core), encoded."""
+        ``view`` at ``now`` (the shell's clock, as given to the core), encoded. ``can_counters``: the
+        DroneCAN output's counters (``zenoh_schema.CAN_COUNTER_NAMES`` order), kept by the shell."""
         seq = self.seq
         self.seq = (seq + 1) & 0xFFFFFFFF
         tel = view.telemetry
@@ -176,7 +178,7 @@ class Snapshotter:
             _CONTROLLERS.get(view.settings.controller, zs.Controller.TRANSFORMED), n, failed,
             now - tel.received_s if tel is not None else _NAN,
             now - setpoint_s if setpoint_s is not None else _NAN,
-            self._counters(view.counters), signing_counters)
+            self._counters(view.counters), signing_counters, can_counters)
         return state, setpoint, wrench, actuators, status
 
     def snapshot(self, view: BridgeView, now: float, arbiter: SetpointArbiter | None = None,
