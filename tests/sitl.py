@@ -117,7 +117,7 @@ class TestGcs:
         self.send(ev.CommandLong(command=cmd, params=tuple(p) + (0.0,) * (7 - len(p)), target_system=1,
                                  target_component=1))
 
-    def wait_for(self, predicate, timeout: float = 10.0):  # type: ignore[no-untyped-def]
+    def wait_for(self, predicate, timeout: float = 10.0):
         end = time.monotonic() + timeout
         seen = 0
         while time.monotonic() < end:
@@ -128,7 +128,7 @@ class TestGcs:
             seen = len(self.events)
         raise AssertionError(f"timed out after {timeout} s waiting; saw {len(self.events)} events")
 
-    def of_type(self, kind, since: float = 0.0):  # type: ignore[no-untyped-def]
+    def of_type(self, kind, since: float = 0.0):
         return [e for t, e in self.events if isinstance(e, kind) and t >= since]
 
     def close(self) -> None:

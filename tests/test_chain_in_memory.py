@@ -23,7 +23,7 @@ def body_twist(o: ev.Odometry) -> np.ndarray:
     return np.array([*o.velocity_m_s, *o.angular_velocity_rad_s])
 
 
-def stream_velocity(u: float, v: float = 0.0, w: float = 0.0, r: float = 0.0):  # type: ignore[no-untyped-def]
+def stream_velocity(u: float, v: float = 0.0, w: float = 0.0, r: float = 0.0):
     return lambda pair: pair.gcs.velocity(u, v, w, r)
 
 

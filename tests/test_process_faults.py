@@ -28,7 +28,7 @@ def _stream(gcs: TestGcs, seconds: float) -> None:
         gcs.pump(0.05)
 
 
-def _rows(path) -> list[dict[str, str]]:  # type: ignore[no-untyped-def]
+def _rows(path) -> list[dict[str, str]]:
     with open(path) as f:
         return list(csv.DictReader(f))
 

@@ -32,7 +32,7 @@ def velocity(gcs: TestGcs, u: float, v: float, w: float, r: float = 0.0) -> None
                                           target_component=1))
 
 
-def stream(gcs: TestGcs, seconds: float, send) -> None:  # type: ignore[no-untyped-def]
+def stream(gcs: TestGcs, seconds: float, send) -> None:
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         send()

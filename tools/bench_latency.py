@@ -47,7 +47,7 @@ def _odometry(codec: MavlinkCodec, k: int) -> bytes:
                                     angular_velocity_rad_s=(0, 0, 0)))
 
 
-def round_trips(port: int, payloads: list[bytes], period_s: float, answer, timeout_s: float = 0.05):  # type: ignore[no-untyped-def]
+def round_trips(port: int, payloads: list[bytes], period_s: float, answer, timeout_s: float = 0.05):
     """Send each payload at ``period_s`` and time the reply that ``answer(data, k)`` accepts. Returns
     (latencies in µs, missed deadlines)."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -37,7 +37,7 @@ VARIANTS = [
 ]
 
 
-def _params(vehicle: Path, overrides):  # type: ignore[no-untyped-def]
+def _params(vehicle: Path, overrides):
     """The vehicle of one variant: overrides, or a named transformation of the baseline."""
     base = load_vehicle(vehicle)
     if overrides == "cg":        # ν, profile (27) and the wrench limits all about the CG

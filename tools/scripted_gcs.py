@@ -39,7 +39,7 @@ def paper_profile(t: float) -> list[float]:
 
 
 class ScriptedGcs:
-    def __init__(self, profile, duration_s: float, rate_hz: float, target_system: int = 1) -> None:  # type: ignore[no-untyped-def]
+    def __init__(self, profile, duration_s: float, rate_hz: float, target_system: int = 1) -> None:
         """``profile``: t -> ν_d (6 values), or None to arm and send no setpoints."""
         self.profile = profile
         self.duration_s = duration_s

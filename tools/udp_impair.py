@@ -66,13 +66,13 @@ class _Side(asyncio.DatagramProtocol):
     on_datagram: object
     transport: asyncio.DatagramTransport | None = None
 
-    def connection_made(self, transport):  # type: ignore[no-untyped-def]
+    def connection_made(self, transport):
         self.transport = transport
 
-    def datagram_received(self, data, addr):  # type: ignore[no-untyped-def]
-        self.on_datagram(data, addr)  # type: ignore[operator]
+    def datagram_received(self, data, addr):
+        self.on_datagram(data, addr)
 
-    def error_received(self, exc):  # type: ignore[no-untyped-def]
+    def error_received(self, exc):
         pass  # the other side is not up yet: keep going
 
 
@@ -98,7 +98,7 @@ class ImpairmentProxy:
         await loop.create_datagram_endpoint(lambda: self._front, local_addr=self.listen)
         await loop.create_datagram_endpoint(lambda: self._back, local_addr=(self.target[0], 0))
 
-    def _send_later(self, side: _Side, stats: ImpairStats, items: list[tuple[float, bytes]], addr) -> None:  # type: ignore[no-untyped-def]
+    def _send_later(self, side: _Side, stats: ImpairStats, items: list[tuple[float, bytes]], addr) -> None:
         loop = asyncio.get_running_loop()
         for delay, data in items:
             def go(data=data) -> None:
@@ -110,7 +110,7 @@ class ImpairmentProxy:
             else:
                 loop.call_later(delay, go)
 
-    def _impair(self, imp: Impairment, rng: random.Random, stats: ImpairStats, data: bytes):  # type: ignore[no-untyped-def]
+    def _impair(self, imp: Impairment, rng: random.Random, stats: ImpairStats, data: bytes):
         stats.received += 1
         items = plan(imp, rng, data)
         if not items:
@@ -135,13 +135,13 @@ class ImpairmentProxy:
         self.forward = self.reply = drawn
         self.draws += 1
 
-    def _from_client(self, data: bytes, addr) -> None:  # type: ignore[no-untyped-def]
+    def _from_client(self, data: bytes, addr) -> None:
         self._maybe_vary()
         self._client = addr
         self._send_later(self._back, self.forward_stats,
                          self._impair(self.forward, self._rng_f, self.forward_stats, data), self.target)
 
-    def _from_target(self, data: bytes, addr) -> None:  # type: ignore[no-untyped-def]
+    def _from_target(self, data: bytes, addr) -> None:
         if self._client is None or addr[:2] != self.target:
             return
         self._send_later(self._front, self.reply_stats, self._impair(self.reply, self._rng_r, self.reply_stats, data),
