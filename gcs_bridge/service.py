@@ -59,6 +59,8 @@ class SigningOptions:
 #: at most one "command ignored" STATUSTEXT per link and this period: an operator learns why, a flood
 #: of bad frames does not become a flood of replies
 REJECTION_NOTICE_PERIOD_S = 2.0
+#: a zenoh twist the arbiter let through but the core refused (the core says which in a STATUSTEXT)
+REFUSED_BY_CORE = "refused by the bridge: vehicle in hold or unflyable twist"
 UNSIGNED_NOTICE = "unsigned command ignored: signing required"
 BAD_SIGNATURE_NOTICE = "signed command ignored: wrong signing key"
 
@@ -274,10 +276,15 @@ def _start_zenoh(options: ZenohOptions, core: BridgeCore, emit: Emit,
 
     arbiter = SetpointArbiter(timeout_s=core.settings.setpoint_timeout_s)
 
-    def on_twist(twist: Twist6, source: str, now: float) -> None:
+    def on_twist(twist: Twist6, source: str, now: float) -> str | None:
+        """Why the twist was refused (it shows in the zenoh Status), or None when the core took it."""
         arbiter.timeout_s = core.settings.setpoint_timeout_s
-        if arbiter.offer_zenoh(source, now).accepted:
-            emit(core.accept_twist(twist, now), now)
+        decision = arbiter.offer_zenoh(source, now)
+        if not decision.accepted:
+            return decision.reason
+        out = core.accept_twist(twist, now)
+        emit(out, now)
+        return None if out.setpoint_accepted else REFUSED_BY_CORE
 
     s = options.settings
     link = ZenohLink(options.vehicle_name, mode=s.mode, connect=s.connect, listen=s.listen,

@@ -8,8 +8,11 @@ Wiring into the asyncio shell (the service calls these; nothing here decides abo
 
     def on_twist(twist, source, now):                  # runs on the event loop (loop= given below)
         arbiter.timeout_s = core.settings.setpoint_timeout_s
-        if arbiter.offer_zenoh(source, now).accepted:
-            emit(core.accept_twist(twist, now), now)
+        decision = arbiter.offer_zenoh(source, now)
+        if not decision.accepted:
+            return decision.reason                     # counted as rejected; the reason goes in Status
+        emit(core.accept_twist(twist, now), now)
+        return None
 
     link = ZenohLink(name, mode="client", connect=["tcp/127.0.0.1:7447"], on_twist=on_twist, loop=loop,
                      publish_every_n=max(1, round(control_rate_hz / 50)))    # publish at ~50 Hz
@@ -59,7 +62,8 @@ from protocols.mavlink.enums import MavFrame
 log = logging.getLogger("gcs_bridge.zenoh")
 
 Twist6 = tuple[float | None, float | None, float | None, float | None, float | None, float | None]
-OnTwist = Callable[[Twist6, str, float], None]
+#: (twist, source id, now) -> why it was refused, or None when it went to the controller
+OnTwist = Callable[[Twist6, str, float], str | None]
 PAYLOAD_ENCODING = zenoh.Encoding.APPLICATION_OCTET_STREAM.with_schema(f"gcs_bridge/{zs.SCHEMA_VERSION}")
 LOG_INTERVAL_S = 5.0
 
@@ -76,6 +80,9 @@ class ZenohLinkStats:
     commands_malformed: int = 0      # not a valid CmdVelocity (SchemaError) — dropped
     commands_stale: int = 0          # duplicate or out-of-order sequence — dropped
     commands_delivered: int = 0      # handed to on_twist
+    commands_accepted: int = 0       # on_twist took it (returned no reason)
+    commands_rejected: int = 0       # on_twist refused it (arbitration or the core), with a reason
+    last_rejection: str = ""         # why the last refused, malformed or stale command was not used
     queries: int = 0
     callback_errors: int = 0         # on_twist raised (logged; the subscriber keeps running)
 
@@ -109,6 +116,8 @@ class ZenohLink:
         self.position_m_N: tuple[float, float, float] | None = None
         # frames the GCS links refused because of signing (the shell keeps this current): Status carries it
         self.signing_counters: tuple[int, int, int] = (0, 0, 0)
+        # the DroneCAN output's counters (zenoh_schema.CAN_COUNTER_NAMES order; the shell keeps this current)
+        self.can_counters: tuple[int, ...] = (0,) * len(zs.CAN_COUNTER_NAMES)
         self._session: zenoh.Session | None = None
         self._publishers: list[tuple[zenoh.Publisher, str]] = []
         self._declared: list[zenoh.Subscriber[None] | zenoh.Queryable[None]] = []
@@ -197,7 +206,8 @@ class ZenohLink:
         snapshotter = self._snapshotter
         assert snapshotter is not None
         try:
-            payloads = snapshotter.encoded(core.view(), now, arbiter, self.position_m_N, self.signing_counters)
+            payloads = snapshotter.encoded(core.view(), now, arbiter, self.position_m_N, self.signing_counters,
+                                           self.can_counters, self.command_counters, self.stats.last_rejection)
             for (publisher, _), payload in zip(self._publishers, payloads, strict=True):
                 publisher.put(payload)
         except Exception as exc:   # noqa: BLE001 - the control loop must never see a zenoh error
@@ -218,6 +228,7 @@ class ZenohLink:
             assert isinstance(cmd, zs.CmdVelocity)   # decode checked it
         except zs.SchemaError as exc:
             self.stats.commands_malformed += 1
+            self.stats.last_rejection = f"malformed: {exc}"
             self._log("cmd", f"dropped a malformed zenoh velocity command on {self.cmd_key}: {exc}")
             return
         if self.loop is not None:
@@ -231,15 +242,31 @@ class ZenohLink:
             now = self.loop.time() if self.loop is not None else self.clock()
         if not self.sequence.accept(cmd.source_id, cmd.seq, now):
             self.stats.commands_stale += 1
+            self.stats.last_rejection = f"duplicate or out-of-order seq {cmd.seq} from {cmd.source_id!r}"
             return
         self.stats.commands_delivered += 1
         if self.on_twist is None:
+            self.stats.commands_accepted += 1
             return
         try:
-            self.on_twist(cmd.twist, cmd.source_id, now)
+            reason = self.on_twist(cmd.twist, cmd.source_id, now)
         except Exception as exc:   # noqa: BLE001 - a bug in the callback must not kill the subscriber
             self.stats.callback_errors += 1
+            self.stats.commands_rejected += 1
+            self.stats.last_rejection = "internal error in the bridge"
             self._log("callback", f"on_twist raised {type(exc).__name__}: {exc}")
+            return
+        if reason:
+            self.stats.commands_rejected += 1
+            self.stats.last_rejection = reason
+        else:
+            self.stats.commands_accepted += 1
+
+    @property
+    def command_counters(self) -> tuple[int, int, int, int]:
+        """zenoh_schema.ZENOH_COMMAND_COUNTER_NAMES order: accepted, rejected, malformed, stale."""
+        st = self.stats
+        return st.commands_accepted, st.commands_rejected, st.commands_malformed, st.commands_stale
 
     def _on_config_query(self, query: zenoh.Query) -> None:
         self.stats.queries += 1

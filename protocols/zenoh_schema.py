@@ -35,8 +35,8 @@ from typing import Any, TypeVar, cast, overload
 
 _OptTwist = tuple[float | None, float | None, float | None, float | None, float | None, float | None]
 
-SCHEMA_VERSION = 2   # 2: Status carries the GCS link's signing refusals
-SUPPORTED_VERSIONS = (2,)
+SCHEMA_VERSION = 3   # 2: Status carries the signing refusals; 3: the CAN counters and the zenoh command feedback
+SUPPORTED_VERSIONS = (3,)
 MAGIC = b"GB"
 HEADER = struct.Struct("<2sBBI")          # magic, version, kind, body length
 HEADER_SIZE = HEADER.size                 # 8
@@ -145,6 +145,11 @@ SIGNING_COUNTER_NAMES = ("signing_unsigned", "signing_bad_signature", "signing_r
 # failed sends, RawCommands from another node
 CAN_COUNTER_NAMES = ("can_rx_garbage", "can_foreign_status", "can_late_sends", "can_send_failures",
                      "can_foreign_raw_commands")
+# what became of the cmd/velocity samples the bridge received, in wire order: handed to the controller,
+# refused (arbitration: a MAVLink stream or another zenoh source holds the setpoint; or the core refused it),
+# not a valid CmdVelocity, a duplicate or out-of-order sequence number
+ZENOH_COMMAND_COUNTER_NAMES = ("zenoh_cmd_accepted", "zenoh_cmd_rejected", "zenoh_cmd_malformed", "zenoh_cmd_stale")
+REASON_LEN = 48                           # bytes of Status.last_rejection, ASCII, NUL-padded
 
 
 # ---------------------------------------------------------------------------------------------- payloads
@@ -219,6 +224,8 @@ class Status:
     counters: tuple[int, ...]     # COUNTER_NAMES order
     signing_counters: tuple[int, ...] = (0, 0, 0)   # SIGNING_COUNTER_NAMES order
     can_counters: tuple[int, ...] = (0, 0, 0, 0, 0)   # CAN_COUNTER_NAMES order
+    zenoh_command_counters: tuple[int, ...] = (0, 0, 0, 0)   # ZENOH_COMMAND_COUNTER_NAMES order
+    last_rejection: str = ""      # why the last refused (or malformed, or stale) zenoh command was refused
 
 
 @dataclass(frozen=True, slots=True)
@@ -254,7 +261,9 @@ _STATE = struct.Struct("<IB3xQ6d6d4d")
 _SETPOINT = struct.Struct("<IBBBxQ6d16s")
 _WRENCH = struct.Struct("<IB3xQ6d6d6d")
 _ACTUATORS = struct.Struct("<IB3xQII")
-_STATUS = struct.Struct(f"<IBBHQddBBBBI{len(COUNTER_NAMES)}I{len(SIGNING_COUNTER_NAMES)}I{len(CAN_COUNTER_NAMES)}I")
+_STATUS_COUNTERS = len(COUNTER_NAMES) + len(SIGNING_COUNTER_NAMES) + len(CAN_COUNTER_NAMES) + len(
+    ZENOH_COMMAND_COUNTER_NAMES)
+_STATUS = struct.Struct(f"<IBBHQddBBBBI{_STATUS_COUNTERS}I{REASON_LEN}s")
 _CMD = struct.Struct("<IB3xQ6d16s")
 _TRUTH = struct.Struct("<IBB2xQ6d4d6d6d")
 BODY_SIZES = {Kind.STATE: _STATE.size, Kind.SETPOINT: _SETPOINT.size, Kind.WRENCH: _WRENCH.size,
@@ -278,6 +287,30 @@ _ACTUATORS_W: dict[int, struct.Struct] = {
     n: struct.Struct(HEADER.format + _ACTUATORS.format.lstrip("<") + f"{2 * n}d") for n in range(MAX_THRUSTERS + 1)}
 _TRUTH_N: dict[int, struct.Struct] = {
     n: struct.Struct(_TRUTH_W.format + f"{n}d") for n in range(MAX_THRUSTERS + 1)}
+
+
+def _spans(start: int, *lengths: int) -> list[slice]:
+    out = []
+    for n in lengths:
+        out.append(slice(start, start + n))
+        start += n
+    return out
+
+
+# where each counter group sits in the unpacked Status tuple
+_COUNTERS_AT, _SIGNING_AT, _CAN_AT, _ZENOH_COMMANDS_AT = _spans(
+    12, len(COUNTER_NAMES), len(SIGNING_COUNTER_NAMES), len(CAN_COUNTER_NAMES), len(ZENOH_COMMAND_COUNTER_NAMES))
+
+
+def reason_bytes(text: str) -> bytes:
+    """A rejection reason as it fits Status: printable ASCII (others become '?'), cut to REASON_LEN."""
+    printable = "".join(c if " " <= c <= "~" else "?" for c in text)
+    return printable.encode("ascii")[:REASON_LEN]
+
+
+def _reason_str(raw: bytes) -> str:
+    """Human text: decoded leniently (a bad byte becomes '?', never an error)."""
+    return "".join(chr(b) if 32 <= b <= 126 else "?" for b in raw.rstrip(b"\0"))
 
 
 def _source_bytes(source_id: str) -> bytes:
@@ -326,17 +359,23 @@ def pack_actuators(seq: int, time_usec: int, commands: Sequence[float], forces_N
 def pack_status(seq: int, time_usec: int, armed: bool, mode: int, failsafe: int, link: int, active_source: int,
                 controller: int, n_thrusters: int, failed_mask: int, telemetry_age_s: float,
                 setpoint_age_s: float, counters: Sequence[int], signing_counters: Sequence[int] = (0, 0, 0),
-                can_counters: Sequence[int] = (0, 0, 0, 0, 0)) -> bytes:
+                can_counters: Sequence[int] = (0, 0, 0, 0, 0),
+                zenoh_command_counters: Sequence[int] = (0, 0, 0, 0), last_rejection: str = "") -> bytes:
     if len(counters) != len(COUNTER_NAMES):
         raise SchemaError(f"status carries {len(COUNTER_NAMES)} counters, got {len(counters)}")
     if len(signing_counters) != len(SIGNING_COUNTER_NAMES):
         raise SchemaError(f"status carries {len(SIGNING_COUNTER_NAMES)} signing counters, got {len(signing_counters)}")
     if len(can_counters) != len(CAN_COUNTER_NAMES):
         raise SchemaError(f"status carries {len(CAN_COUNTER_NAMES)} CAN counters, got {len(can_counters)}")
+    if len(zenoh_command_counters) != len(ZENOH_COMMAND_COUNTER_NAMES):
+        raise SchemaError(f"status carries {len(ZENOH_COMMAND_COUNTER_NAMES)} zenoh command counters, "
+                          f"got {len(zenoh_command_counters)}")
     return _fit("Status", lambda: _STATUS_W.pack(
         MAGIC, SCHEMA_VERSION, Kind.STATUS, _STATUS.size, seq, 1 if armed else 0, int(mode), failsafe,
         time_usec, telemetry_age_s, setpoint_age_s, int(active_source), int(controller), link, n_thrusters,
-        failed_mask, *(c if c <= _U32 else _U32 for c in (*counters, *signing_counters, *can_counters))))
+        failed_mask, *(c if c <= _U32 else _U32 for c in (*counters, *signing_counters, *can_counters,
+                                                          *zenoh_command_counters)),
+        reason_bytes(last_rejection)))
 
 
 def pack_cmd_velocity(seq: int, time_usec: int, source_id: str, twist: Sequence[float | None]) -> bytes:
@@ -373,7 +412,8 @@ def encode(payload: Payload) -> bytes:
     if isinstance(p, Status):
         return pack_status(p.seq, p.time_usec, p.armed, p.mode, p.failsafe, p.link, p.active_source,
                            p.controller, p.n_thrusters, p.failed_mask, p.telemetry_age_s, p.setpoint_age_s,
-                           p.counters, p.signing_counters, p.can_counters)
+                           p.counters, p.signing_counters, p.can_counters, p.zenoh_command_counters,
+                           p.last_rejection)
     if isinstance(p, CmdVelocity):
         return pack_cmd_velocity(p.seq, p.time_usec, p.source_id, p.twist)
     if isinstance(p, Truth):
@@ -483,9 +523,9 @@ def _decode_body(kind: Kind, body: memoryview) -> Payload:
                       time_usec=v[4], telemetry_age_s=v[5], setpoint_age_s=v[6],
                       active_source=_enum(SetpointSource, v[7], "setpoint source"),
                       controller=_enum(Controller, v[8], "controller"), link=v[9], n_thrusters=v[10],
-                      failed_mask=v[11], counters=v[12:12 + len(COUNTER_NAMES)],
-                      signing_counters=v[12 + len(COUNTER_NAMES):12 + len(COUNTER_NAMES) + len(SIGNING_COUNTER_NAMES)],
-                      can_counters=v[12 + len(COUNTER_NAMES) + len(SIGNING_COUNTER_NAMES):])
+                      failed_mask=v[11], counters=v[_COUNTERS_AT], signing_counters=v[_SIGNING_AT],
+                      can_counters=v[_CAN_AT], zenoh_command_counters=v[_ZENOH_COMMANDS_AT],
+                      last_rejection=_reason_str(v[-1]))
     if kind is Kind.CMD_VELOCITY:
         _exact(kind, body, _CMD.size)
         v = _CMD.unpack(body)
@@ -586,11 +626,13 @@ __all__ = [
     "CMD_VELOCITY_TOPIC",
     "CONFIG_TOPIC",
     "COUNTER_NAMES",
+    "REASON_LEN",
     "SCHEMA_VERSION",
     "SIGNING_COUNTER_NAMES",
     "SIM_ROOT",
     "TOPIC_PAYLOAD",
     "TRUTH_TOPIC",
+    "ZENOH_COMMAND_COUNTER_NAMES",
     "Actuators",
     "CmdVelocity",
     "Controller",
@@ -623,6 +665,7 @@ __all__ = [
     "pack_wrench",
     "parse_key",
     "peek_header",
+    "reason_bytes",
     "truth_key",
     "vehicle_name_from",
 ]

@@ -242,6 +242,58 @@ def test_command_on_the_event_loop_moves_the_core(router):
     assert received_s is not None and arbiter.active(received_s)[1] == "joy"
 
 
+def test_status_tells_a_zenoh_sender_what_became_of_its_commands(router):
+    """Accepted, rejected (with the reason), malformed and stale commands are counted in the published
+    Status, so a sender sees them without reading the bridge's stderr."""
+    core = armed_core()
+    arbiter = SetpointArbiter(timeout_s=core.settings.setpoint_timeout_s)
+    now = [0.0]
+
+    def on_twist(twist, source, t):
+        decision = arbiter.offer_zenoh(source, now[0])
+        if not decision.accepted:
+            return decision.reason
+        core.accept_twist(twist, now[0])
+        return None
+
+    link = ZenohLink("rov6", mode="client", connect=[router.endpoint], on_twist=on_twist)
+    link.start(core)
+    sender, listener = client(router.endpoint), client(router.endpoint)
+    collector = Collector()
+    status_key = zs.bridge_key("rov6", "status")
+    sub = listener.declare_subscriber(status_key, collector)
+    try:
+        warm_up(link, core, collector, status_key)
+        good = [zs.pack_cmd_velocity(seq, 0, "planner", (0.2, None, None, None, None, None)) for seq in range(3)]
+        assert wait_until(lambda: sender.put(link.cmd_key, good[0]) or link.stats.commands_accepted >= 1, 10, 0.05)
+        for payload in good[1:]:
+            sender.put(link.cmd_key, payload)
+        assert wait_until(lambda: link.stats.commands_accepted + link.stats.commands_stale >= 3)
+        accepted_before = link.stats.commands_accepted
+        stale_before = link.stats.commands_stale
+        arbiter.mavlink_setpoint(now[0])                       # a MAVLink GCS takes over
+        sender.put(link.cmd_key, zs.pack_cmd_velocity(10, 0, "planner", (0.5,) * 6))
+        assert wait_until(lambda: link.stats.commands_rejected == 1)
+        for _ in range(95):
+            sender.put(link.cmd_key, b"GB\x03\x06not a command")
+        assert wait_until(lambda: link.stats.commands_malformed == 95)
+        sender.put(link.cmd_key, zs.pack_cmd_velocity(10, 0, "planner", (0.5,) * 6))   # a repeat: stale
+        assert wait_until(lambda: link.stats.commands_stale == stale_before + 1)
+        collector.samples.clear()
+        assert wait_until(lambda: link.publish(core, time.monotonic()) and bool(collector.decoded(status_key)),
+                          10.0, 0.02)
+        status = collector.decoded(status_key)[-1]
+        assert isinstance(status, zs.Status)
+        assert status.zenoh_command_counters == (accepted_before, 1, 95, stale_before + 1)
+        assert status.last_rejection.startswith("duplicate or out-of-order seq 10 from 'planner'")
+        assert link.stats.last_rejection == status.last_rejection
+    finally:
+        sub.undeclare()
+        sender.close()
+        listener.close()
+        link.close()
+
+
 def test_config_query_answers(router):
     core = armed_core()
     link = ZenohLink("rov4", mode="client", connect=[router.endpoint])

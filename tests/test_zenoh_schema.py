@@ -75,14 +75,14 @@ def test_every_message_round_trips(payload):
 
 def test_layouts_are_the_documented_sizes():
     sizes = {type(p).__name__: len(zs.encode(p)) for p in examples()}
-    assert sizes == {"State": 152, "Setpoint": 88, "Wrench": 168, "Actuators": 32 + 16 * 3, "Status": 124,
+    assert sizes == {"State": 152, "Setpoint": 88, "Wrench": 168, "Actuators": 32 + 16 * 3, "Status": 188,
                      "CmdVelocity": 88, "Truth": 200 + 8 * 2}
 
 
 def test_status_carries_the_signing_counters_at_offset_92():
     status = next(p for p in examples() if isinstance(p, zs.Status))
     data = zs.encode(replace(status, signing_counters=(7, 8, 9)))
-    assert len(data) == 124 and struct.unpack_from("<3I", data, 92) == (7, 8, 9)
+    assert len(data) == 188 and struct.unpack_from("<3I", data, 92) == (7, 8, 9)
     assert zs.decode(data).signing_counters == (7, 8, 9)  # type: ignore[union-attr]
 
 
@@ -94,10 +94,36 @@ def test_status_carries_the_can_counters_at_offset_104():
     assert decoded.signing_counters == (7, 8, 9) and decoded.can_counters == (1, 2, 3, 4, 0xFFFFFFFF)
 
 
+def test_status_carries_the_zenoh_command_feedback_at_offset_124():
+    status = next(p for p in examples() if isinstance(p, zs.Status))
+    reason = "a MAVLink GCS is streaming setpoints"
+    data = zs.encode(replace(status, can_counters=(1, 2, 3, 4, 5), zenoh_command_counters=(10, 3, 95, 2**33),
+                             last_rejection=reason))
+    assert struct.unpack_from("<4I", data, 124) == (10, 3, 95, 0xFFFFFFFF)   # saturating
+    assert data[140:188] == reason.encode().ljust(zs.REASON_LEN, b"\0")
+    decoded = zs.decode(data, expect=zs.Status)
+    assert decoded.can_counters == (1, 2, 3, 4, 5)
+    assert decoded.zenoh_command_counters == (10, 3, 95, 0xFFFFFFFF) and decoded.last_rejection == reason
+
+
+def test_a_rejection_reason_is_cut_to_its_field_and_made_ascii():
+    status = next(p for p in examples() if isinstance(p, zs.Status))
+    data = zs.encode(replace(status, last_rejection="zenoh source 'plänner' holds the setpoint " + "x" * 60))
+    decoded = zs.decode(data, expect=zs.Status)
+    assert decoded.last_rejection.startswith("zenoh source 'pl?nner' holds") and len(decoded.last_rejection) == 48
+
+
+def test_garbage_in_the_reason_field_decodes_without_an_error():
+    status = next(p for p in examples() if isinstance(p, zs.Status))
+    data = bytearray(zs.encode(status))
+    data[140:144] = b"\xff\x00ok"
+    assert zs.decode(bytes(data), expect=zs.Status).last_rejection == "?\x00ok".replace("\x00", "?")
+
+
 def test_state_bytes_are_the_documented_layout():
     p = examples()[0]
     data = zs.encode(p)
-    assert data[:8] == b"GB\x02\x01" + struct.pack("<I", 144)
+    assert data[:8] == b"GB\x03\x01" + struct.pack("<I", 144)
     assert struct.unpack_from("<IB", data, 8) == (1, 0b100011)
     assert struct.unpack_from("<Q", data, 16) == (10_000,)
     assert struct.unpack_from("<6d", data, 24) == p.nu
@@ -128,7 +154,7 @@ def _with_version(data: bytes, version: int) -> bytes:
     return data[:2] + bytes([version]) + data[3:]
 
 
-@pytest.mark.parametrize("version", [0, 1, 3, 255])
+@pytest.mark.parametrize("version", [0, 1, 2, 4, 255])
 def test_unknown_version_gets_a_clear_error(version):
     data = _with_version(zs.encode(examples()[0]), version)
     with pytest.raises(zs.UnsupportedVersion) as info:

@@ -107,10 +107,14 @@ class Snapshotter:
     def encoded(self, view: BridgeView, now: float, arbiter: SetpointArbiter | None = None,
                 position_m_N: tuple[float, float, float] | None = None,
                 signing_counters: tuple[int, int, int] = (0, 0, 0),
-                can_counters: tuple[int, ...] = (0, 0, 0, 0, 0)) -> tuple[bytes, bytes, bytes, bytes, bytes]:
+                can_counters: tuple[int, ...] = (0, 0, 0, 0, 0),
+                zenoh_commands: tuple[int, ...] = (0, 0, 0, 0),
+                last_rejection: str = "") -> tuple[bytes, bytes, bytes, bytes, bytes]:
         """The five payloads (BRIDGE_TOPICS order: state, setpoint, wrench, actuators, status) of
         ``view`` at ``now`` (the shell's clock, as given to the core), encoded. ``can_counters``: the
-        DroneCAN output's counters (``zenoh_schema.CAN_COUNTER_NAMES`` order), kept by the shell."""
+        DroneCAN output's counters (``zenoh_schema.CAN_COUNTER_NAMES`` order), kept by the shell.
+        ``zenoh_commands``/``last_rejection``: what became of the zenoh commands
+        (``ZENOH_COMMAND_COUNTER_NAMES`` order) and why the last one was refused, kept by the zenoh link."""
         seq = self.seq
         self.seq = (seq + 1) & 0xFFFFFFFF
         tel = view.telemetry
@@ -178,7 +182,7 @@ class Snapshotter:
             _CONTROLLERS.get(view.settings.controller, zs.Controller.TRANSFORMED), n, failed,
             now - tel.received_s if tel is not None else _NAN,
             now - setpoint_s if setpoint_s is not None else _NAN,
-            self._counters(view.counters), signing_counters, can_counters)
+            self._counters(view.counters), signing_counters, can_counters, zenoh_commands, last_rejection)
         return state, setpoint, wrench, actuators, status
 
     def snapshot(self, view: BridgeView, now: float, arbiter: SetpointArbiter | None = None,
