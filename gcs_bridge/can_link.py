@@ -14,7 +14,13 @@ While disarmed the command is all zeros. A send that fails (full buffer, bus-off
 connection) is counted and reported through ``on_report`` (the service turns it into STATUSTEXT); the
 next command is tried as usual, and a bus that keeps failing is closed and re-opened every
 ``reopen_period_s``. A command older than ``stale_command_s`` is never sent late after an outage.
-ESC health changes call ``on_health(mask)`` with one bool per thruster (vehicle-file order).
+ESC health changes call ``on_health(mask)`` with one bool per thruster (vehicle-file order). Each slot is
+bound to one node (``esc_node_ids``, or learned from its first Status): Status from another node is ignored,
+counted and reported; two nodes claiming a slot fail it for good (``EscHealth``).
+
+Counters a person needs while flying (garbage frames, foreign Status, late and failed sends, foreign
+RawCommands) go to the GCS as one short STATUSTEXT per ``summary_period_s`` when any grew, and to the zenoh
+Status (``zenoh_counters``). A send slower than ``send_timeout_s`` is counted as late.
 
 Why not the ``dronecan`` package's node: its python-can driver flushes the TX buffer after every send
 (NotImplementedError on virtual/socketcand) and passes ms where python-can wants s (DESIGN.md §5).
@@ -41,7 +47,7 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs_bridge.core.esc_health import EscChange, EscHealth, EscHealthConfig
+from gcs_bridge.core.esc_health import EscChange, EscHealth, EscHealthConfig, StatusVerdict
 from gcs_bridge.transports.can_bus import (
     CanBusSpec,
     CanConfigError,
@@ -94,6 +100,8 @@ class CanLinkConfig:
     node_status_period_s: float = 1.0
     health_period_s: float = 0.02
     report_min_interval_s: float = 5.0
+    summary_period_s: float = 30.0           # the CAN counters' STATUSTEXT, when any grew
+    esc_node_ids: tuple[int | None, ...] = ()   # the node each slot is bound to (None / missing: learned)
 
     def __post_init__(self) -> None:
         if not 1 <= self.n_esc <= RAW_COMMAND_MAX_ESCS:
@@ -106,6 +114,14 @@ class CanLinkConfig:
             raise CanConfigError(f"--can-rate must be between 1 and 2000 Hz, got {self.max_rate_hz:g}")
         if self.reversible is not None and len(self.reversible) != self.n_esc:
             raise CanConfigError(f"reversible has {len(self.reversible)} entries for {self.n_esc} ESCs")
+        if len(self.esc_node_ids) > self.n_esc:
+            raise CanConfigError(f"{len(self.esc_node_ids)} ESC node ids for {self.n_esc} ESC slots")
+        bound = [n for n in self.esc_node_ids if n is not None]
+        for node in bound:
+            if not 1 <= node <= 127 or node == self.node_id:
+                raise CanConfigError(f"ESC node id {node} must be 1..127 and not the bridge's {self.node_id}")
+        if len(set(bound)) != len(bound):
+            raise CanConfigError(f"ESC node ids {bound} name one node for two slots")
 
 
 @dataclass
@@ -118,6 +134,7 @@ class CanLinkStats:
     send_failures: int = 0           # failed transfers (the rest of a failed transfer is not sent)
     failures_by_kind: dict[str, int] = field(default_factory=dict)
     max_send_s: float = 0.0          # longest single bus.send
+    late_sends: int = 0              # frames whose bus.send took longer than send_timeout_s
     node_status_sent: int = 0
     bus_opens: int = 0
     bus_open_failures: int = 0
@@ -126,9 +143,17 @@ class CanLinkStats:
     rx_error_frames: int = 0
     rx_other: int = 0                # remote frames
     foreign_raw_commands: int = 0    # RawCommands from another node: two masters on one bus
+    foreign_status: int = 0          # esc.Status for a bound slot from another node (ignored)
+    unknown_slot_status: int = 0     # esc.Status for a slot we do not drive (ignored)
+    esc_conflicts: int = 0           # slots claimed by two nodes (failed for good)
     esc_failures: int = 0
     esc_recoveries: int = 0
     decoder: DecoderStats | None = None
+
+    @property
+    def garbage(self) -> int:
+        """Received frames and transfers that were not usable: decoder drops, error and remote frames."""
+        return (self.decoder.dropped if self.decoder else 0) + self.rx_error_frames + self.rx_other
 
     def summary(self) -> str:
         kinds = ", ".join(f"{k} {v}" for k, v in sorted(self.failures_by_kind.items())) or "none"
@@ -136,9 +161,11 @@ class CanLinkStats:
         dropped = dec.dropped if dec else 0
         return (f"CAN: {self.transfers_sent} RawCommands ({self.frames_sent} frames, {self.commands_coalesced} "
                 f"coalesced, {self.commands_stale} stale), {self.send_failures} failed sends ({kinds}), "
-                f"max send {self.max_send_s * 1e3:.2f} ms, {self.bus_opens} opens, {self.bus_losses} losses; "
-                f"rx {self.rx_frames} frames, {dropped} dropped, {self.rx_error_frames} error frames; "
-                f"ESC failures {self.esc_failures}, recoveries {self.esc_recoveries}")
+                f"max send {self.max_send_s * 1e3:.2f} ms ({self.late_sends} late), {self.bus_opens} opens, "
+                f"{self.bus_losses} losses; rx {self.rx_frames} frames, {dropped} dropped, {self.rx_error_frames} "
+                f"error frames; Status from foreign nodes {self.foreign_status}, for unknown slots "
+                f"{self.unknown_slot_status}; ESC failures {self.esc_failures}, recoveries {self.esc_recoveries}, "
+                f"conflicts {self.esc_conflicts}; foreign RawCommands {self.foreign_raw_commands}")
 
 
 def _failure_kind(exc: BaseException) -> str:
@@ -182,7 +209,9 @@ class CanLink:
         self._decoder = DronecanDecoder(accept=(ESC_STATUS, NODE_STATUS, RAW_COMMAND))
         self.stats.decoder = self._decoder.stats
         self._reversible: bool | tuple[bool, ...] = config.reversible if config.reversible is not None else True
-        self.health = EscHealth(config.n_esc, config.health, 0.0)
+        self.health = EscHealth(config.n_esc, config.health, 0.0, config.esc_node_ids)
+        self._slot_floor = tuple(-1.0 if r else 0.0 for r in
+                                 (config.reversible if config.reversible is not None else (True,) * config.n_esc))
         self._cv = threading.Condition()
         # (normalised commands per slot, None = disarmed; time queued)
         self._pending: tuple[tuple[float, ...] | None, float] | None = None
@@ -191,6 +220,8 @@ class CanLink:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._tx_thread: threading.Thread | None = None
         self._health_task: asyncio.Task[None] | None = None
+        self._summary_task: asyncio.Task[None] | None = None
+        self._summarised: tuple[int, ...] = (0,) * 5
         self._started_s = 0.0
         self._failing_since_report: int = 0
         self._last_report_s: dict[str, float] = {}
@@ -204,21 +235,23 @@ class CanLink:
         """Start the threads and the health timer; the bus opens in the background (and re-opens)."""
         self._loop = asyncio.get_running_loop()
         self._started_s = self._clock()
-        self.health = EscHealth(self.config.n_esc, self.config.health, self._loop.time())
+        self.health = EscHealth(self.config.n_esc, self.config.health, self._loop.time(), self.config.esc_node_ids)
         self._tx_thread = threading.Thread(target=self._tx_main, name="can-link-tx", daemon=True)
         self._tx_thread.start()
         if self.config.esc_feedback:
             self._health_task = asyncio.create_task(self._health_main())
+        self._summary_task = asyncio.create_task(self._summary_main())
 
     async def close(self, flush_timeout_s: float = 0.3) -> None:
         """Send what is pending (the shutdown's zero command), stop the threads, close the bus."""
         with self._cv:
             self._closing = True
             self._cv.notify_all()
-        if self._health_task is not None:
-            self._health_task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._health_task
+        for task in (self._health_task, self._summary_task):
+            if task is not None:
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
         thread = self._tx_thread
         if thread is not None:
             end = time.monotonic() + flush_timeout_s + 0.2
@@ -235,11 +268,14 @@ class CanLink:
     # ------------------------------------------------------------------ commands (event loop, never blocks)
     def send_commands(self, commands_16: Sequence[float], armed: bool, now: float) -> None:
         """Queue the newest actuator command (normalised, per ESC slot); all zeros while disarmed."""
-        del now   # pacing uses the sender's clock; kept for symmetry with the other outputs
         n = self.config.n_esc
         if len(commands_16) < n:
             raise ValueError(f"{len(commands_16)} commands for {n} ESC slots")
         values = tuple(commands_16[:n]) if armed else None     # mapped to int14 in the sender thread
+        # what each motor should run on (a unidirectional ESC clamps reverse to 0), for the rpm checks;
+        # pacing uses the sender's clock
+        self.health.on_command([0.0] * n if values is None else
+                               [max(float(v), lo) for v, lo in zip(values, self._slot_floor, strict=True)], now)
         queued = self._clock()
         with self._cv:
             self.stats.commands_in += 1
@@ -330,7 +366,10 @@ class CanLink:
                 stats.failures_by_kind[kind] = stats.failures_by_kind.get(kind, 0) + 1
                 return exc
             finally:
-                stats.max_send_s = max(stats.max_send_s, time.perf_counter() - t0)
+                took = time.perf_counter() - t0
+                stats.max_send_s = max(stats.max_send_s, took)
+                if took > timeout:
+                    stats.late_sends += 1
             stats.frames_sent += 1
         return None
 
@@ -416,14 +455,61 @@ class CanLink:
             stats.rx_frames += 1
             message = decoder.feed(frame, now)
             if isinstance(message, EscStatus):
-                health.on_status(message, now)
-                self._last_status[message.esc_index] = message
+                verdict = health.on_status(message, now)
+                if verdict in (StatusVerdict.ACCEPTED, StatusVerdict.BOUND):
+                    self._last_status[message.esc_index] = message
+                    if verdict is StatusVerdict.BOUND:
+                        print(f"gcs-bridge: ESC {message.esc_index} is node {message.source_node_id} "
+                              "(learned from its first Status, now pinned)", file=sys.stderr)
+                else:
+                    self._on_foreign_status(message, verdict, now)
             elif isinstance(message, NodeStatus):
                 health.on_node_status(message, now)
             elif isinstance(message, RawCommand) and message.source_node_id != self.config.node_id:
                 stats.foreign_raw_commands += 1
                 if stats.foreign_raw_commands == 1:
                     self._report(MavSeverity.CRITICAL, f"node {message.source_node_id} also sends RawCommand")
+
+    def _on_foreign_status(self, message: EscStatus, verdict: StatusVerdict, now: float) -> None:
+        stats, k, node = self.stats, message.esc_index, message.source_node_id
+        if verdict is StatusVerdict.UNKNOWN_SLOT:
+            stats.unknown_slot_status += 1
+            return
+        stats.foreign_status += 1
+        bound = self.health.escs[k].node_id
+        if verdict is StatusVerdict.CONFLICT:
+            stats.esc_conflicts += 1
+            self._report(MavSeverity.CRITICAL, f"ESC {k}: nodes {bound} and {node} both claim it")
+            return
+        key = f"foreign {k}"
+        if now - self._last_report_s.get(key, -math.inf) >= self.config.report_min_interval_s:
+            self._last_report_s[key] = now
+            self._report(MavSeverity.WARNING, f"ESC {k}: node {node} Status ignored (ESC is {bound})")
+
+    def zenoh_counters(self) -> tuple[int, int, int, int, int]:
+        """``protocols.zenoh_schema.CAN_COUNTER_NAMES`` order: garbage, foreign Status, late sends, failed
+        sends, foreign RawCommands."""
+        s = self.stats
+        return (s.garbage, s.foreign_status, s.late_sends, s.send_failures, s.foreign_raw_commands)
+
+    def summary_text(self) -> str | None:
+        """The periodic GCS summary: the counters that grew since the last one (bad: garbage received, foreign:
+        Status from another node, late / fail: sends, rival: RawCommands from another node), or None."""
+        now_counts = self.zenoh_counters()
+        grown = [b - a for a, b in zip(self._summarised, now_counts, strict=True)]
+        if not any(grown):
+            return None
+        self._summarised = now_counts
+        labels = ("bad", "foreign", "late", "fail", "rival")   # short: STATUSTEXT holds 50 characters
+        return (f"CAN {self.config.summary_period_s:g}s: "
+                + ", ".join(f"{n} {label}" for n, label in zip(grown, labels, strict=True) if n))
+
+    async def _summary_main(self) -> None:
+        while True:
+            await asyncio.sleep(self.config.summary_period_s)
+            text = self.summary_text()
+            if text is not None:
+                self._report(MavSeverity.WARNING, text)
 
     async def _health_main(self) -> None:
         assert self._loop is not None

@@ -77,8 +77,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "ESC's command timeout")
     p.add_argument("--fail-esc", action="append", default=[], metavar="IDX@T[-T2]:MODE",
                    help="with --can: ESC IDX (its RawCommand slot) fails from sim time T (until T2): "
-                        "silent (off the bus, motor off), freeze (hangs: no frames, motor holds its command) "
-                        "or errors (motor stalls, Status reports rising error_count); repeatable")
+                        "silent (off the bus, motor off), freeze (hangs: no frames, motor holds its command), "
+                        "errors (motor stalls, Status reports rising error_count), stuck (motor holds its command, "
+                        "Status goes on with that rpm), impostor (off the bus; node id + 50 sends Status for its "
+                        "slot) or duplicate (a second ESC, node id + 50, reports the same slot); repeatable")
     p.add_argument("--zenoh-truth", action="store_true",
                    help="publish ground truth on zenoh key sim_vehicle/<name>/truth (never read by the bridge)")
     p.add_argument("--zenoh-name", help="vehicle name in the zenoh key space (default: from the vehicle file)")

@@ -9,7 +9,13 @@ time on (``EscFailure``, until an optional end time):
 * ``silent``: the ESC drops off the bus (power lost): no frames, motor stopped;
 * ``freeze``: the firmware hangs: no frames, the motor holds the last command whatever comes next;
 * ``errors``: the motor stalls (no thrust) while Status keeps coming with a rising ``error_count``,
-  rpm 0, and NodeStatus health ERROR.
+  rpm 0, and NodeStatus health ERROR;
+* ``stuck``: the output stage hangs but the telemetry task lives: the motor holds the last command and
+  Status keeps coming with that rpm, error_count unchanged, health OK (only plausibility finds it);
+* ``impostor``: the ESC drops off the bus (as ``silent``) and another node (``IMPOSTOR_NODE_OFFSET`` +
+  node id) sends healthy-looking Status for its slot, rpm following the command;
+* ``duplicate``: the ESC keeps working and a second ESC configured with the same index (node
+  ``IMPOSTOR_NODE_OFFSET`` + node id) reports too: two nodes claim one slot.
 
 :class:`EscBank` holds the vehicle's ESCs: feed it frames, ask it for the actuator command the
 thrusters run on (:class:`~sim_vehicle.thrusters.ActuatorCommand`, 16 channels by ESC index, "armed"
@@ -42,12 +48,17 @@ from sim_vehicle.config import ScenarioError
 from sim_vehicle.thrusters import ActuatorCommand
 
 ESC_NODE_ID_BASE = 20            # ESC k is node 20 + k
-FAILURE_MODES = ("silent", "freeze", "errors")
+FAILURE_MODES = ("silent", "freeze", "errors", "stuck", "impostor", "duplicate")
+IMPOSTOR_NODE_OFFSET = 50        # the impostor / duplicate of ESC node n is node n + 50 (wrapped into 1..127)
 # a T200-like motor at 16 V, for plausible telemetry only (the thrust comes from the truth curve)
 MAX_RPM = 3800.0
 MAX_CURRENT_A = 20.0
 BUS_VOLTAGE_V = 16.0
 AMBIENT_K = 293.15
+
+
+def impostor_node_id(node_id: int) -> int:
+    return (node_id + IMPOSTOR_NODE_OFFSET - 1) % 127 + 1
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,6 +109,7 @@ class EmulatedEsc:
         self.reversible = reversible
         self.failures = tuple(f for f in failures if f.esc_index == esc_index)
         self.publisher = DronecanPublisher(node_id)
+        self.impostor = DronecanPublisher(impostor_node_id(node_id))
         self._status_period_s = status_period_s
         self._node_status_period_s = node_status_period_s
         self._next_status_s = phase_s
@@ -131,15 +143,15 @@ class EmulatedEsc:
         """The normalised command the motor runs on now."""
         failure = self._failure(now_s)
         mode = None if failure is None else failure.mode
-        if mode != "freeze":
+        if mode not in ("freeze", "stuck"):
             self._frozen = None
-        if failure is not None and failure.mode == "freeze":
+        if failure is not None and failure.mode in ("freeze", "stuck"):
             if self._frozen is None:   # what the motor ran on when the firmware hung (no command is heard since)
                 was_live = self._command_s is not None and failure.time_s - self._command_s <= self.cmd_ttl_s
                 self._frozen = self._command if was_live else 0.0
             return self._frozen
         live = self._live_command(now_s)
-        return 0.0 if mode in ("silent", "errors") else live
+        return 0.0 if mode in ("silent", "errors", "impostor") else live
 
     def _live_command(self, now_s: float) -> float:
         live = self._command_s is not None and now_s - self._command_s <= self.cmd_ttl_s
@@ -149,9 +161,15 @@ class EmulatedEsc:
         return self._command if live else 0.0
 
     def frames_due(self, now_s: float) -> list[CanFrame]:
-        """esc.Status / NodeStatus frames due at ``now_s`` (none while silent or frozen)."""
+        """esc.Status / NodeStatus frames due at ``now_s`` (none of its own while silent or frozen)."""
         out: list[CanFrame] = []
         mode = self.failure(now_s)
+        if mode == "impostor":
+            if now_s >= self._next_status_s:       # the impostor keeps the ESC's Status schedule
+                self._next_status_s = max(self._next_status_s + self._status_period_s, now_s)
+                out.extend(self.impostor.esc_status(self._status(self._live_command(now_s))))
+            self._next_node_status_s = max(self._next_node_status_s, now_s)
+            return out
         if mode in ("silent", "freeze"):
             self._next_status_s = max(self._next_status_s, now_s)
             self._next_node_status_s = max(self._next_node_status_s, now_s)
@@ -160,16 +178,21 @@ class EmulatedEsc:
             self._next_status_s = max(self._next_status_s + self._status_period_s, now_s)
             if mode == "errors":
                 self.error_count += 1
-            u = self.output(now_s)
-            out.extend(self.publisher.esc_status(EscStatus(
-                esc_index=self.esc_index, error_count=self.error_count, voltage_V=BUS_VOLTAGE_V,
-                current_A=MAX_CURRENT_A * abs(u) ** 1.5, temperature_K=AMBIENT_K + 15.0 * abs(u),
-                rpm=round(MAX_RPM * u), power_rating_pct=round(100 * abs(u)))))
+            status = self._status(self.output(now_s))
+            out.extend(self.publisher.esc_status(status))
+            if mode == "duplicate":
+                out.extend(self.impostor.esc_status(status))
         if now_s >= self._next_node_status_s:
             self._next_node_status_s = max(self._next_node_status_s + self._node_status_period_s, now_s)
             out.extend(self.publisher.node_status(NodeStatus(
                 uptime_s=int(now_s), health=HEALTH_ERROR if mode == "errors" else HEALTH_OK)))
         return out
+
+
+    def _status(self, u: float) -> EscStatus:
+        return EscStatus(esc_index=self.esc_index, error_count=self.error_count, voltage_V=BUS_VOLTAGE_V,
+                         current_A=MAX_CURRENT_A * abs(u) ** 1.5, temperature_K=AMBIENT_K + 15.0 * abs(u),
+                         rpm=round(MAX_RPM * u), power_rating_pct=round(100 * abs(u)))
 
 
 @dataclass
@@ -220,8 +243,9 @@ class EscBank:
         self.stats.raw_commands += 1
         self.last_command = message
         for esc in self.escs:
-            # a silent ESC has no power and a frozen one hangs; a stalled one still hears (and does not turn)
-            if esc.esc_index < len(message.cmd) and esc.failure(now_s) in (None, "errors"):
+            # a silent ESC has no power and a frozen one hangs; a stalled one still hears (and does not turn);
+            # a stuck one ignores new commands; an impostor hears them (its rpm follows them)
+            if esc.esc_index < len(message.cmd) and esc.failure(now_s) in (None, "errors", "impostor", "duplicate"):
                 esc.command(message.cmd[esc.esc_index], now_s)
 
     def actuator_command(self, now_s: float) -> ActuatorCommand | None:
@@ -243,4 +267,5 @@ class EscBank:
         return out
 
 
-__all__ = ["ESC_NODE_ID_BASE", "FAILURE_MODES", "EmulatedEsc", "EscBank", "EscBankStats", "EscFailure"]
+__all__ = ["ESC_NODE_ID_BASE", "FAILURE_MODES", "IMPOSTOR_NODE_OFFSET", "EmulatedEsc", "EscBank", "EscBankStats",
+           "EscFailure", "impostor_node_id"]

@@ -102,8 +102,9 @@ def test_dronecan_chain_tracks_detects_a_failed_esc_reallocates_and_stops_on_sig
     assert procs[1].popen.returncode == 0, stderr
     scale = np.maximum(np.abs(TARGET), 0.05)
     assert np.all(before < 0.05 * scale + 0.01), f"before the failure: error {before}"
-    # the silent ESC is noticed after 1.2 s without Status (it last spoke up to 0.1 s before failing)
-    assert fail_at + 1.0 < t_detect < fail_at + 1.2 + 0.3, t_detect
+    # the silent ESC is noticed after 3 of its 0.1 s Status periods (it last spoke up to 0.1 s before failing;
+    # + the 20 ms health check, + loop slack); the old fixed 1.2 s timeout fails this
+    assert fail_at + 0.15 < t_detect < fail_at + 0.3 + 0.3, t_detect
     assert t_out == pytest.approx(t_detect, abs=0.05)
     assert np.all(after < 0.1 * scale + 0.01), f"after re-allocation: error {after}"
     assert "CAN: " in stderr and " 0 failed sends" in stderr

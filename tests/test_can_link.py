@@ -179,7 +179,8 @@ def test_a_silent_esc_fails_its_thruster_and_comes_back_on_a_simulated_clock():
     timeout_s, hold_s, check_s = 0.4, 0.3, 0.02
     clock = SimClock()
     masks, reports = [], []
-    link = CanLink(_config("not opened", health=EscHealthConfig(silence_timeout_s=timeout_s, restore_hold_s=hold_s)),
+    link = CanLink(_config("not opened", health=EscHealthConfig(silence_timeout_s=timeout_s, silence_periods=0,
+                                                                    restore_hold_s=hold_s)),
                    on_health=lambda m: masks.append((clock.t, m.tolist())),
                    on_report=lambda s, t: reports.append((clock.t, s, t)))
     bank = EscBank(range(8), failures=ESC_FAILURES)
@@ -194,7 +195,7 @@ def test_a_silent_esc_fails_its_thruster_and_comes_back_on_a_simulated_clock():
             link.check_health(t)
     texts = [t for _, _, t in reports]
     assert any(t.startswith("ESC 2 failed: silent") for t in texts), texts
-    assert any(t.startswith("ESC 5 failed: errors") for t in texts), texts
+    assert any(t.startswith("ESC 5 failed: error_count rising") for t in texts), texts
     assert "ESC 2 back: reporting again" in texts and "ESC 5 back: reporting again" in texts
     down = next(t for t, m in masks if not m[2])
     up = next(t for t, m in masks if t > down and m[2])
@@ -212,7 +213,8 @@ def test_a_silent_esc_fails_its_thruster_and_comes_back_over_the_bus():
         channel = _channel()
         escs = await _escs(channel, failures=ESC_FAILURES)
         masks, reports = [], []
-        link = CanLink(_config(channel, health=EscHealthConfig(silence_timeout_s=0.4, restore_hold_s=0.3)),
+        link = CanLink(_config(channel, health=EscHealthConfig(silence_timeout_s=0.4, silence_periods=0,
+                                                                         restore_hold_s=0.3)),
                        on_health=lambda m: masks.append(m.tolist()), on_report=lambda s, t: reports.append(t))
         await link.start()
         await _until(lambda: any(not m[2] for m in masks), "ESC 2 fails", link)
@@ -223,7 +225,7 @@ def test_a_silent_esc_fails_its_thruster_and_comes_back_over_the_bus():
 
     masks, reports, link = asyncio.run(scenario())
     assert any(t.startswith("ESC 2 failed: silent") for t in reports), reports
-    assert any(t.startswith("ESC 5 failed: errors") for t in reports), reports
+    assert any(t.startswith("ESC 5 failed: error_count rising") for t in reports), reports
     assert "ESC 2 back: reporting again" in reports and "ESC 5 back: reporting again" in reports
     assert link.stats.esc_failures == 2 and masks[-1] == [True] * 8
 

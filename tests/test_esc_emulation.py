@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcs_bridge.core.esc_health import EscHealth, EscHealthConfig
+from gcs_bridge.core.esc_health import EscHealth, EscHealthConfig, StatusVerdict
 from protocols.dronecan import (
     HEALTH_ERROR,
     HEALTH_OK,
@@ -15,7 +15,7 @@ from protocols.dronecan import (
     NodeStatus,
 )
 from sim_vehicle.config import ScenarioError
-from sim_vehicle.esc_emulation import EmulatedEsc, EscBank, EscFailure
+from sim_vehicle.esc_emulation import EmulatedEsc, EscBank, EscFailure, impostor_node_id
 
 
 def raw(values, node=10, publisher=None):  # type: ignore[no-untyped-def]
@@ -118,7 +118,8 @@ def status(k: int, errors: int = 0) -> EscStatus:
 
 
 def test_health_silence_errors_node_health_and_restore():
-    h = EscHealth(3, EscHealthConfig(silence_timeout_s=1.2, error_window_s=1.0, restore_hold_s=0.5), start_s=0.0)
+    h = EscHealth(3, EscHealthConfig(silence_timeout_s=1.2, silence_periods=0, error_window_s=1.0, restore_hold_s=0.5),
+                  start_s=0.0)
     changes = []
     t = 0.0
     while t < 6.0:
@@ -160,3 +161,188 @@ def test_node_health_error_fails_the_esc():
         h.on_node_status(NodeStatus(uptime_s=1, health=HEALTH_OK, source_node_id=20), t)
         h.update(t)
     assert h.healthy.tolist() == [True]
+
+
+def test_stuck_impostor_and_duplicate_emulation():
+    failures = [EscFailure(0, 1.0, "stuck"), EscFailure(1, 1.0, "impostor"), EscFailure(2, 1.0, "duplicate")]
+    bank = EscBank(range(3), failures=failures)
+    run(bank, 0.0, 1.0, command=[4096, 4096, 4096])
+    after = run(bank, 1.0, 2.0, command=[-8191, 8191, 8191])
+    decoder = DronecanDecoder()
+    statuses = [m for t, f in after if isinstance(m := decoder.feed(f, t), EscStatus)]
+    stuck = [m for m in statuses if m.esc_index == 0]
+    assert len(stuck) == 10 and {m.rpm for m in stuck} == {round(3800 * 4096 / 8191)}   # still talks, rpm held
+    assert {m.source_node_id for m in statuses if m.esc_index == 1} == {impostor_node_id(21)} == {71}
+    assert all(m.rpm == 3800 for m in statuses if m.esc_index == 1)     # the impostor's rpm follows the command
+    assert sorted({m.source_node_id for m in statuses if m.esc_index == 2}) == [22, 72]
+    cmd = bank.actuator_command(1.99)
+    assert cmd is not None
+    assert cmd.controls[:3] == pytest.approx([4096 / 8191, 0.0, 1.0])    # held; off the bus; working
+
+
+# ------------------------------------------------------------------ identity
+def test_a_learned_node_is_pinned_and_status_from_another_node_is_ignored():
+    """The issue's case: ESC 0 goes silent and another node sends Status for slot 0: it stays failed."""
+    h = EscHealth(1, start_s=0.0)
+    t, kinds = 0.0, []
+    assert h.on_status(status(0), 0.0) is StatusVerdict.BOUND
+    while t < 3.0:
+        t = round(t + 0.1, 3)
+        if t < 1.0:
+            assert h.on_status(status(0), t) is StatusVerdict.ACCEPTED
+        elif t > 1.5:
+            imp = EscStatus(esc_index=0, source_node_id=99)
+            assert h.on_status(imp, t) is StatusVerdict.FOREIGN
+        kinds.extend((c.healthy, c.kind) for c in h.update(t))
+    assert kinds == [(False, "silent")]                         # never restored by the impostor
+    assert h.escs[0].node_id == 20 and h.escs[0].foreign == 15 and h.foreign_status == 15
+
+
+def test_a_configured_node_makes_any_other_node_foreign_from_the_start():
+    h = EscHealth(2, start_s=0.0, node_ids=(30, None))
+    assert h.on_status(EscStatus(esc_index=0, source_node_id=20), 0.0) is StatusVerdict.FOREIGN
+    assert h.on_status(EscStatus(esc_index=0, source_node_id=30), 0.0) is StatusVerdict.ACCEPTED
+    assert h.on_status(EscStatus(esc_index=1, source_node_id=21), 0.0) is StatusVerdict.BOUND
+    assert h.on_status(EscStatus(esc_index=7, source_node_id=27), 0.0) is StatusVerdict.UNKNOWN_SLOT
+    assert (h.escs[0].node_id, h.escs[1].node_id, h.unknown_slot_status) == (30, 21, 1)
+
+
+def test_two_nodes_claiming_one_slot_is_a_fault_that_stays():
+    h = EscHealth(1, start_s=0.0)
+    changes = []
+    for k in range(40):
+        t = k * 0.1
+        h.on_status(status(0), t)
+        if 10 <= k < 15:
+            verdict = h.on_status(EscStatus(esc_index=0, source_node_id=70), t + 0.01)
+            assert verdict is (StatusVerdict.CONFLICT if k == 10 else StatusVerdict.FOREIGN)
+        changes.extend(h.update(t + 0.02))
+    assert [(c.healthy, c.kind, c.reason) for c in changes] == [(False, "conflict", "nodes 20 and 70 claim it")]
+    assert not h.healthy[0] and h.conflicts == 1
+
+
+# ------------------------------------------------------------------ silence against the ESC's own period
+@pytest.mark.parametrize(("period_s", "limit_s"), [(0.1, 0.3), (0.02, 0.15), (0.5, 1.2)])
+def test_silence_is_measured_in_missed_periods_with_a_floor_and_a_ceiling(period_s, limit_s):
+    h = EscHealth(1, EscHealthConfig(silence_periods=3.0, silence_floor_s=0.15, silence_timeout_s=1.2))
+    t = 0.0
+    for _ in range(20):
+        h.on_status(status(0), t)
+        assert h.update(t) == []
+        t += period_s
+    last = t - period_s
+    assert h.silence_limit_s(h.escs[0]) == pytest.approx(limit_s)
+    assert h.update(last + limit_s - 1e-6) == []
+    assert [c.kind for c in h.update(last + limit_s + 1e-6)] == ["silent"]
+
+
+def test_before_the_period_is_known_the_ceiling_applies():
+    h = EscHealth(1, EscHealthConfig(silence_timeout_s=1.2))
+    h.on_status(status(0), 0.0)
+    h.on_status(status(0), 0.1)                                 # one interval: not yet a period
+    assert h.update(1.2) == [] and [c.kind for c in h.update(1.31)] == ["silent"]
+
+
+def test_jittery_arrival_does_not_raise_a_silence_alarm():
+    """Status at 10 Hz delivered in pairs (a loaded loop): the median period stays 0.1 s-ish, no alarm."""
+    h = EscHealth(1)
+    rng = np.random.default_rng(1)
+    t, alarms = 0.0, 0
+    for k in range(2000):
+        t = k * 0.1 + (0.1 if k % 2 == 0 else 0.0) + float(rng.uniform(0, 0.03))
+        h.on_status(status(0), t)
+        alarms += len(h.update(t + 0.005))
+    assert alarms == 0
+
+
+# ------------------------------------------------------------------ plausibility
+def _feed(h: EscHealth, t0: float, t1: float, command: float, rpm_of, period=0.1, errors=0):  # type: ignore[no-untyped-def]
+    changes = []
+    t = t0
+    while t < t1 - 1e-9:
+        h.on_command([command], t)
+        h.on_status(EscStatus(esc_index=0, rpm=rpm_of(command), error_count=errors, source_node_id=20), t)
+        changes.extend(h.update(t + 0.001))
+        t = round(t + period, 6)
+    return changes
+
+
+def test_a_healthy_esc_following_a_changing_command_raises_nothing():
+    h = EscHealth(1)
+    changes = []
+    for k in range(400):                                       # 40 s of a command sweeping -1..1
+        u = float(np.sin(k * 0.05))
+        changes += _feed(h, k * 0.1, k * 0.1 + 0.1, u, lambda c: round(3800 * c))
+    assert changes == [] and h.escs[0].rpm_per_command == pytest.approx(3800, rel=0.01)
+
+
+def test_rpm_frozen_while_the_command_moves_is_found_and_named():
+    h = EscHealth(1)
+    assert _feed(h, 0.0, 1.0, 0.4, lambda c: round(3800 * c)) == []
+    changes = _feed(h, 1.0, 1.4, 0.6, lambda c: 1520)          # the rpm stays at 0.4's
+    assert [(c.kind, c.reason) for c in changes] == [("frozen", "rpm frozen at 1520 as command moved")]
+
+
+def test_constant_command_and_constant_rpm_is_not_frozen():
+    h = EscHealth(1)
+    assert _feed(h, 0.0, 30.0, 0.4, lambda c: 1520) == []
+
+
+@pytest.mark.parametrize(("rpm_of", "reason"), [
+    (lambda c: -round(3800 * c), "rpm -1900 against command +0.50"),
+    (lambda c: 0, "rpm 0 at command +0.50"),
+    (lambda c: 300, "rpm 300 low for command +0.50"),
+])
+def test_rpm_of_the_wrong_sign_or_magnitude_is_implausible(rpm_of, reason):
+    h = EscHealth(1)
+    assert _feed(h, 0.0, 1.0, 0.3, lambda c: round(3800 * c)) == []     # learns ~3800 rpm per unit command
+    changes = _feed(h, 1.0, 1.5, 0.5, rpm_of)
+    assert [(c.kind, c.reason) for c in changes] == [("implausible", reason)]
+    assert [c.healthy for c in _feed(h, 1.5, 2.5, 0.5, lambda c: round(3800 * c))] == [True]
+
+
+def test_a_transient_lag_after_a_command_step_is_not_implausible():
+    h = EscHealth(1)
+    assert _feed(h, 0.0, 1.0, 0.5, lambda c: round(3800 * c)) == []
+    assert _feed(h, 1.0, 1.1, -0.5, lambda c: 1900) == []       # one Status still shows the old direction
+    assert _feed(h, 1.1, 3.0, -0.5, lambda c: round(3800 * c)) == []
+
+
+def test_error_count_rising_is_named():
+    h = EscHealth(1)
+    assert _feed(h, 0.0, 1.0, 0.0, lambda c: 0, errors=3) == []
+    assert [(c.kind, c.reason) for c in _feed(h, 1.0, 1.1, 0.0, lambda c: 0, errors=4)] == [
+        ("errors", "error_count rising (4)")]
+
+
+# ------------------------------------------------------------------ every emulated fault, detected and named
+# an impostor that starts talking before the real ESC's silence is noticed is a second claimant: the slot
+# fails for good (either way it stays failed); a stalled ESC's NodeStatus ERROR may come before its Status
+DETECTED_AS = {"silent": {"silent"}, "freeze": {"silent"}, "errors": {"errors", "node_health"},
+               "stuck": {"frozen"}, "impostor": {"conflict"}, "duplicate": {"conflict"}}
+
+
+@pytest.mark.parametrize("mode", sorted(DETECTED_AS))
+def test_each_emulated_fault_is_detected_and_named_within_half_a_second(mode):
+    """The emulated ESCs and the tracker on one explicit clock; a sweeping command (as under control)."""
+    bank = EscBank(range(2), failures=[EscFailure(0, 3.0, mode)])
+    h = EscHealth(2, start_s=0.0)
+    pub, decoder = DronecanPublisher(10), DronecanDecoder()
+    changes = []
+    for k in range(1000):                                       # 5 s in 5 ms steps
+        t = k * 0.005
+        u = 0.6 * float(np.sin(2.0 * t))
+        h.on_command([u, u], t)
+        for f in pub.raw_command([round(8191 * u)] * 2):
+            bank.receive(f, t)
+        for f in bank.frames_due(t):
+            m = decoder.feed(f, t)
+            if isinstance(m, EscStatus):
+                h.on_status(m, t)
+            elif isinstance(m, NodeStatus):
+                h.on_node_status(m, t)
+        if k % 4 == 0:
+            changes.extend((t, c) for c in h.update(t))
+    failed = [(t, c.esc_index, c.kind) for t, c in changes if not c.healthy]
+    assert len(failed) == 1 and failed[0][1] == 0 and failed[0][2] in DETECTED_AS[mode], failed
+    assert 3.0 <= failed[0][0] <= 3.5

@@ -21,8 +21,11 @@ exactly the text python-can's client speaks (python-can 4.6.1 ``interfaces/socke
 from __future__ import annotations
 
 import collections
+import contextlib
+import logging
 import select
 import socket
+import sys
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -112,6 +115,56 @@ def open_bus(spec: CanBusSpec) -> can.BusABC:
     if spec.bitrate is not None:
         kwargs["bitrate"] = spec.bitrate
     return can.Bus(**kwargs)
+
+
+# ---------------------------------------------------------------------------------------------- python-can's logging
+
+PYTHON_CAN_LOG_PERIOD_S = 5.0
+# python-can's stock socketcand client logs a TCP read that ends mid-message at WARNING: normal, counted only
+_ROUTINE = ("Got incomplete message",)
+
+
+class PythonCanLog(logging.Handler):
+    """python-can's ``can`` loggers, routed: each distinct message at most once per ``period_s`` on stderr with
+    the program's prefix (how many were held back in between), routine noise only counted. Without a handler
+    Python's last-resort handler prints python-can's warnings raw on stderr."""
+
+    def __init__(self, prefix: str, period_s: float = PYTHON_CAN_LOG_PERIOD_S, stream: Any = None) -> None:
+        super().__init__(logging.INFO)
+        self.prefix, self.period_s, self.stream = prefix, period_s, stream
+        self.records = 0
+        self.routine = 0
+        self._last: dict[str, tuple[float, int]] = {}    # message -> (last printed, held back since)
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.records += 1
+        text = record.getMessage()
+        if text.startswith(_ROUTINE):
+            self.routine += 1
+            return
+        now = time.monotonic()
+        printed, held = self._last.get(text, (-float("inf"), 0))
+        if now - printed < self.period_s:
+            self._last[text] = (printed, held + 1)
+            return
+        self._last[text] = (now, 0)
+        more = f" ({held} more since)" if held else ""
+        stream = self.stream if self.stream is not None else sys.stderr
+        with contextlib.suppress(OSError, ValueError):   # stderr closed: logging must never take the bus down
+            print(f"{self.prefix}: python-can {record.name} {record.levelname.lower()}: {text}{more}", file=stream)
+
+
+def route_python_can_logging(prefix: str) -> PythonCanLog:
+    """Install (once per process) the ``PythonCanLog`` handler on python-can's ``can`` logger; returns it."""
+    logger = logging.getLogger("can")
+    for handler in logger.handlers:
+        if isinstance(handler, PythonCanLog):
+            return handler
+    handler = PythonCanLog(prefix)
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    logger.propagate = False       # the program's own root handlers, if any, would print it twice
+    return handler
 
 
 # ---------------------------------------------------------------------------------------------- socketcand text
