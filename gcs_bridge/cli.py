@@ -242,7 +242,7 @@ def _zenoh_options(args: argparse.Namespace, params: VehicleParams) -> ZenohOpti
 
 PROFILE_KEYS = {"vehicle", "gcs", "vehicle_link", "output", "origin", "floor_rate", "setpoint_timeout",
                 "telemetry_timeout", "system_id", "can_interface", "can_channel", "can_bitrate", "can_node_id",
-                "can_rate", "can_esc_timeout"}
+                "can_rate", "can_esc_timeout", "can_esc_nodes"}
 
 
 def _can_config(params: VehicleParams, pick: Pick) -> CanLinkConfig:
@@ -262,13 +262,39 @@ def _can_config(params: VehicleParams, pick: Pick) -> CanLinkConfig:
                             None if bitrate is None else _integer("can_bitrate", bitrate))
         if not (esc_timeout == 0 or 0.05 <= esc_timeout <= 60):
             raise CanConfigError(f"--can-esc-timeout must be 0 (no ESC feedback) or 0.05..60 s, got {esc_timeout:g}")
-        return CanLinkConfig(bus=bus, n_esc=max(slots) + 1, esc_of_thruster=slots,
+        n_esc = max(slots) + 1
+        nodes: list[int | None] = [None] * n_esc
+        for t in params.thrusters:
+            nodes[t.esc_index] = t.esc_node_id
+        given = pick("can_esc_nodes", None)
+        if given is not None:
+            for slot, node in _esc_nodes(_text("can_esc_nodes", given), n_esc):
+                nodes[slot] = node
+        return CanLinkConfig(bus=bus, n_esc=n_esc, esc_of_thruster=slots, esc_node_ids=tuple(nodes),
                              node_id=_integer("can_node_id", pick("can_node_id", 10)),
                              max_rate_hz=_number("can_rate", pick("can_rate", 200.0)),
                              esc_feedback=esc_timeout > 0,
                              health=EscHealthConfig(silence_timeout_s=esc_timeout or 1.2))
     except CanConfigError as exc:
         raise UsageError(str(exc)) from None
+
+
+def _esc_nodes(text: str, n_esc: int) -> list[tuple[int, int]]:
+    """``SLOT:NODE,...`` (e.g. ``0:20,1:21``) -> [(slot, node)]; raises CanConfigError naming the flag."""
+    from gcs_bridge.can_link import CanConfigError
+
+    pairs = []
+    for item in text.split(","):
+        slot_text, colon, node_text = item.strip().partition(":")
+        try:
+            slot, node = int(slot_text), int(node_text)
+        except ValueError:
+            slot = node = -1
+        if not colon or not 0 <= slot < n_esc or not 1 <= node <= 127:
+            raise CanConfigError(f"--can-esc-nodes {text!r} must be SLOT:NODE,... with ESC slots 0..{n_esc - 1} "
+                                 "and DroneCAN node ids 1..127, e.g. 0:20,1:21")
+        pairs.append((slot, node))
+    return pairs
 
 
 def _load_profile(path: str) -> dict[str, object]:
@@ -324,6 +350,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--can-rate", type=float, help="RawCommand rate cap, Hz (200)")
     run.add_argument("--can-esc-timeout", type=float,
                      help="an ESC silent this long is failed, s (1.2; 0 = ESCs send no esc.Status)")
+    run.add_argument("--can-esc-nodes", metavar="SLOT:NODE,...",
+                     help="bind ESC slots to DroneCAN node ids (e.g. 0:20,1:21; overrides the vehicle file's "
+                     "esc_node_id); esc.Status from any other node is ignored. Unbound slots learn their node "
+                     "from the first esc.Status")
     run.add_argument("--floor-rate", type=float, help="re-send actuator commands at least this often, Hz (50)")
     run.add_argument("--setpoint-timeout", type=float, help="setpoint stream timeout, s (1.0)")
     run.add_argument("--telemetry-timeout", type=float, help="vehicle telemetry timeout, s (0.3)")

@@ -202,6 +202,8 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
                 zenoh_link.signing_counters = (sum(c.unsigned for c in signing_counters),
                                                sum(c.bad_signature for c in signing_counters),
                                                sum(c.replayed for c in signing_counters))
+                if can_link is not None:
+                    zenoh_link.can_counters = can_link.zenoh_counters()
                 zenoh_link.publish(core, now, arbiter)   # ... then the zenoh snapshot, at publish_rate_hz
 
     for index, spec in enumerate(config.gcs_links):
@@ -254,6 +256,9 @@ async def _start_can(config: CanLinkConfig, core: BridgeCore, emit: Emit,
                      loop: asyncio.AbstractEventLoop) -> CanLink:
     """The DroneCAN output: ESC health re-allocates the core; CAN events become STATUSTEXT."""
     from gcs_bridge.can_link import CanLink
+    from gcs_bridge.transports.can_bus import route_python_can_logging
+
+    route_python_can_logging("gcs-bridge")   # python-can's warnings: prefixed and rate-limited, not raw on stderr
 
     def on_health(mask: NDArray[np.bool_]) -> None:
         now = loop.time()

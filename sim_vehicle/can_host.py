@@ -34,6 +34,7 @@ from gcs_bridge.transports.can_bus import (
     message_from_frame,
     open_bus,
     parse_send,
+    route_python_can_logging,
 )
 from protocols.dronecan import CanFrame
 from sim_vehicle.config import ScenarioError
@@ -214,6 +215,7 @@ class PythonCanHost:
     async def start(self) -> None:
         loop = asyncio.get_running_loop()
         spec = CanBusSpec(self.interface, self.channel)
+        route_python_can_logging("sim-vehicle")
         try:
             bus = await loop.run_in_executor(None, open_bus, spec)
         except (can.CanError, ImportError, ValueError) as exc:

@@ -30,7 +30,7 @@ from gcs_bridge.transports.can_bus import (
     parse_send,
     send_text,
 )
-from protocols.dronecan import CanFrame, DronecanDecoder, DronecanPublisher, NodeStatus
+from protocols.dronecan import CanFrame, DronecanDecoder, DronecanPublisher, EscStatus, NodeStatus
 from sim_vehicle.can_host import CanHostSpec, EscCanNode, SocketcandServer
 from sim_vehicle.esc_emulation import EscBank, EscFailure
 
@@ -456,3 +456,157 @@ def test_can_link_over_socketcand_to_the_simulators_escs_survives_a_server_resta
     reports, stats = asyncio.run(scenario())
     assert stats.bus_losses == 1 and stats.bus_opens == 2
     assert "CAN bus lost: re-opening" in reports and "CAN bus open again" in reports
+
+
+# --- ESC identity, the CAN counters' summary, late sends, python-can's logging ---------------------------
+
+def test_status_from_a_foreign_node_is_ignored_counted_and_reported_once_per_interval():
+    link = CanLink(_config("not opened", esc_node_ids=(20,)), on_report=lambda s, t: reports.append(t))
+    reports: list[str] = []
+    ours, impostor = DronecanPublisher(20), DronecanPublisher(70)
+    for k in range(30):
+        t = k * 0.1
+        if k < 10:
+            link.receive_messages([message_from_frame(f) for f in ours.esc_status(EscStatus(esc_index=0))], t)
+        elif k >= 15:   # ESC 0 silent (and noticed), then another node speaks for slot 0
+            link.receive_messages([message_from_frame(f) for f in impostor.esc_status(EscStatus(esc_index=0))], t)
+        link.check_health(t)
+    assert link.stats.foreign_status == 15 and link.zenoh_counters()[1] == 15
+    assert reports.count("ESC 0: node 70 Status ignored (ESC is 20)") == 1      # 2 s < report interval 5 s
+    assert any(r.startswith("ESC 0 failed: silent") for r in reports), reports
+    assert not any(r.startswith("ESC 0 back") for r in reports), reports
+    assert link.esc_status(0) is not None and link.esc_status(0).source_node_id == 20  # type: ignore[union-attr]
+
+
+def test_a_duplicate_esc_is_a_conflict_reported_and_the_slot_stays_failed():
+    masks, reports = [], []
+    link = CanLink(_config("not opened"), on_health=lambda m: masks.append(m.tolist()),
+                   on_report=lambda s, t: reports.append(t))
+    bank = EscBank(range(8), failures=[EscFailure(3, 0.5, "duplicate")])
+    for k in range(600):
+        t = k * 0.005
+        link.receive_messages([message_from_frame(f) for f in bank.frames_due(t)], t)
+        if k % 4 == 0:
+            link.check_health(t)
+    assert "ESC 3: nodes 23 and 73 both claim it" in reports
+    assert "ESC 3 failed: nodes 23 and 73 claim it" in reports
+    assert masks[-1] == [True, True, True, False, True, True, True, True] and link.stats.esc_conflicts == 1
+
+
+def test_the_can_summary_names_what_grew_and_is_silent_otherwise():
+    link = CanLink(_config("not opened", summary_period_s=30.0))
+    assert link.summary_text() is None
+    link.stats.late_sends, link.stats.rx_error_frames, link.stats.foreign_status = 2, 3, 1
+    assert link.summary_text() == "CAN 30s: 3 bad, 1 foreign, 2 late"
+    assert link.summary_text() is None                           # nothing new since
+    link.stats.foreign_raw_commands = 4
+    text = link.summary_text()
+    assert text == "CAN 30s: 4 rival" and len(text) <= 50
+
+
+class SlowBus(can.BusABC):
+    """A virtual bus whose sends take ``delay_s``."""
+
+    def __init__(self, channel: str, delay_s: float) -> None:
+        self.inner = can.Bus(interface="virtual", channel=channel)
+        self.delay_s = delay_s
+        self.channel_info = f"slow virtual {channel}"
+        super().__init__(channel=channel)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        time.sleep(self.delay_s)
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return self.inner.recv(timeout), False
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        self.inner.shutdown()
+
+
+def test_a_send_slower_than_the_send_timeout_is_counted_late():
+    async def scenario():  # type: ignore[no-untyped-def]
+        channel = _channel()
+        bus = SlowBus(channel, 0.01)                            # 10 ms, against the 2 ms timeout
+        link = CanLink(_config(channel), bus_factory=lambda: bus)
+        await link.start()
+        await _until(lambda: link.stats.frames_sent >= 5, "five frames", link)
+        await link.close()
+        return link.stats
+
+    stats = asyncio.run(scenario())
+    assert stats.late_sends >= 5 and stats.max_send_s >= 0.01 and "late" in stats.summary()
+
+
+def test_python_cans_warnings_are_routed_prefixed_rate_limited_and_routine_ones_counted():
+    import io
+    import logging
+
+    from gcs_bridge.transports.can_bus import PythonCanLog
+
+    stream = io.StringIO()
+    handler = PythonCanLog("gcs-bridge", period_s=60.0, stream=stream)
+    logger = logging.getLogger("can.test-routing")
+    logger.addHandler(handler)
+    logger.propagate = False
+    try:
+        for _ in range(3):
+            logger.warning("Got incomplete message => waiting for more data")
+            logger.warning("bus error %d", 7)
+    finally:
+        logger.removeHandler(handler)
+    assert stream.getvalue() == "gcs-bridge: python-can can.test-routing warning: bus error 7\n"
+    assert handler.records == 6 and handler.routine == 3
+
+
+def test_route_python_can_logging_takes_the_can_logger_off_the_last_resort_handler():
+    import logging
+
+    from gcs_bridge.transports.can_bus import PythonCanLog, route_python_can_logging
+
+    handler = route_python_can_logging("gcs-bridge")
+    assert route_python_can_logging("gcs-bridge") is handler        # once per process
+    logger = logging.getLogger("can")
+    assert isinstance(handler, PythonCanLog) and handler in logger.handlers and not logger.propagate
+    logging.getLogger("can.interfaces.socketcand").warning("Got incomplete message => waiting for more data")
+    assert handler.routine >= 1
+
+
+@pytest.mark.parametrize("argv,words", [
+    (["--can-esc-nodes", "0:20,1"], "--can-esc-nodes"),
+    (["--can-esc-nodes", "0:200"], "node ids 1..127"),
+    (["--can-esc-nodes", "9:20"], "slots 0..7"),
+    (["--can-esc-nodes", "0:20,1:20"], "name one node for two slots"),
+    (["--can-esc-nodes", "0:10"], "not the bridge's 10"),
+])
+def test_bridge_esc_node_flag_errors_are_one_sentence(argv, words, capsys):
+    from gcs_bridge.cli import main
+
+    base = ["run", "--vehicle", "configs/vehicles/bluerov2_heavy.toml", "--output", "dronecan",
+            "--can-interface", "virtual", "--can-channel", "x"]
+    assert main([*base, *argv]) == 2
+    err = capsys.readouterr().err
+    assert words in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_esc_node_ids_come_from_the_vehicle_file_and_the_flag_overrides_them(tmp_path):
+    import tomllib
+
+    from gcs_bridge.cli import _can_config
+    from gcs_bridge.model import VehicleFileError, parse_vehicle
+
+    with open("configs/vehicles/bluerov2_heavy.toml", "rb") as f:
+        data = tomllib.load(f)
+    data["thrusters"][0]["esc_node_id"] = 40
+    params = parse_vehicle(data, "v.toml")
+    flags = {"can_interface": "virtual", "can_channel": "x", "can_esc_nodes": "1:41"}
+    config = _can_config(params, lambda name, default: flags.get(name, default))
+    assert config.esc_node_ids[:3] == (40, 41, None)
+    for bad, words in ((0, "an integer 1..127, got 0"), (True, "got True")):
+        data["thrusters"][0]["esc_node_id"] = bad
+        with pytest.raises(VehicleFileError, match=f"v.toml: thrusters\\[0\\].esc_node_id: .*{words}"):
+            parse_vehicle(data, "v.toml")
+    data["thrusters"][0]["esc_node_id"] = data["thrusters"][1]["esc_node_id"] = 40
+    with pytest.raises(VehicleFileError, match=r"thrusters\[1\].esc_node_id: 40 is the ESC of two thrusters"):
+        parse_vehicle(data, "v.toml")

@@ -42,6 +42,7 @@ class ThrusterParams:
     curve: str
     esc_index: int
     direction: int         # +1 / −1 between command and ESC
+    esc_node_id: int | None = None   # the DroneCAN node of its ESC (None: learned from the first esc.Status)
 
 
 @dataclass(frozen=True, eq=False)
@@ -346,6 +347,7 @@ def parse_vehicle(data: dict[str, Any], path: str = "<vehicle>") -> VehicleParam
     if not isinstance(raw_thrusters, list):
         root.fail("thrusters", "must be an array of tables ([[thrusters]])")
     seen_esc: set[int] = set()
+    seen_node: set[int] = set()
     for idx, raw in enumerate(raw_thrusters):
         t = _Table(path, f"thrusters[{idx}]", raw)
         axis = t.vector("axis", 3)
@@ -364,8 +366,15 @@ def parse_vehicle(data: dict[str, Any], path: str = "<vehicle>") -> VehicleParam
         direction = t.raw("direction", default=1)
         if direction not in (1, -1) or isinstance(direction, bool):
             t.fail("direction", f"must be 1 or -1, got {direction!r}")
+        node = t.raw("esc_node_id", default=None)
+        if node is not None:
+            if isinstance(node, bool) or not isinstance(node, int) or not 1 <= node <= 127:
+                t.fail("esc_node_id", f"must be a DroneCAN node id, an integer 1..127, got {node!r}")
+            if node in seen_node:
+                t.fail("esc_node_id", f"{node} is the ESC of two thrusters")
+            seen_node.add(node)
         thrusters.append(ThrusterParams(t.string("name"), t.vector("position_m", 3), axis / norm, curve,
-                                        esc, int(direction)))
+                                        esc, int(direction), node))
         t.finish()
 
     box = root.table("wrench_box", required=False)
