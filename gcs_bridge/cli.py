@@ -242,7 +242,7 @@ def _zenoh_options(args: argparse.Namespace, params: VehicleParams) -> ZenohOpti
 
 PROFILE_KEYS = {"vehicle", "gcs", "vehicle_link", "output", "origin", "floor_rate", "setpoint_timeout",
                 "telemetry_timeout", "system_id", "can_interface", "can_channel", "can_bitrate", "can_node_id",
-                "can_rate", "can_esc_timeout", "can_esc_nodes"}
+                "can_rate", "can_esc_timeout", "can_esc_nodes", "can_esc_periods"}
 
 
 def _can_config(params: VehicleParams, pick: Pick) -> CanLinkConfig:
@@ -256,12 +256,15 @@ def _can_config(params: VehicleParams, pick: Pick) -> CanLinkConfig:
     bitrate = pick("can_bitrate", None)
     channel = pick("can_channel", None)
     esc_timeout = _number("can_esc_timeout", pick("can_esc_timeout", 1.2))
+    esc_periods = _number("can_esc_periods", pick("can_esc_periods", 3.0))
     try:
         bus = parse_can_bus(_text("can_interface", pick("can_interface", "socketcan")),
                             None if channel is None else _text("can_channel", channel),
                             None if bitrate is None else _integer("can_bitrate", bitrate))
         if not (esc_timeout == 0 or 0.05 <= esc_timeout <= 60):
             raise CanConfigError(f"--can-esc-timeout must be 0 (no ESC feedback) or 0.05..60 s, got {esc_timeout:g}")
+        if not (esc_periods == 0 or 1.5 <= esc_periods <= 100):
+            raise CanConfigError(f"--can-esc-periods must be 0 (the timeout alone) or 1.5..100, got {esc_periods:g}")
         n_esc = max(slots) + 1
         nodes: list[int | None] = [None] * n_esc
         for t in params.thrusters:
@@ -274,7 +277,8 @@ def _can_config(params: VehicleParams, pick: Pick) -> CanLinkConfig:
                              node_id=_integer("can_node_id", pick("can_node_id", 10)),
                              max_rate_hz=_number("can_rate", pick("can_rate", 200.0)),
                              esc_feedback=esc_timeout > 0,
-                             health=EscHealthConfig(silence_timeout_s=esc_timeout or 1.2))
+                             health=EscHealthConfig(silence_timeout_s=esc_timeout or 1.2,
+                                                    silence_periods=esc_periods))
     except CanConfigError as exc:
         raise UsageError(str(exc)) from None
 
@@ -349,7 +353,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--can-node-id", type=int, help="the bridge's DroneCAN node id (10)")
     run.add_argument("--can-rate", type=float, help="RawCommand rate cap, Hz (200)")
     run.add_argument("--can-esc-timeout", type=float,
-                     help="an ESC silent this long is failed, s (1.2; 0 = ESCs send no esc.Status)")
+                     help="an ESC silent this long is failed whatever its Status period, and before its period "
+                     "is known, s (1.2; 0 = ESCs send no esc.Status)")
+    run.add_argument("--can-esc-periods", type=float,
+                     help="an ESC that missed this many of its own esc.Status periods is failed (3; at least "
+                     "0.15 s; 0 = --can-esc-timeout alone)")
     run.add_argument("--can-esc-nodes", metavar="SLOT:NODE,...",
                      help="bind ESC slots to DroneCAN node ids (e.g. 0:20,1:21; overrides the vehicle file's "
                      "esc_node_id); esc.Status from any other node is ignored. Unbound slots learn their node "

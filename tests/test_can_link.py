@@ -579,6 +579,7 @@ def test_route_python_can_logging_takes_the_can_logger_off_the_last_resort_handl
     (["--can-esc-nodes", "9:20"], "slots 0..7"),
     (["--can-esc-nodes", "0:20,1:20"], "name one node for two slots"),
     (["--can-esc-nodes", "0:10"], "not the bridge's 10"),
+    (["--can-esc-periods", "1"], "--can-esc-periods must be"),
 ])
 def test_bridge_esc_node_flag_errors_are_one_sentence(argv, words, capsys):
     from gcs_bridge.cli import main

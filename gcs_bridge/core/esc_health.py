@@ -15,8 +15,9 @@ An ESC is *failed* while any of these holds (``EscChange.kind`` in brackets):
 * [``implausible``] over Statuses spanning ``implausible_hold_s``, while commanded at least
   ``plausible_min_command``: rpm of the wrong sign, or below ``rpm_low_fraction`` of what the ESC's
   own rpm per command (learned while plausible) predicts (before that is learned: rpm 0);
-* [``frozen``] the same rpm in Statuses spanning ``freeze_hold_s`` after the command moved by
-  ``freeze_min_change`` or more from what it was when the rpm last changed;
+* [``frozen``] the same non-zero rpm in Statuses spanning ``freeze_hold_s`` after the command moved by
+  ``freeze_min_change`` or more from what it was when the rpm last changed (a measured rpm is never
+  exactly constant while the command moves; a motor at rest may be, inside its deadband);
 * [``node_health``] its node reports NodeStatus health ERROR or CRITICAL;
 * [``conflict``] two nodes claim the slot (latched).
 
@@ -54,7 +55,7 @@ class EscHealthConfig:
     implausible_hold_s: float = 0.25
     rpm_low_fraction: float = 0.25
     freeze_hold_s: float = 0.2
-    freeze_min_change: float = 0.1
+    freeze_min_change: float = 0.03
 
     def __post_init__(self) -> None:
         for name in ("silence_timeout_s", "silence_floor_s", "error_window_s", "restore_hold_s",
@@ -186,7 +187,8 @@ class EscHealth:
         rpm = status.rpm
         if e.status is None or rpm != e.status.rpm:
             e.command_at_rpm_change, e.frozen_since_s = command, None
-        elif e.frozen_since_s is None and abs(command - e.command_at_rpm_change) >= c.freeze_min_change:
+        elif (e.frozen_since_s is None and rpm != 0             # a motor at rest is the implausibility check's
+              and abs(command - e.command_at_rpm_change) >= c.freeze_min_change):
             e.frozen_since_s = now_s
         problem = ""
         if abs(command) >= c.plausible_min_command:
