@@ -291,9 +291,7 @@ def _start_zenoh(options: ZenohOptions, core: BridgeCore, emit: Emit,
         emit(out, now)
         return None if out.setpoint_accepted else REFUSED_BY_CORE
 
-    s = options.settings
-    link = ZenohLink(options.vehicle_name, mode=s.mode, connect=s.connect, listen=s.listen,
-                     multicast_scouting=s.multicast_scouting, on_twist=on_twist, loop=loop,
+    link = ZenohLink(options.vehicle_name, settings=options.settings, on_twist=on_twist, loop=loop,
                      publish_every_n=1)
     link.start(core)
     return link, arbiter

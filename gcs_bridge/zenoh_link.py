@@ -95,11 +95,12 @@ class ZenohLink:
                  listen: Sequence[str] = (), multicast_scouting: bool = False, publish_every_n: int = 1,
                  on_twist: OnTwist | None = None, loop: asyncio.AbstractEventLoop | None = None,
                  clock: Callable[[], float] = time.monotonic, sequence_restart_s: float = 1.0,
-                 reconnect_period_s: float = 0.5) -> None:
+                 reconnect_period_s: float = 0.5, settings: ZenohSettings | None = None) -> None:
         try:
             self.vehicle = zs.check_vehicle_name(vehicle_name)
-            self.settings = ZenohSettings(mode, tuple(connect), tuple(listen), multicast_scouting,
-                                          reconnect_period_s)
+            # ``settings`` (TLS, authentication) replaces mode/connect/listen/... when given
+            self.settings = settings if settings is not None else ZenohSettings(
+                mode, tuple(connect), tuple(listen), multicast_scouting, reconnect_period_s)
         except (zs.SchemaError, ZenohSessionError) as exc:
             raise ZenohLinkError(str(exc)) from None
         if not isinstance(publish_every_n, int) or publish_every_n < 1:
