@@ -19,7 +19,7 @@ demo: $(STAMP)
 
 # a zenoh router, three simulator + bridge pairs driven over zenoh, and the live fleet view
 fleet-demo: $(STAMP)
-	$(PY) tools/fleet_demo.py --duration 30
+	$(PY) tools/fleet_demo.py --duration 30 $(if $(SECURE),--secure) $(if $(MTLS),--secure --mtls)
 
 # the paper's Section 4 reproduced offline (figures, tables, time series)
 paper: $(STAMP)
