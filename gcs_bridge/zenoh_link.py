@@ -209,8 +209,11 @@ class ZenohLink:
         try:
             payloads = snapshotter.encoded(core.view(), now, arbiter, self.position_m_N, self.signing_counters,
                                            self.can_counters, self.command_counters, self.stats.last_rejection)
+            # one zenoh timestamp (wall clock, HLC) per snapshot: a subscriber measures latency against it
+            # (the payloads carry only the vehicle's clock)
+            stamp = self._session.new_timestamp()
             for (publisher, _), payload in zip(self._publishers, payloads, strict=True):
-                publisher.put(payload)
+                publisher.put(payload, timestamp=stamp)
         except Exception as exc:   # noqa: BLE001 - the control loop must never see a zenoh error
             self.stats.publish_errors += 1
             self._log("publish", f"zenoh publish failed: {exc}")

@@ -112,11 +112,14 @@ def wait_until(predicate, timeout: float = 10.0, every: float = 0.005) -> bool:
 class Collector:
     def __init__(self) -> None:
         self.samples: list[tuple[float, str, bytes]] = []
+        self.stamps: list[tuple[float, str]] = []   # zenoh timestamps of the samples: Unix s, source id
         self.lock = threading.Lock()
 
     def __call__(self, sample: zenoh.Sample) -> None:
         with self.lock:
             self.samples.append((time.monotonic(), str(sample.key_expr), sample.payload.to_bytes()))
+            if sample.timestamp is not None:
+                self.stamps.append((sample.timestamp.get_time().timestamp(), str(sample.timestamp.get_id())))
 
     def decoded(self, key: str | None = None) -> list[zs.Payload]:
         with self.lock:
@@ -284,6 +287,11 @@ def test_status_tells_a_zenoh_sender_what_became_of_its_commands(router):
                           10.0, 0.02)
         status = collector.decoded(status_key)[-1]
         assert isinstance(status, zs.Status)
+        # every sample carries the bridge's own zenoh timestamp (not the router's), close to the wall clock:
+        # what a subscriber measures latency against (docs/zenoh.md)
+        assert link.session is not None
+        bridge_id = str(link.session.zid())
+        assert collector.stamps and all(abs(t - time.time()) < 5.0 and zid == bridge_id for t, zid in collector.stamps)
         assert status.zenoh_command_counters == (accepted_before, 1, 95, stale_before + 1)
         assert status.last_rejection.startswith("duplicate or out-of-order seq 10 from 'planner'")
         assert link.stats.last_rejection == status.last_rejection
