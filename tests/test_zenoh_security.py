@@ -331,3 +331,29 @@ def test_a_password_file_that_cannot_be_read_is_one_sentence(tmp_path: Path) -> 
     Args.zenoh_password_file = str(tmp_path / "empty.password")
     with pytest.raises(ZenohSessionError, match="empty first line"):
         settings_from_args(Args())
+
+
+# ---------------------------------------------------------------------------------------------- the docs
+
+DOCS = (ROOT / "docs" / "zenoh.md").read_text()
+
+
+def test_the_documented_router_configuration_is_what_the_tool_generates() -> None:
+    from gcs_bridge.transports.zenoh_security import router_security
+
+    block = DOCS.split("The router configuration, to copy", 1)[1].split("```json5\n", 1)[1].split("```", 1)[0]
+    roles = FleetRoles(("rov1",), {"planner": ("rov1",)}, ("fleet",))
+    expected = {"mode": "router", "listen": {"endpoints": ["tls/127.0.0.1:7447"]},
+                "scouting": {"multicast": {"enabled": False}},
+                **router_security(roles, root_ca="sec/ca.pem", certificate="sec/router.pem",
+                                  private_key="sec/router.key", user_dictionary="sec/users.txt")}
+    assert json.loads(block) == expected
+    zenoh.Config.from_json5(block)          # and zenoh takes it
+
+
+def test_the_documented_encoding_and_layout_version_are_the_codes() -> None:
+    from gcs_bridge.zenoh_link import PAYLOAD_ENCODING
+
+    assert str(PAYLOAD_ENCODING) == f"application/octet-stream;gcs_bridge/{zs.SCHEMA_VERSION}"
+    assert f"`{PAYLOAD_ENCODING}`" in DOCS
+    assert "Arming is MAVLink only" in DOCS and "multicast: { enabled: false }" in DOCS

@@ -5,8 +5,9 @@
 For each ``--zenoh-rate``: a router, a `sim-vehicle` streaming ODOMETRY at ``--telemetry`` Hz and a
 `gcs-bridge run --zenoh`, all on loopback; a client subscriber on ``gcs_bridge/<vehicle>/state`` stamps
 each sample on arrival. Prints the measured rate, its error against the configured one, and the
-spacing of the samples (mean, standard deviation, p1/p99, max) — the jitter a dashboard sees. Every
-process started here is stopped here by its PID.
+spacing of the samples (mean, standard deviation, p1/p99, max) — the jitter a dashboard sees — and the
+latency from the bridge's zenoh timestamp to the subscriber's callback (same machine, same clock).
+Every process started here is stopped here by its PID.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import zenoh
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -32,8 +34,9 @@ from gcs_bridge.transports.zenoh_session import ZenohSettings, open_session  # n
 PY = sys.executable
 
 
-def measure(rate_hz: float, telemetry_hz: float, seconds: float) -> np.ndarray:
-    """Arrival times (s, monotonic) of the state samples over ``seconds`` after a settling second."""
+def measure(rate_hz: float, telemetry_hz: float, seconds: float) -> tuple[np.ndarray, np.ndarray]:
+    """Arrival times (s, monotonic) of the state samples over ``seconds`` after the start, and each
+    sample's latency (s) from its zenoh timestamp."""
     endpoint = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
     zflags = ["--zenoh-mode", "client", "--zenoh-connect", endpoint]
     veh, gcs = free_port(), free_port()
@@ -45,14 +48,17 @@ def measure(rate_hz: float, telemetry_hz: float, seconds: float) -> np.ndarray:
                                       stderr=subprocess.DEVNULL))
 
     arrivals: list[float] = []
+    latencies: list[float] = []
     lock = threading.Lock()
     recording = threading.Event()
 
-    def on_state(_sample: object) -> None:
+    def on_state(sample: zenoh.Sample) -> None:
         if recording.is_set():
-            t = time.monotonic()
+            t, wall = time.monotonic(), time.time()
             with lock:
                 arrivals.append(t)
+                if sample.timestamp is not None:
+                    latencies.append(wall - sample.timestamp.get_time().timestamp())
 
     session = None
     try:
@@ -75,7 +81,7 @@ def measure(rate_hz: float, telemetry_hz: float, seconds: float) -> np.ndarray:
             session.close()
         stop_all(procs)
     with lock:
-        return np.asarray(arrivals)
+        return np.asarray(arrivals), np.asarray(latencies)
 
 
 def main() -> int:
@@ -85,18 +91,20 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=10.0, help="measured seconds per rate (10)")
     args = parser.parse_args()
     print(f"zenoh state samples at the subscriber, telemetry {args.telemetry:g} Hz, {args.seconds:g} s each")
-    print("| --zenoh-rate | measured Hz | error | mean gap ms | std ms | p1 ms | p99 ms | max ms |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| --zenoh-rate | measured Hz | error | mean gap ms | std ms | p1 ms | p99 ms | max ms "
+          "| latency p50 ms | p99 ms |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for rate in (float(r) for r in args.rates.split(",")):
-        t = measure(rate, args.telemetry, args.seconds)
-        if t.size < 3:
-            print(f"| {rate:g} | no samples ({t.size}) | | | | | | |")
+        t, latency = measure(rate, args.telemetry, args.seconds)
+        if t.size < 3 or latency.size == 0:
+            print(f"| {rate:g} | no samples ({t.size}) | | | | | | | | |")
             continue
+        lat_ms = latency * 1e3
         gaps = np.diff(t) * 1e3
         measured = (t.size - 1) / (t[-1] - t[0])
         print(f"| {rate:g} | {measured:.2f} | {100 * (measured / rate - 1):+.2f} % | {gaps.mean():.2f} | "
               f"{gaps.std():.2f} | {np.percentile(gaps, 1):.2f} | {np.percentile(gaps, 99):.2f} | "
-              f"{gaps.max():.2f} |", flush=True)
+              f"{gaps.max():.2f} | {np.median(lat_ms):.2f} | {np.percentile(lat_ms, 99):.2f} |", flush=True)
     return 0
 
 
