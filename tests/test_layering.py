@@ -129,9 +129,16 @@ def _matches(name: str, prefixes) -> bool:
     return any(name == p or name.startswith(p + ".") for p in prefixes)
 
 
+#: mavgen's output, byte for byte (tests/test_mavlink_dialect.py): vendored code like pymavlink's own dialects,
+#: whose time/os imports serve pymavlink's send and signing helpers that the codec never calls
+GENERATED = ("protocols/mavlink/generated/development.py",)
+
+
 def _files(package: str, root: Path) -> list[Path]:
     target = root / package
-    return [target] if target.is_file() else sorted(target.rglob("*.py"))
+    if target.is_file():
+        return [target]
+    return [p for p in sorted(target.rglob("*.py")) if p.relative_to(root).as_posix() not in GENERATED]
 
 
 def _violations(package: str, forbidden: set[str] | frozenset[str], may: tuple[str, ...] | None = None,

@@ -18,8 +18,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
-from pymavlink.dialects.v20 import common as mavlink2
-
 from protocols.mavlink.enums import HIL_CHANNELS, AttitudeTargetTypemask, PositionTargetTypemask
 from protocols.mavlink.events import (
     FTP_PAYLOAD_LEN,
@@ -59,7 +57,12 @@ from protocols.mavlink.events import (
     UnknownMessage,
     Vec3,
 )
+from protocols.mavlink.generated import development as _dialect
 from protocols.mavlink.signing import SignatureChecker, timestamp_from_unix
+
+# the generated classes are typed, but the encoders below spread tuples into them: typed as pymavlink's
+# own dialects always were here (untyped), the wire format is pinned by the codec tests instead
+mavlink2: Any = _dialect
 
 _MAVLINK1_MARKER = 0xFE
 _IFLAG_SIGNED = 0x01
