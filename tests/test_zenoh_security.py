@@ -357,3 +357,11 @@ def test_the_documented_encoding_and_layout_version_are_the_codes() -> None:
     assert str(PAYLOAD_ENCODING) == f"application/octet-stream;gcs_bridge/{zs.SCHEMA_VERSION}"
     assert f"`{PAYLOAD_ENCODING}`" in DOCS
     assert "Arming is MAVLink only" in DOCS and "multicast: { enabled: false }" in DOCS
+
+
+def test_the_documented_client_session_parses_and_has_the_settings_a_client_needs() -> None:
+    block = DOCS.split("## Writing a client", 1)[1].split("```json5\n", 1)[1].split("```", 1)[0]
+    config = zenoh.Config.from_json5(block)
+    assert json.loads(config.get_json("mode")) == "client"
+    assert json.loads(config.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(config.get_json("connect/endpoints")) == ["tls/127.0.0.1:7447"]
