@@ -100,6 +100,9 @@ STRATEGIES: dict[type, st.SearchStrategy[ev.MavlinkEvent]] = {
     ev.MissionClearAll: st.builds(ev.MissionClearAll, target_system=u8, target_component=u8, mission_type=u8),
     ev.MissionAck: st.builds(ev.MissionAck, target_system=u8, target_component=u8, type=u8, mission_type=u8),
     ev.ExtendedSysState: st.builds(ev.ExtendedSysState, vtol_state=u8, landed_state=u8),
+    ev.ProtocolVersion: st.builds(ev.ProtocolVersion, version=u16, min_version=u16, max_version=u16,
+                                  spec_version_hash=st.binary(min_size=8, max_size=8),
+                                  library_version_hash=st.binary(min_size=8, max_size=8)),
     ev.GlobalPositionInt: st.builds(ev.GlobalPositionInt, time_boot_ms=u32, latitude_deg=scaled(i32, 1e7),
                                     longitude_deg=scaled(i32, 1e7), altitude_m=scaled(i32, 1e3),
                                     relative_altitude_m=scaled(i32, 1e3),
@@ -468,7 +471,8 @@ def test_ftp_nak_unknown_command_and_seq_wrap():
 
 # --- our enums match the dialect -----------------------------------------------------------------
 
-def test_enums_match_pymavlink():
+def test_enums_match_the_dialect():
+    """Checked against the generated dialect the codec speaks (a superset of pymavlink's common)."""
     from protocols.mavlink.enums import (
         MavAutopilot,
         MavCmd,
@@ -487,13 +491,14 @@ def test_enums_match_pymavlink():
         MavType,
         MessageId,
     )
+    from protocols.mavlink.generated import development as dialect
 
     for flag in PositionTargetTypemask:
-        assert getattr(pymav, f"POSITION_TARGET_TYPEMASK_{flag.name}") == flag
+        assert getattr(dialect, f"POSITION_TARGET_TYPEMASK_{flag.name}") == flag
     for flag in AttitudeTargetTypemask:
-        assert getattr(pymav, f"ATTITUDE_TARGET_TYPEMASK_{flag.name}") == flag
+        assert getattr(dialect, f"ATTITUDE_TARGET_TYPEMASK_{flag.name}") == flag
     for frame in MavFrame:
-        assert getattr(pymav, f"MAV_FRAME_{frame.name}") == frame
+        assert getattr(dialect, f"MAV_FRAME_{frame.name}") == frame
     for enum, prefix in ((MavType, "MAV_TYPE_"), (MavComponent, "MAV_COMP_ID_"), (MavAutopilot, "MAV_AUTOPILOT_"),
                          (MavModeFlag, "MAV_MODE_FLAG_"),
                          (MavState, "MAV_STATE_"), (MavResult, "MAV_RESULT_"), (MavCmd, "MAV_CMD_"),
@@ -504,7 +509,7 @@ def test_enums_match_pymavlink():
                          (MavProtocolCapability, "MAV_PROTOCOL_CAPABILITY_"),
                          (MessageId, "MAVLINK_MSG_ID_")):
         for member in enum:
-            assert getattr(pymav, f"{prefix}{member.name}") == member, f"{prefix}{member.name}"
+            assert getattr(dialect, f"{prefix}{member.name}") == member, f"{prefix}{member.name}"
     assert (ManualControlExtension.PITCH_S, ManualControlExtension.ROLL_T) == (1, 2)
     pymavlink_ftp_opcodes = (mavftp_op.OP_OpenFileRO, mavftp_op.OP_Ack, mavftp_op.OP_Nack)
     assert pymavlink_ftp_opcodes == (FtpOpcode.OPEN_FILE_RO, FtpOpcode.ACK, FtpOpcode.NAK)

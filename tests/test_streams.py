@@ -200,3 +200,14 @@ def test_global_position_follows_the_local_position_about_the_origin_at_5_hz():
     pair.gcs.command(MavCmd.GET_HOME_POSITION)
     (home,) = pair.gcs.of_type(ev.HomePosition, last_time)
     assert (home.latitude_deg, home.longitude_deg, home.altitude_m) == pytest.approx((59.9, 10.7, 2.0), abs=1e-7)
+
+
+@pytest.mark.parametrize("request_params", [(MavCmd.REQUEST_PROTOCOL_VERSION, 1.0),
+                                            (MavCmd.REQUEST_MESSAGE, MessageId.PROTOCOL_VERSION)])
+def test_protocol_version_is_answered_as_mavlink_2(request_params):
+    pair = SystemPair("bluerov2_heavy")
+    pair.gcs.command(*request_params)
+    (answer,) = pair.gcs.of_type(ev.ProtocolVersion)
+    assert (answer.version, answer.min_version, answer.max_version) == (200, 100, 200)
+    assert answer.spec_version_hash == bytes.fromhex("de1e078a3a7c53c9")       # the definitions' commit
+    assert (request_params[0], MavResult.ACCEPTED) in pair.gcs.acks()

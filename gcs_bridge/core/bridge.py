@@ -38,6 +38,7 @@ from gcs_bridge.core.reporting import (
     global_position,
     heartbeat,
     home_position,
+    protocol_version,
     sys_status,
 )
 from gcs_bridge.core.setpoints import SetpointStreamData, unflyable
@@ -345,6 +346,8 @@ class BridgeCore:
                 out.to_gcs.append(home_position(self.config.origin))
             elif request.message_id == MessageId.AUTOPILOT_VERSION:
                 out.to_gcs.append(autopilot_version(self.params.name, self.config.system_id))
+            elif request.message_id == MessageId.PROTOCOL_VERSION:
+                out.to_gcs.append(protocol_version())
             else:
                 result = MavResult.UNSUPPORTED
         elif isinstance(request, cmd.SetMessageInterval):

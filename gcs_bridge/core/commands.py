@@ -89,6 +89,8 @@ def interpret(command: int, params: tuple[float, ...]) -> Request:
         return RequestMessage(MessageId.HOME_POSITION)
     if command == MavCmd.REQUEST_AUTOPILOT_CAPABILITIES:
         return RequestMessage(MessageId.AUTOPILOT_VERSION)
+    if command == MavCmd.REQUEST_PROTOCOL_VERSION:
+        return RequestMessage(MessageId.PROTOCOL_VERSION)
     if command == MavCmd.SET_MESSAGE_INTERVAL:
         return SetMessageInterval(_integer(params[0]), params[1])
     return Unsupported()

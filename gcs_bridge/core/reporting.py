@@ -83,6 +83,16 @@ def global_position(sample: TelemetrySample, p_N: Array, origin: GeodeticOrigin)
                                 heading_deg=heading)
 
 
+#: the first 8 bytes of the upstream definitions' commit (protocols/mavlink/definitions/SOURCE)
+SPEC_VERSION_HASH = bytes.fromhex("de1e078a3a7c53c9")
+
+
+def protocol_version() -> ev.ProtocolVersion:
+    """PROTOCOL_VERSION: MAVLink 2 only (min 100 because MAVLink 1 frames are read), and the hash of the
+    message definitions the dialect was generated from."""
+    return ev.ProtocolVersion(version=200, min_version=100, max_version=200, spec_version_hash=SPEC_VERSION_HASH)
+
+
 def home_position(origin: GeodeticOrigin) -> ev.HomePosition:
     """HOME_POSITION: the origin of the local frame."""
     return ev.HomePosition(latitude_deg=origin.latitude_deg, longitude_deg=origin.longitude_deg,
@@ -133,4 +143,4 @@ class StatusTexts:
 
 
 __all__ = ["CAPABILITIES", "CLOCK_EPS_S", "StatusTexts", "autopilot_version", "elapsed",
-           "extended_sys_state", "global_position", "heartbeat", "home_position", "sys_status"]
+           "extended_sys_state", "global_position", "heartbeat", "home_position", "protocol_version", "sys_status"]

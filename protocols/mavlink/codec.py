@@ -49,6 +49,7 @@ from protocols.mavlink.events import (
     ParamSet,
     ParamValue,
     Ping,
+    ProtocolVersion,
     SetAttitudeTarget,
     SetPositionTargetLocalNed,
     StatusText,
@@ -515,6 +516,12 @@ def _d_timesync(m: Any, s: int, c: int) -> MavlinkEvent:
     return Timesync(tc1_ns=m.tc1, ts1_ns=m.ts1, source_system=s, source_component=c)
 
 
+def _d_protocol_version(m: Any, s: int, c: int) -> MavlinkEvent:
+    return ProtocolVersion(version=m.version, min_version=m.min_version, max_version=m.max_version,
+                           spec_version_hash=bytes(m.spec_version_hash),
+                           library_version_hash=bytes(m.library_version_hash), source_system=s, source_component=c)
+
+
 def _d_autopilot_version(m: Any, s: int, c: int) -> MavlinkEvent:
     return AutopilotVersion(
         capabilities=m.capabilities, flight_sw_version=m.flight_sw_version,
@@ -585,6 +592,7 @@ _DECODERS: dict[int, Decoder] = {
     mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: _d_extended_sys_state,
     mavlink2.MAVLINK_MSG_ID_TIMESYNC: _d_timesync,
     mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION: _d_autopilot_version,
+    mavlink2.MAVLINK_MSG_ID_PROTOCOL_VERSION: _d_protocol_version,
     mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: _d_global_position_int,
     mavlink2.MAVLINK_MSG_ID_HOME_POSITION: _d_home_position,
     mavlink2.MAVLINK_MSG_ID_STATUSTEXT: _d_statustext,
@@ -744,6 +752,9 @@ _ENCODERS: dict[type, Callable[[Any], Any]] = {
         _fixed_bytes(e, "os_custom_version", 8), e.vendor_id, e.product_id, e.uid, _fixed_bytes(e, "uid2", 18)),
     GlobalPositionInt: _e_global_position_int,
     HomePosition: _e_home_position,
+    ProtocolVersion: lambda e: mavlink2.MAVLink_protocol_version_message(
+        e.version, e.min_version, e.max_version, _fixed_bytes(e, "spec_version_hash", 8),
+        _fixed_bytes(e, "library_version_hash", 8)),
     StatusText: _e_statustext,
     Odometry: _e_odometry,
     ActuatorOutputStatus: lambda e: mavlink2.MAVLink_actuator_output_status_message(

@@ -357,6 +357,18 @@ class GlobalPositionInt(MavlinkEvent):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class ProtocolVersion(MavlinkEvent):
+    """PROTOCOL_VERSION (300): the MAVLink versions a system speaks (×100: 200 = MAVLink 2) and 8-byte
+    hashes of the message-definition and library sources it was built from."""
+
+    version: int = 200
+    min_version: int = 100
+    max_version: int = 200
+    spec_version_hash: bytes = bytes(8)
+    library_version_hash: bytes = bytes(8)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class HomePosition(MavlinkEvent):
     """HOME_POSITION (242). Answering it stops MAVProxy's GET_HOME_POSITION polling.
 
