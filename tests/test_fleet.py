@@ -171,3 +171,33 @@ def test_simulator_ground_truth_on_zenoh(tmp_path):
     finally:
         router.terminate()
         router.wait(10)
+
+
+@pytest.mark.parametrize(("zenoh_rate", "telemetry_rate"), [(50, 100), (100, 200)])
+def test_the_bridge_publishes_at_the_configured_zenoh_rate(tmp_path, zenoh_rate, telemetry_rate):
+    """Deadline scheduling in the service: counted on the vehicle's clock (State.time_usec, the telemetry
+    time of each published snapshot), so the check does not depend on when samples arrive here. The old
+    rule (publish when now - last >= period) gave 38.6-42 Hz for 50 and 54-57 Hz for 100."""
+    zport = free_tcp_port()
+    router = start_router(zport)
+    stamps: list[int] = []
+    try:
+        gport, vport = free_udp_port(), free_udp_port()
+        with processes(("bridge", bridge_args("bluerov2_heavy", gport, vport, "--zenoh", "--zenoh-mode", "client",
+                                              "--zenoh-connect", f"tcp/127.0.0.1:{zport}", "--zenoh-name", "rate1",
+                                              "--zenoh-rate", str(zenoh_rate))),
+                       ("sim", sim_args("bluerov2_heavy", vport, "--rate", str(telemetry_rate))), tmp=tmp_path):
+            session = client_session(zport)
+            sub = session.declare_subscriber(
+                "gcs_bridge/rate1/state", lambda s: stamps.append(zs.decode(bytes(s.payload.to_bytes())).time_usec))
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline and len(stamps) < 4 * zenoh_rate:     # 4 s of vehicle time
+                time.sleep(0.1)
+            del sub
+            session.close()
+        assert len(stamps) >= 4 * zenoh_rate, len(stamps)
+        span_s = (stamps[-1] - stamps[0]) * 1e-6
+        assert (len(stamps) - 1) / span_s == pytest.approx(zenoh_rate, rel=0.04)
+    finally:
+        router.terminate()
+        router.wait(10)
