@@ -100,6 +100,7 @@ STRATEGIES: dict[type, st.SearchStrategy[ev.MavlinkEvent]] = {
     ev.MissionClearAll: st.builds(ev.MissionClearAll, target_system=u8, target_component=u8, mission_type=u8),
     ev.MissionAck: st.builds(ev.MissionAck, target_system=u8, target_component=u8, type=u8, mission_type=u8),
     ev.ExtendedSysState: st.builds(ev.ExtendedSysState, vtol_state=u8, landed_state=u8),
+    ev.ControlStatus: st.builds(ev.ControlStatus, flags=u8, gcs_main=u8, gcs_secondary=st.tuples(*[u8] * 10)),
     ev.ProtocolVersion: st.builds(ev.ProtocolVersion, version=u16, min_version=u16, max_version=u16,
                                   spec_version_hash=st.binary(min_size=8, max_size=8),
                                   library_version_hash=st.binary(min_size=8, max_size=8)),
@@ -474,6 +475,7 @@ def test_ftp_nak_unknown_command_and_seq_wrap():
 def test_enums_match_the_dialect():
     """Checked against the generated dialect the codec speaks (a superset of pymavlink's common)."""
     from protocols.mavlink.enums import (
+        GcsControlStatusFlags,
         MavAutopilot,
         MavCmd,
         MavComponent,
@@ -505,7 +507,7 @@ def test_enums_match_the_dialect():
                          (MavSeverity, "MAV_SEVERITY_"), (MavEstimatorType, "MAV_ESTIMATOR_TYPE_"),
                          (MavParamType, "MAV_PARAM_TYPE_"), (MavSysStatusSensor, "MAV_SYS_STATUS_"),
                          (MavMissionType, "MAV_MISSION_TYPE_"), (MavMissionResult, "MAV_MISSION_"),
-                         (MavLandedState, "MAV_LANDED_STATE_"),
+                         (MavLandedState, "MAV_LANDED_STATE_"), (GcsControlStatusFlags, "GCS_CONTROL_STATUS_FLAGS_"),
                          (MavProtocolCapability, "MAV_PROTOCOL_CAPABILITY_"),
                          (MessageId, "MAVLINK_MSG_ID_")):
         for member in enum:

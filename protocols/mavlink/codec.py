@@ -30,6 +30,7 @@ from protocols.mavlink.events import (
     CommandAck,
     CommandInt,
     CommandLong,
+    ControlStatus,
     ExtendedSysState,
     FileTransferProtocol,
     GlobalPositionInt,
@@ -516,6 +517,11 @@ def _d_timesync(m: Any, s: int, c: int) -> MavlinkEvent:
     return Timesync(tc1_ns=m.tc1, ts1_ns=m.ts1, source_system=s, source_component=c)
 
 
+def _d_control_status(m: Any, s: int, c: int) -> MavlinkEvent:
+    return ControlStatus(flags=m.flags, gcs_main=m.gcs_main, gcs_secondary=tuple(m.gcs_secondary), source_system=s,
+                         source_component=c)
+
+
 def _d_protocol_version(m: Any, s: int, c: int) -> MavlinkEvent:
     return ProtocolVersion(version=m.version, min_version=m.min_version, max_version=m.max_version,
                            spec_version_hash=bytes(m.spec_version_hash),
@@ -593,6 +599,7 @@ _DECODERS: dict[int, Decoder] = {
     mavlink2.MAVLINK_MSG_ID_TIMESYNC: _d_timesync,
     mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION: _d_autopilot_version,
     mavlink2.MAVLINK_MSG_ID_PROTOCOL_VERSION: _d_protocol_version,
+    mavlink2.MAVLINK_MSG_ID_CONTROL_STATUS: _d_control_status,
     mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: _d_global_position_int,
     mavlink2.MAVLINK_MSG_ID_HOME_POSITION: _d_home_position,
     mavlink2.MAVLINK_MSG_ID_STATUSTEXT: _d_statustext,
@@ -752,6 +759,8 @@ _ENCODERS: dict[type, Callable[[Any], Any]] = {
         _fixed_bytes(e, "os_custom_version", 8), e.vendor_id, e.product_id, e.uid, _fixed_bytes(e, "uid2", 18)),
     GlobalPositionInt: _e_global_position_int,
     HomePosition: _e_home_position,
+    ControlStatus: lambda e: mavlink2.MAVLink_control_status_message(e.flags, e.gcs_main,
+                                                                     _ints(e, "gcs_secondary", 10)),
     ProtocolVersion: lambda e: mavlink2.MAVLink_protocol_version_message(
         e.version, e.min_version, e.max_version, _fixed_bytes(e, "spec_version_hash", 8),
         _fixed_bytes(e, "library_version_hash", 8)),

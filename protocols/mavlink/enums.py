@@ -159,6 +159,7 @@ class MavResult(IntEnum):
     UNSUPPORTED = 3
     FAILED = 4
     IN_PROGRESS = 5
+    NOT_IN_CONTROL = 10   # development.xml: the sender is not the GCS in control
 
 
 class MavCmd(IntEnum):
@@ -172,6 +173,7 @@ class MavCmd(IntEnum):
     REQUEST_MESSAGE = 512
     REQUEST_PROTOCOL_VERSION = 519
     REQUEST_AUTOPILOT_CAPABILITIES = 520
+    REQUEST_OPERATOR_CONTROL = 32100   # development.xml
 
 
 class MavSeverity(IntEnum):
@@ -207,6 +209,11 @@ class MavLandedState(IntEnum):
     UNDEFINED = 0
     ON_GROUND = 1
     IN_AIR = 2
+
+
+class GcsControlStatusFlags(IntFlag):
+    SYSTEM_MANAGER = 1
+    TAKEOVER_ALLOWED = 2
 
 
 class MavEstimatorType(IntEnum):
@@ -248,6 +255,7 @@ class MessageId(IntEnum):
     HOME_POSITION = 242
     EXTENDED_SYS_STATE = 245
     PROTOCOL_VERSION = 300
+    CONTROL_STATUS = 512
     ODOMETRY = 331
     ACTUATOR_OUTPUT_STATUS = 375
 

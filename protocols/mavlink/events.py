@@ -369,6 +369,17 @@ class ProtocolVersion(MavlinkEvent):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class ControlStatus(MavlinkEvent):
+    """CONTROL_STATUS (512, development.xml): which GCS controls the vehicle. ``flags``
+    GCS_CONTROL_STATUS_FLAGS (1 system manager, 2 takeover allowed); ``gcs_main`` 0 = nobody;
+    ``gcs_secondary`` all zero in single-owner mode."""
+
+    flags: int = 0
+    gcs_main: int = 0
+    gcs_secondary: tuple[int, ...] = (0,) * 10   #: exactly 10
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class HomePosition(MavlinkEvent):
     """HOME_POSITION (242). Answering it stops MAVProxy's GET_HOME_POSITION polling.
 
