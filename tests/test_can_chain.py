@@ -77,13 +77,16 @@ def truth(path) -> list[dict[str, float]]:  # type: ignore[no-untyped-def]
 
 
 def test_dronecan_chain_tracks_detects_a_failed_esc_reallocates_and_stops_on_sigterm(tmp_path):
+    """ESC 0 goes silent; a second later another node (70) sends Status for slot 0: ignored, reported, and
+    the slot stays failed (before the node binding it came back 0.52 s later)."""
     gcs_port, vehicle_port, can_port = free_udp_port(), free_udp_port(), free_tcp_port()
     gcs = TestGcs(gcs_port)
     log = tmp_path / "truth.csv"
     fail_at = 6.0
     # --actuator-timeout (each ESC's command timeout) is long here: only the bridge's zero can stop them fast
     sim = sim_args("bluerov2_heavy", vehicle_port, "--can", f"socketcand:127.0.0.1:{can_port}",
-                   "--fail-esc", f"0@{fail_at}:silent", "--truth-log", str(log), "--actuator-timeout", "5")
+                   "--fail-esc", f"0@{fail_at}-{fail_at + 1}:silent", "--fail-esc", f"0@{fail_at + 1}:impostor",
+                   "--truth-log", str(log), "--actuator-timeout", "5")
     with processes(("sim", sim), ("bridge", can_bridge_args(gcs_port, vehicle_port, can_port)),
                    tmp=tmp_path) as procs:
         arm(gcs)
@@ -106,6 +109,9 @@ def test_dronecan_chain_tracks_detects_a_failed_esc_reallocates_and_stops_on_sig
     # + the 20 ms health check, + loop slack); the old fixed 1.2 s timeout fails this
     assert fail_at + 0.15 < t_detect < fail_at + 0.3 + 0.3, t_detect
     assert t_out == pytest.approx(t_detect, abs=0.05)
+    texts = [e.text for e in gcs.of_type(ev.StatusText)]
+    assert "ESC 0: node 70 Status ignored (ESC is 20)" in texts, texts
+    assert not any(t.startswith("ESC 0 back") for t in texts), texts
     assert np.all(after < 0.1 * scale + 0.01), f"after re-allocation: error {after}"
     assert "CAN: " in stderr and " 0 failed sends" in stderr
     rows = truth(log)
