@@ -243,16 +243,29 @@ def test_before_the_period_is_known_the_ceiling_applies():
     assert h.update(1.2) == [] and [c.kind for c in h.update(1.31)] == ["silent"]
 
 
-def test_jittery_arrival_does_not_raise_a_silence_alarm():
-    """Status at 10 Hz delivered in pairs (a loaded loop): the median period stays 0.1 s-ish, no alarm."""
+def test_status_in_pairs_does_not_raise_a_silence_alarm():
+    """Status at 10 Hz delivered in pairs (the loop stalled for one period, again and again): the period
+    stays 0.1 s, so the 0.2 s gaps are within 3 periods (a median of the intervals, ~0 s, would give the
+    0.15 s floor and an alarm every gap)."""
     h = EscHealth(1)
     rng = np.random.default_rng(1)
-    t, alarms = 0.0, 0
+    alarms, limits = 0, set()
     for k in range(2000):
-        t = k * 0.1 + (0.1 if k % 2 == 0 else 0.0) + float(rng.uniform(0, 0.03))
+        t = (k // 2) * 0.2 + 0.003 * (k % 2) + float(rng.uniform(0, 0.01))
         h.on_status(status(0), t)
-        alarms += len(h.update(t + 0.005))
-    assert alarms == 0
+        alarms += len(h.update(t)) + len(h.update(t + 0.1)) + len(h.update(t + 0.19))
+        if k > 20:
+            limits.add(round(h.silence_limit_s(h.escs[0]), 2))
+    assert alarms == 0 and max(limits) <= 0.35 and min(limits) >= 0.25, limits
+
+
+def test_the_period_starts_afresh_after_a_silence():
+    h = EscHealth(1)
+    for k in range(20):
+        h.on_status(status(0), k * 0.1)
+    for k in range(4):                                         # back 5 s later
+        h.on_status(status(0), 7.0 + k * 0.1)
+    assert h.escs[0].period_s == pytest.approx(0.1)
 
 
 # ------------------------------------------------------------------ plausibility

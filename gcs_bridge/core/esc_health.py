@@ -7,8 +7,8 @@ configuration fault that keeps the slot failed until the bridge restarts.
 
 An ESC is *failed* while any of these holds (``EscChange.kind`` in brackets):
 
-* [``silent``] no esc.Status for ``silence_periods`` of its own observed Status period (the median of the
-  last intervals), at least ``silence_floor_s``, at most ``silence_timeout_s`` (also the limit before a
+* [``silent``] no esc.Status for ``silence_periods`` of its own observed Status period (the mean interval
+  of its last ten Statuses), at least ``silence_floor_s``, at most ``silence_timeout_s`` (also the limit before a
   period is known); [``never``] not heard within ``silence_timeout_s`` of the tracker's start;
 * [``errors``] its ``error_count`` rose within the last ``error_window_s`` (the count is cumulative and
   resets when the motor restarts, so a drop is a new baseline, not an error);
@@ -27,7 +27,6 @@ It is *restored* once none holds for ``restore_hold_s`` without a break (no flap
 from __future__ import annotations
 
 import math
-import statistics
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -39,7 +38,7 @@ from numpy.typing import NDArray
 from protocols.dronecan import HEALTH_ERROR, EscStatus, NodeStatus
 
 NODE_OFFLINE_S = 3.0       # NodeStatus OFFLINE_TIMEOUT_MS: an old health report no longer counts
-PERIOD_SAMPLES = 9         # Status intervals the period is the median of
+PERIOD_SAMPLES = 9         # Status intervals the period is the mean of
 MIN_PERIOD_SAMPLES = 3     # intervals needed before the period replaces silence_timeout_s
 GAIN_SMOOTHING = 0.1       # weight of a new rpm-per-command sample
 
@@ -98,7 +97,7 @@ class EscState:
     pinned: bool = False               # bound by configuration (not learned)
     status: EscStatus | None = None
     last_status_s: float | None = None
-    intervals: deque[float] = field(default_factory=lambda: deque(maxlen=PERIOD_SAMPLES))
+    arrivals: deque[float] = field(default_factory=lambda: deque(maxlen=PERIOD_SAMPLES + 1))
     period_s: float | None = None
     node_health: int = 0
     node_health_s: float | None = None
@@ -165,10 +164,13 @@ class EscHealth:
                 self.conflicts += 1
                 return StatusVerdict.CONFLICT
             return StatusVerdict.FOREIGN
-        if e.last_status_s is not None:
-            e.intervals.append(now_s - e.last_status_s)
-            if len(e.intervals) >= MIN_PERIOD_SAMPLES:
-                e.period_s = statistics.median(e.intervals)
+        if e.last_status_s is not None and now_s - e.last_status_s > self.silence_limit_s(e):
+            e.arrivals.clear()                    # back from a silence: the gap is not its period
+        e.arrivals.append(now_s)
+        if len(e.arrivals) > MIN_PERIOD_SAMPLES:
+            # the mean interval over the window: Statuses delivered in bursts (a stalled loop) do not
+            # shorten it, as a median of intervals would
+            e.period_s = (e.arrivals[-1] - e.arrivals[0]) / (len(e.arrivals) - 1)
         if e.error_base is not None and status.error_count > e.error_base:
             e.error_rise_s = now_s
         e.error_base = status.error_count
