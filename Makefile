@@ -5,7 +5,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench paper fuzz fleet-demo clean
+.PHONY: demo test lint bench paper fuzz fleet-demo clean bytecode
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -13,16 +13,21 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# the generated MAVLink dialect is 2 MB of source: compiled once here, so that a process start does not
+# compile it again (Python writes no bytecode where PYTHONDONTWRITEBYTECODE is set); skips what is current
+bytecode: $(STAMP)
+	$(PY) -m compileall -q protocols/mavlink/generated
+
 # the whole chain on loopback: sim-vehicle (AS500) + gcs-bridge run + a scripted GCS streaming eq. (27)
-demo: $(STAMP)
+demo: bytecode
 	MPLBACKEND=Agg $(PY) tools/demo.py --duration 60 --out out/demo
 
 # a zenoh router, three simulator + bridge pairs driven over zenoh, and the live fleet view
-fleet-demo: $(STAMP)
+fleet-demo: bytecode
 	$(PY) tools/fleet_demo.py --duration 30 $(if $(SECURE),--secure) $(if $(MTLS),--secure --mtls)
 
 # the paper's Section 4 reproduced offline (figures, tables, time series)
-paper: $(STAMP)
+paper: bytecode
 	MPLBACKEND=Agg $(VENV)/bin/gcs-bridge paper --out out/paper
 
 # lint and type checks first (seconds), then the suite on two workers
@@ -30,16 +35,16 @@ test: lint
 	MPLBACKEND=Agg $(PY) -m pytest -n 2 --dist loadgroup
 
 # 10^6 hostile MAVLink datagrams at a running bridge (the suite runs 10^4)
-fuzz: $(STAMP)
+fuzz: bytecode
 	$(PY) tools/fuzz_mavlink.py --frames 1000000
 
-bench: $(STAMP)
+bench: bytecode
 	MPLBACKEND=Agg $(PY) tools/bench.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache
 
 # ruff (rules in pyproject.toml) and mypy --strict over gcs_bridge, protocols, sim_vehicle
-lint: $(STAMP)
+lint: bytecode
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy
