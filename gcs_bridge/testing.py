@@ -297,7 +297,8 @@ class SystemPair:
     ``tick_period_s``: how often the core is ticked; ``signing_key``: 32 bytes to sign the GCS link with
     (both ends, as ``--signing-key-file`` does; the bridge's replay state is ``bridge_signing``);
     ``gcs_link`` / ``vehicle_link``: impairments applied to both directions of a link;
-    ``record_truth``: keep one truth-log row per step (`truth_csv`).
+    ``record_truth``: keep one truth-log row per step (`truth_csv`); ``gcs_heartbeat_period_s``: the GCS
+    sends its HEARTBEAT this often, as every ground station does (None: only when a test says so).
     """
 
     def __init__(self, vehicle: VehicleParams | str | PathLike[str] = "bluerov2_heavy", *,
@@ -306,7 +307,7 @@ class SystemPair:
                  tick_period_s: float = SERVICE_TICK_PERIOD_S, signing_key: bytes | None = None,
                  gcs_signing_link_id: int = 2, gcs_system_id: int = 255, gcs_component_id: int = 190,
                  gcs_link: LinkImpairment | None = None, vehicle_link: LinkImpairment | None = None,
-                 record_truth: bool = False) -> None:
+                 record_truth: bool = False, gcs_heartbeat_period_s: float | None = 1.0) -> None:
         if not (math.isfinite(tick_period_s) and tick_period_s > 0):
             raise ValueError(f"tick_period_s must be positive, got {tick_period_s}")
         self.params = vehicle_params(vehicle)
@@ -338,6 +339,8 @@ class SystemPair:
         self._steps_since_base = 0
         self._tick_index = 0
         self._awaited_usec: int | None = None
+        self.gcs_heartbeat_period_s = gcs_heartbeat_period_s
+        self._next_gcs_heartbeat_s = 0.0 if gcs_heartbeat_period_s is not None else math.inf
 
     # --- the clock --------------------------------------------------------------------------------
 
@@ -394,6 +397,9 @@ class SystemPair:
                 assert every is not None
                 every(self)
                 next_every += every_s
+            if self._next_gcs_heartbeat_s <= self.now and self.gcs_heartbeat_period_s is not None:
+                self._next_gcs_heartbeat_s += self.gcs_heartbeat_period_s
+                self.gcs.heartbeat()
             if not self.vehicle_paused and self._next_step_s <= self.now:
                 self._simulator_step()
             if self._tick_index * self.tick_period_s <= self.now:
@@ -405,6 +411,7 @@ class SystemPair:
 
     def _next_event_s(self) -> float:
         return min(math.inf if self.vehicle_paused else self._next_step_s, self._tick_index * self.tick_period_s,
+                   self._next_gcs_heartbeat_s,
                    self.gcs_to_bridge.next_time(), self.bridge_to_gcs.next_time(),
                    self.vehicle_to_bridge.next_time(), self.bridge_to_vehicle.next_time())
 

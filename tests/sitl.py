@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import os
 import signal
 import socket
@@ -82,13 +83,16 @@ def sim_args(vehicle: str, vehicle_port: int, *extra: str) -> list[str]:
 @dataclass
 class TestGcs:
     __test__ = False   # not a pytest test class
-    """A minimal GCS on a UDP socket: send events to the bridge, collect what it sends back."""
+    """A minimal GCS on a UDP socket: send events to the bridge, collect what it sends back. Like every
+    ground station it sends its HEARTBEAT at 1 Hz while it pumps (the bridge's GCS-loss failsafe)."""
 
     port: int
     codec: MavlinkCodec = field(default_factory=lambda: MavlinkCodec(255, 190))
     sock: socket.socket = field(init=False)
     peer: tuple[str, int] | None = None
     events: list[tuple[float, ev.MavlinkEvent]] = field(default_factory=list)
+    heartbeat_period_s: float | None = 1.0
+    _last_heartbeat_s: float = field(default=-math.inf, init=False)
 
     def __post_init__(self) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -98,6 +102,10 @@ class TestGcs:
     def pump(self, seconds: float = 0.0) -> None:
         end = time.monotonic() + seconds
         while True:
+            if self.peer is not None and self.heartbeat_period_s is not None and \
+                    time.monotonic() - self._last_heartbeat_s >= self.heartbeat_period_s:
+                self._last_heartbeat_s = time.monotonic()
+                self.send(ev.Heartbeat(type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4))
             try:
                 data, addr = self.sock.recvfrom(65536)
             except BlockingIOError:

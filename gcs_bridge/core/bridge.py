@@ -29,6 +29,7 @@ from gcs_bridge.core import missions
 from gcs_bridge.core import vehicle_state as vs
 from gcs_bridge.core.actuation import ZERO_CHANNELS, ActuationChain, ActuatorCommand, channels_used, encoder_for
 from gcs_bridge.core.assembly import build_vehicle
+from gcs_bridge.core.operator import GCS_LOSS_TIMEOUT_S, OperatorControl
 from gcs_bridge.core.parameters import ParameterService, Settings
 from gcs_bridge.core.reporting import (
     StatusTexts,
@@ -105,6 +106,8 @@ class BridgeConfig:
     telemetry_timeout_s: float | None = None  # None: 0.3 s
     gcs_allowed_systems: frozenset[int] | None = None   # None: any GCS; else setpoints/commands/params only from these
     origin: GeodeticOrigin = field(default_factory=lambda: GeodeticOrigin(*PX4_SITL_ORIGIN))   # of the local frame
+    gcs_loss_timeout_s: float = GCS_LOSS_TIMEOUT_S   # the owner's HEARTBEAT silent this long: hold
+    gcs_loss_disarm_s: float = 10.0                  # ... and disarm this long after (PX4's COM_DL_LOSS_T is 10 s)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -144,6 +147,8 @@ class BridgeCore:
         self._last_command_s: float | None = None
         self._last_heartbeat_s: float | None = None
         self._max_twist_full = self._full_limits()
+        self.operator = OperatorControl(self.config.system_id, self.config.gcs_loss_timeout_s)
+        self._gcs_lost_s: float | None = None       # when the owner's link was lost (GCS-loss failsafe running)
 
     # ---------------------------------------------------------------- observers
     @property
@@ -165,7 +170,8 @@ class BridgeCore:
             channels=command.channels if command is not None else ZERO_CHANNELS,
             setpoint_received_s=self._setpoints.received_s,
             twist_setpoint_B=self._setpoints.twist, healthy=self.actuation.healthy,
-            unreachable_dofs=self.actuation.unreachable_dofs, integral_z=self.actuation.controller_state.z)
+            unreachable_dofs=self.actuation.unreachable_dofs, integral_z=self.actuation.controller_state.z,
+            operator_system_id=self.operator.owner.system_id if self.operator.owner else 0)
 
     def heartbeat(self) -> ev.Heartbeat:
         return heartbeat(self.state, self.params.kind)
@@ -194,12 +200,20 @@ class BridgeCore:
 
     def _disarmed(self, step: vs.Step, now: float, out: Outputs) -> None:
         self.actuation.reset(self.parameters.controller)
+        self._release_control(out)
         self._send_zero(now, out)
         if "disarmed" in step:
             out.to_gcs.extend(self._statustexts.text(now, "arm", MavSeverity.INFO, "disarmed", force=True))
 
     def _disarmed_telemetry_lost(self, step: vs.Step, now: float, out: Outputs) -> None:
         self.actuation.reset(self.parameters.controller)    # the zero goes out with "telemetry_lost"
+        self._release_control(out)
+
+    def _release_control(self, out: Outputs) -> None:
+        """Control ends with the vehicle disarmed; so does a GCS-loss failsafe."""
+        self._gcs_lost_s = None
+        if self.operator.release():
+            out.to_gcs.append(self.operator.status())
 
     def _telemetry_lost(self, step: vs.Step, now: float, out: Outputs) -> None:
         # zero at once; the arming row disarms too: a vehicle that comes back (a rebooted autopilot, a
@@ -265,6 +279,12 @@ class BridgeCore:
         if allowed is not None and event.source_system not in allowed and isinstance(event, _CONTROLLING):
             self.counters.foreign_source += 1
             return out
+        if isinstance(event, ev.Heartbeat):
+            self.operator.heard(event.source_system, now)
+            return out
+        if not self.operator.allows(event.source_system) and self._changes_state(event):
+            self._refuse_not_in_control(event, now, out)
+            return out
         if isinstance(event, ev.SetPositionTargetLocalNed):
             R = self._telemetry.R_NB if self._telemetry else np.eye(3)
             self._offer_setpoint(body_twist_from_position_target(event, R), now, out)
@@ -273,9 +293,10 @@ class BridgeCore:
         elif isinstance(event, ev.ManualControl):
             self._offer_setpoint(twist_from_manual_control(event, tuple(self._max_twist_full.tolist())), now, out)
         elif isinstance(event, ev.CommandLong):
-            self._command(event.command, event.params, now, out)
+            self._command(event.command, event.params, (event.source_system, event.source_component), now, out)
         elif isinstance(event, ev.CommandInt):
-            self._command(event.command, (*event.params, float(event.x), float(event.y), event.z), now, out)
+            self._command(event.command, (*event.params, float(event.x), float(event.y), event.z),
+                          (event.source_system, event.source_component), now, out)
         elif isinstance(event, ev.ParamRequestList):
             out.to_gcs.extend(self.parameters.request_list())
         elif isinstance(event, ev.ParamRequestRead):
@@ -289,6 +310,26 @@ class BridgeCore:
         elif isinstance(event, ev.FileTransferProtocol) and ftp_is_request(event):
             out.to_gcs.append(ftp_nak(event))     # no MAVLink-FTP here; a stray ACK/NAK is not answered
         return out
+
+    @staticmethod
+    def _changes_state(event: ev.MavlinkEvent) -> bool:
+        """Whether only the GCS in control may send ``event`` (telemetry requests are open to all)."""
+        if isinstance(event, ev.CommandLong | ev.CommandInt):
+            return isinstance(cmd.interpret(event.command, (*event.params, 0.0, 0.0, 0.0)[:7]), cmd.STATE_CHANGING)
+        return isinstance(event, ev.SetPositionTargetLocalNed | ev.SetAttitudeTarget | ev.ManualControl | ev.ParamSet)
+
+    def _refuse_not_in_control(self, event: ev.MavlinkEvent, now: float, out: Outputs) -> None:
+        self.counters.not_in_control += 1
+        owner = self.operator.owner.system_id if self.operator.owner else 0
+        if isinstance(event, ev.CommandLong | ev.CommandInt):
+            out.to_gcs.append(ev.CommandAck(command=event.command, result=MavResult.NOT_IN_CONTROL,
+                                            target_system=event.source_system,
+                                            target_component=event.source_component))
+        elif isinstance(event, ev.ParamSet):            # the echo tells a parameter editor the value in force
+            out.to_gcs.extend(self.parameters.request_read(ev.ParamRequestRead(param_id=event.param_id,
+                                                                                param_index=-1)))
+        out.to_gcs.extend(self._statustexts.text(now, f"not_in_control_{event.source_system}", MavSeverity.WARNING,
+                                                 f"GCS {event.source_system} ignored: GCS {owner} is in control"))
 
     def accept_twist(self, twist: tuple[float | None, ...], now: float) -> Outputs:
         """A body-twist setpoint from another source (u, v, w, p, q, r; None = not set), with the same
@@ -329,7 +370,8 @@ class BridgeCore:
         self.counters.setpoints_accepted += 1
         out.setpoint_accepted = True
 
-    def _command(self, command: int, params: tuple[float, ...], now: float, out: Outputs) -> None:
+    def _command(self, command: int, params: tuple[float, ...], sender: tuple[int, int], now: float,
+                 out: Outputs) -> None:
         """Carry out one command; the messages it asked for go out before its one COMMAND_ACK."""
         request = cmd.interpret(command, params)
         result = MavResult.ACCEPTED
@@ -352,9 +394,25 @@ class BridgeCore:
                 result = MavResult.UNSUPPORTED
         elif isinstance(request, cmd.SetMessageInterval):
             result = self._streams.set_interval(request.message_id, request.interval_us)
+        elif isinstance(request, cmd.OperatorControlRequest):
+            outcome = self.operator.request(sender[0], request.params, now)
+            result = outcome.result
+            if outcome.notify_owner is not None:
+                out.to_gcs.append(outcome.notify_owner)
+            if outcome.changed:
+                self._gcs_lost_s = None
+                out.to_gcs.append(self.operator.status())
         elif isinstance(request, cmd.Unsupported):
             result = MavResult.DENIED if request.invalid_argument else MavResult.UNSUPPORTED
-        out.to_gcs.append(ev.CommandAck(command=command, result=result))
+        # the first station to arm the vehicle or set its mode controls it
+        claims = result == MavResult.ACCEPTED and (isinstance(request, cmd.SetMode) or
+                                                   (isinstance(request, cmd.Arm) and self.state.armed))
+        if claims and self.operator.claim(sender[0], now):
+            self._gcs_lost_s = None
+            out.to_gcs.append(self.operator.status())
+        # addressed to the sender, as the spec says (several stations may share the link)
+        out.to_gcs.append(ev.CommandAck(command=command, result=result, target_system=sender[0],
+                                        target_component=sender[1]))
 
     def _param_set(self, event: ev.ParamSet, now: float, out: Outputs) -> None:
         change = self.parameters.set(event)
@@ -453,6 +511,9 @@ class BridgeCore:
             out.to_gcs.append(self.heartbeat())
         if self._streams.due(MessageId.SYS_STATUS, now):
             out.to_gcs.append(sys_status(self.state, thrusters_healthy=bool(self.actuation.healthy.all())))
+        self._check_gcs_loss(now, out)
+        if self._streams.due(MessageId.CONTROL_STATUS, now):
+            out.to_gcs.append(self.operator.status())
         if self._streams.due(MessageId.EXTENDED_SYS_STATE, now):
             out.to_gcs.append(extended_sys_state(self.state))
         if self._streams.due(MessageId.ACTUATOR_OUTPUT_STATUS, now):
@@ -460,6 +521,25 @@ class BridgeCore:
             out.to_gcs.append(ev.ActuatorOutputStatus(time_usec=tel.time_usec if tel else 0, active=HIL_CHANNELS,
                                                       actuator=(*channels, *([0.0] * HIL_CHANNELS))))
         return out
+
+    def _check_gcs_loss(self, now: float, out: Outputs) -> None:
+        """GCS-loss failsafe: the owner's heartbeat is silent — hold at once, disarm after a while unless a
+        station takes control again."""
+        say = self._statustexts.text
+        owner = self.operator.owner
+        if owner is not None and self.operator.owner_lost(now):
+            self.operator.release()
+            out.to_gcs.append(self.operator.status())
+            if self.state.armed:
+                self._gcs_lost_s = now
+                self._fire(vs.Trigger.MODE_HOLD, now, out)
+                out.to_gcs.extend(say(now, "gcs_lost", MavSeverity.CRITICAL,
+                                      f"GCS {owner.system_id} lost: holding, disarm in "
+                                      f"{self.config.gcs_loss_disarm_s:g} s", force=True))
+        lost = self._gcs_lost_s
+        if lost is not None and self.operator.owner is None and now - lost >= self.config.gcs_loss_disarm_s:
+            self._fire(vs.Trigger.DISARM, now, out)
+            out.to_gcs.extend(say(now, "gcs_lost", MavSeverity.CRITICAL, "GCS lost: disarmed", force=True))
 
     # ---------------------------------------------------------------- hooks for other links (CAN, zenoh)
     def set_thruster_health(self, healthy: BoolArray, now: float) -> Outputs:

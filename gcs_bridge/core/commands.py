@@ -54,13 +54,22 @@ class SetMessageInterval:
 
 
 @dataclass(frozen=True, slots=True)
+class OperatorControlRequest:
+    """MAV_CMD_REQUEST_OPERATOR_CONTROL: params 1..7 as sent (see `operator`)."""
+
+    params: tuple[float, ...]
+
+
+@dataclass(frozen=True, slots=True)
 class Unsupported:
     """A command, or a parameter value, the bridge does not support."""
 
     invalid_argument: bool = False   # a known command with an argument it cannot take (→ DENIED)
 
 
-Request = Arm | Disarm | SetMode | RequestMessage | SetMessageInterval | Unsupported
+Request = Arm | Disarm | SetMode | RequestMessage | SetMessageInterval | OperatorControlRequest | Unsupported
+#: what only the GCS in control may ask for
+STATE_CHANGING = (Arm, Disarm, SetMode)
 
 
 def _integer(value: float) -> int:
@@ -91,10 +100,26 @@ def interpret(command: int, params: tuple[float, ...]) -> Request:
         return RequestMessage(MessageId.AUTOPILOT_VERSION)
     if command == MavCmd.REQUEST_PROTOCOL_VERSION:
         return RequestMessage(MessageId.PROTOCOL_VERSION)
+    if command == MavCmd.REQUEST_OPERATOR_CONTROL:
+        return OperatorControlRequest(params)
     if command == MavCmd.SET_MESSAGE_INTERVAL:
         return SetMessageInterval(_integer(params[0]), params[1])
     return Unsupported()
 
 
-__all__ = ["MODE_TRIGGER", "PX4_AUTO", "PX4_AUTO_LOITER", "PX4_MAIN_MODE", "Arm", "Disarm", "Request",
-           "RequestMessage", "SetMessageInterval", "SetMode", "Unsupported", "interpret"]
+__all__ = [
+    "MODE_TRIGGER",
+    "PX4_AUTO",
+    "PX4_AUTO_LOITER",
+    "PX4_MAIN_MODE",
+    "STATE_CHANGING",
+    "Arm",
+    "Disarm",
+    "OperatorControlRequest",
+    "Request",
+    "RequestMessage",
+    "SetMessageInterval",
+    "SetMode",
+    "Unsupported",
+    "interpret",
+]

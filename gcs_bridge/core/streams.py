@@ -38,6 +38,7 @@ class StreamDefaults:
                 MessageId.GLOBAL_POSITION_INT: self.global_position_period_s,
                 MessageId.SYS_STATUS: self.sys_status_period_s,
                 MessageId.EXTENDED_SYS_STATE: self.sys_status_period_s,
+                MessageId.CONTROL_STATUS: self.sys_status_period_s,
                 MessageId.ACTUATOR_OUTPUT_STATUS: self.actuator_status_period_s}
 
 

@@ -27,6 +27,7 @@ class Counters:
     setpoints_rejected: int = 0
     setpoints_clamped: int = 0
     setpoints_refused_in_hold: int = 0
+    not_in_control: int = 0          # state-changing messages from a GCS that does not control the vehicle
     foreign_target: int = 0
     non_finite_telemetry: int = 0
     control_steps: int = 0
@@ -64,6 +65,7 @@ class BridgeView:
     healthy: BoolArray
     unreachable_dofs: tuple[int, ...]
     integral_z: Array           # the controller's integral state z = ∫ ν̃ dt (eq. 12), controlled DOFs
+    operator_system_id: int     # the GCS in control (operator-control microservice), 0 = nobody
 
     @property
     def armed(self) -> bool:
