@@ -219,12 +219,15 @@ class MemoryGcs:
         self.command(MavCmd.DO_SET_MODE, 1.0, 6.0)
 
     def arm_when_ready(self, timeout_s: float = 2.0) -> None:
-        """Heartbeat, OFFBOARD and ARM, repeated every 0.1 s of pair time until the bridge acknowledges
-        the arm (it refuses until vehicle telemetry flows). Raises AssertionError after ``timeout_s``."""
+        """Heartbeat, a zero velocity setpoint (the stream PX4 wants before OFFBOARD, as MAVSDK sends it
+        before ``offboard.start()``), OFFBOARD and ARM, repeated every 0.1 s of pair time until the bridge
+        acknowledges the arm (it refuses until vehicle telemetry flows). Raises AssertionError after
+        ``timeout_s``."""
         since = self._pair.now
         end = since + timeout_s
         while True:
             self.heartbeat()
+            self.velocity(0.0, 0.0, 0.0)
             self.set_offboard()
             self.arm()
             if (MavCmd.COMPONENT_ARM_DISARM, 0) in self.acks(since):   # acks may come late on a slow link

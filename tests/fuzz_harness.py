@@ -121,8 +121,15 @@ def run_fuzz(count: int, seed: int, tmp: Path, phase_frames: int = 2500) -> Fuzz
             drain_gcs()
             time.sleep(0.01)
         arm = mavlink.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav)
-        for _ in range(20):
+        offboard = mavlink.MAVLink_command_long_message(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0).pack(mav)
+
+        def take_control(u: float) -> None:
+            """A setpoint (the stream OFFBOARD needs), OFFBOARD, ARM: fuzzed commands may have changed any."""
+            to_bridge(valid_setpoint(mav, u))
+            to_bridge(offboard)
             to_bridge(arm)
+        for _ in range(20):
+            take_control(0.0)
             tick_vehicle()
             drain_gcs()
             time.sleep(0.01)
@@ -134,8 +141,7 @@ def run_fuzz(count: int, seed: int, tmp: Path, phase_frames: int = 2500) -> Fuzz
             result.frames_sent += 1
             sent_in_phase += 1
             if result.frames_sent % 25 == 0:
-                to_bridge(valid_setpoint(mav, u))
-                to_bridge(arm)    # fuzzed commands may disarm it; a real GCS re-arms too
+                take_control(u)   # fuzzed commands may disarm it or change its mode; a real GCS re-arms too
             if time.monotonic() - last_vehicle > 0.005:
                 tick_vehicle()
                 drain_gcs()
@@ -147,8 +153,7 @@ def run_fuzz(count: int, seed: int, tmp: Path, phase_frames: int = 2500) -> Fuzz
                 for name, value in RESTORE:
                     to_bridge(mavlink.MAVLink_param_set_message(1, 1, name, value, 9).pack(mav))
                 for _ in range(10):
-                    to_bridge(arm)
-                    to_bridge(valid_setpoint(mav, u))
+                    take_control(u)
                     tick_vehicle()
                     time.sleep(0.003)
                 result.phases += 1

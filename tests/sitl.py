@@ -149,14 +149,20 @@ class TestGcs:
         self.close()
 
 
+ZERO_VELOCITY = ev.SetPositionTargetLocalNed(time_boot_ms=0, coordinate_frame=12, type_mask=1479, target_system=1,
+                                             target_component=1)
+
+
 def arm(gcs: TestGcs, timeout: float = 15.0) -> None:
-    """Heartbeat, offboard mode and arm, retried until the bridge accepts (it needs telemetry first)."""
+    """Heartbeat, a zero setpoint, offboard mode and arm, retried until the bridge accepts (it needs
+    telemetry first)."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         gcs.pump(0.05)
         if gcs.peer is None:
             continue
         gcs.send(ev.Heartbeat(type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4))
+        gcs.send(ZERO_VELOCITY)             # the setpoint stream PX4 (and the bridge) want before OFFBOARD
         gcs.command(176, 1.0, 6.0)
         gcs.command(400, 1.0)
         gcs.pump(0.2)

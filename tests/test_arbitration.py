@@ -111,6 +111,9 @@ def _core_with_telemetry() -> BridgeCore:
     core = BridgeCore(load_vehicle(VEHICLES / "bluerov2_heavy.toml"))
     core.on_vehicle(ev.Odometry(time_usec=10_000, frame_id=1, child_frame_id=12, position_m=(0, 0, 0),
                                 q=(1, 0, 0, 0), velocity_m_s=(0, 0, 0), angular_velocity_rad_s=(0, 0, 0)), 0.0)
+    core.accept_twist((0.0, 0.0, 0.0, 0.0, 0.0, 0.0), 0.0)     # a live stream, so OFFBOARD may be entered
+    core.on_gcs(ev.CommandLong(command=176, params=(1.0, 6.0, 0, 0, 0, 0, 0), target_system=1, target_component=1),
+                0.0)
     return core
 
 

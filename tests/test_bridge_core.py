@@ -55,7 +55,10 @@ def texts(out):
 
 
 def armed_core(core, t=0.0):
+    """Telemetry, a zero setpoint (the stream OFFBOARD needs), OFFBOARD, ARM."""
     core.on_vehicle(odometry(t), t)
+    core.on_gcs(velocity_body(0.0, 0.0, 0.0), t)
+    assert acks(core.on_gcs(command(MAV_CMD_DO_SET_MODE, 1.0, 6.0), t)) == [(176, MAV_RESULT_ACCEPTED)]
     assert acks(core.on_gcs(command(MAV_CMD_COMPONENT_ARM_DISARM, 1.0), t)) == [(400, MAV_RESULT_ACCEPTED)]
     return core
 
@@ -93,8 +96,14 @@ def test_setpoint_drives_thrusters_in_the_commanded_direction(rov):
 
 
 def test_mavsdk_offboard_start_is_acknowledged_and_reported(rov):
-    out = rov.on_gcs(command(MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0), 0.0)
+    out = rov.on_gcs(command(MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0), 0.0)    # no setpoint stream yet: as PX4
+    assert acks(out) == [(176, MAV_RESULT_TEMPORARILY_REJECTED)] and any("offboard refused" in t for t in texts(out))
+    assert rov.heartbeat().custom_mode == 3 << 16                           # still POSITION
+    assert not rov.on_gcs(velocity_body(0.3, 0.0, 0.0), 0.1).setpoint_accepted   # proof of life, not followed
+    assert rov.counters.setpoints_ignored_in_mode == 1
+    out = rov.on_gcs(command(MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0), 0.5)    # 0.4 s later: the stream is alive
     assert acks(out) == [(176, MAV_RESULT_ACCEPTED)]
+    assert acks(rov.on_gcs(command(MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0), 1.2)) == [(176, MAV_RESULT_ACCEPTED)]
     hb = rov.heartbeat()
     assert hb.custom_mode == 6 << 16   # MAVSDK reads OFFBOARD from the PX4 main mode
     assert acks(rov.on_gcs(command(4242), 0.0)) == [(4242, MAV_RESULT_UNSUPPORTED)]
@@ -105,15 +114,34 @@ def test_setpoint_loss_ramps_to_zero_within_timeout_plus_ramp(rov):
     rov.on_gcs(velocity_body(0.4, 0.2, 0.0), 0.0)
     rov.on_vehicle(odometry(0.5), 0.5)
     assert rov.view().nu_d[0] == pytest.approx(0.4)
+    rov.on_vehicle(odometry(0.95), 0.95)         # telemetry keeps coming
     out = rov.tick(1.2)                          # 1 s timeout passed
     assert any("setpoint stream lost" in t for t in texts(out))
     rov.on_vehicle(odometry(1.5), 1.5)           # 0.5 s into the 1 s ramp
     assert rov.view().nu_d[0] == pytest.approx(0.2) and rov.view().nu_d[1] == pytest.approx(0.1)
-    rov.on_vehicle(odometry(2.0), 2.0)
-    assert np.all(rov.view().nu_d == 0)
-    rov.on_gcs(velocity_body(0.1, 0.0, 0.0), 2.1)   # a new stream takes over at once
-    rov.on_vehicle(odometry(2.2), 2.2)
+    rov.on_gcs(velocity_body(0.1, 0.0, 0.0), 1.6)   # a new stream during the ramp takes over at once
+    rov.on_vehicle(odometry(1.7), 1.7)
     assert rov.view().nu_d[0] == pytest.approx(0.1)
+    said = []
+    for k in range(18, 40):                      # lost again at 2.6 s, and the ramp runs out: HOLD, as PX4's
+        said += texts(rov.on_vehicle(odometry(k / 10), k / 10))     # offboard loss does
+    assert np.all(rov.view().nu_d == 0) and rov.view().state.mode.value == "hold" and rov.armed
+    assert any("holding" in t for t in said)
+    assert not rov.on_gcs(velocity_body(0.1, 0.0, 0.0), 4.0).setpoint_accepted   # OFFBOARD must be asked again
+    assert acks(rov.on_gcs(command(MAV_CMD_DO_SET_MODE, 1.0, 6.0), 4.1)) == [(176, MAV_RESULT_ACCEPTED)]
+    assert rov.on_gcs(velocity_body(0.1, 0.0, 0.0), 4.2).setpoint_accepted
+
+
+def test_the_setpoint_loss_action_can_disarm(rov):
+    armed_core(rov)
+    rov.on_gcs(ev.ParamSet(param_id="SP_LOSS_ACT", value=1.0, param_type=9, target_system=1, **GCS), 0.0)
+    rov.on_gcs(velocity_body(0.4, 0.0, 0.0), 0.0)
+    said, last = [], None
+    for k in range(1, 24):                                   # telemetry goes on; the stream stopped at 0 s
+        last = rov.on_vehicle(odometry(k / 10), k / 10)
+        said += texts(last)
+    assert not rov.armed and any("disarmed (SP_LOSS_ACT 1)" in t for t in said)   # after timeout + ramp
+    assert last is not None and not any(hil(last)[-1].controls)
 
 
 def test_telemetry_loss_zeroes_thrusters_disarms_and_recovers_without_a_kick(rov):
@@ -335,12 +363,13 @@ def test_hold_zeroes_the_twist_and_refuses_setpoints_until_another_mode(rov):
     assert acks(rov.on_gcs(command(MAV_CMD_DO_SET_MODE, 1.0, 4.0, 3.0), 0.02)) == [(176, MAV_RESULT_ACCEPTED)]
     hb = rov.heartbeat()
     assert hb.custom_mode == (4 << 16) | (3 << 24)          # PX4 AUTO.LOITER, which MAVSDK decodes as HOLD
+    ignored = rov.counters.setpoints_ignored_in_mode
     out = rov.on_gcs(velocity_body(0.4, 0.0, 0.0), 0.03)
-    assert not out.setpoint_accepted and rov.counters.setpoints_refused_in_hold == 1
-    assert any("hold" in t for t in texts(out))
+    assert not out.setpoint_accepted and rov.counters.setpoints_ignored_in_mode == ignored + 1
+    assert not texts(out)                                   # told once a second at most: armed_core's was
     rov.on_vehicle(odometry(0.04), 0.04)
     assert np.all(rov.view().nu_d == 0) and rov.armed           # holds: zero twist, still armed
-    rov.on_gcs(command(MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0), 0.05)  # offboard again: setpoints act
+    rov.on_gcs(command(MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0), 0.05)  # offboard again (the stream is alive)
     assert rov.on_gcs(velocity_body(0.2, 0.0, 0.0), 0.06).setpoint_accepted
     rov.on_vehicle(odometry(0.07), 0.07)
     assert rov.view().nu_d[0] == pytest.approx(0.2)
@@ -422,6 +451,7 @@ def test_a_long_statustext_goes_out_in_chunks_not_cut(rov):
     ((1.0, math.nan, 0.0), MAV_RESULT_UNSUPPORTED),
 ])
 def test_modes_the_bridge_cannot_fly_are_refused_not_mapped(rov, params, result):
+    rov.on_gcs(velocity_body(0.0, 0.0, 0.0), 0.0)             # a live stream: OFFBOARD may be entered
     before = rov.heartbeat().custom_mode
     assert acks(rov.on_gcs(command(MAV_CMD_DO_SET_MODE, *params), 0.0)) == [(176, result)]
     if result == MAV_RESULT_UNSUPPORTED:

@@ -12,6 +12,7 @@ import pytest
 from gcs_bridge.model.plant import initial_state
 from gcs_bridge.testing import ARMED_FLAG, SystemPair
 from protocols.mavlink import events as ev
+from protocols.mavlink.enums import MavCmd
 from sim_vehicle.config import SensorNoise, SimConfig
 
 MAV_STATE_CRITICAL = 5
@@ -59,6 +60,7 @@ def test_velocity_tracking_converges_over_mavlink(vehicle, sim, setpoint):
 def test_manual_control_is_scaled_to_the_vehicles_limits():
     pair = SystemPair("bluerov2_heavy")
     pair.gcs.arm_when_ready()
+    pair.gcs.command(MavCmd.DO_SET_MODE, 1.0, 3.0)          # POSITION: the pilot's sticks, not OFFBOARD's stream
     # half stick forward, no extension axes: u_d = 0.5 · MAX_U; z = 0 is neutral (spec range ±1000)
     pair.run(6.0, every=lambda p: p.gcs.manual(x=500, y=0, z=0, r=0))
     max_u = next(e.value for e in pair.gcs.request_params() if e.param_id == "MAX_U")
@@ -186,7 +188,7 @@ FRAMES = [
     (9, 1479, (0.1, 0.1, 0.1), 0.0, 2.0, (0.1, 0.1, 0.1, 0.0)),             # BODY_OFFSET_NED = body axes
     (1, 1479, (0.4, 0.0, 0.0), 0.0, math.pi / 2, (0.0, -0.4, 0.0, 0.0)),    # LOCAL_NED north, facing east
     (1, 1479, (0.0, 0.3, 0.2), 0.1, math.pi, (0.0, -0.3, 0.2, 0.1)),        # LOCAL_NED east, facing south
-    (12, 1479 | 32, (0.3, 0.0, 9.9), 0.0, 0.0, (0.3, 0.0, 0.0, 0.0)),      # vz ignored: w keeps its value (0)
+    (12, 1479 | 32, (0.3, 0.0, 9.9), 0.0, 0.0, (0.3, 0.0, 0.0, 0.0)),      # vz ignored: w is zero, not 9.9
 ]
 
 
@@ -194,6 +196,8 @@ FRAMES = [
 def test_each_setpoint_frame_and_type_mask_gives_the_body_twist(frame, mask, vel, yaw_rate, yaw, expected):
     pair = SystemPair("bluerov2_heavy", x0=initial_state(euler_rad=(0.0, 0.0, yaw)))
     pair.step(3)                                          # the bridge knows the attitude
+    pair.gcs.velocity(0.0, 0.0, 0.0)                      # a stream, then OFFBOARD: setpoints act
+    pair.gcs.set_offboard()
     pair.gcs.velocity(*vel, yaw_rate, frame=frame, type_mask=mask)
     pair.step(1)                                          # the next control step takes it
     view = pair.bridge_view()
@@ -201,12 +205,14 @@ def test_each_setpoint_frame_and_type_mask_gives_the_body_twist(frame, mask, vel
     got = [view.nu_d[dofs.index(d)] for d in ("u", "v", "w", "r")]
     assert got == pytest.approx(list(expected), abs=2e-3), (frame, mask, got)
     assert pair.core.counters.setpoints_accepted == 1 and pair.core.counters.setpoints_rejected == 0
+    assert pair.core.counters.setpoints_ignored_in_mode == 1      # the one before OFFBOARD
 
 
 def _lockstep_run() -> str:
     pair = SystemPair("bluerov2_heavy", sim=SimConfig(noise=SensorNoise.parse("0.01"), seed=7), record_truth=True)
-    pair.run(0.3, every=stream_velocity(0.3, 0.1, -0.05, 0.2))   # the setpoint is in before arming
+    pair.run(0.3, every=stream_velocity(0.3, 0.1, -0.05, 0.2))   # the stream is alive before OFFBOARD and arming
     pair.gcs.heartbeat()
+    pair.gcs.set_offboard()
     pair.gcs.arm()
     pair.run(4.0, every=stream_velocity(0.3, 0.1, -0.05, 0.2))
     assert pair.unanswered_steps == 0

@@ -19,8 +19,11 @@ def _guard_holds(guard: vs.Guard | None, state: vs.VehicleState) -> bool:
         None: True,
         vs.Guard.TELEMETRY_LIVE: state.telemetry == vs.TelemetryLink.LIVE,
         vs.Guard.TELEMETRY_NOT_LIVE: state.telemetry != vs.TelemetryLink.LIVE,
-        vs.Guard.HOLD: state.mode == vs.Mode.HOLD,
-        vs.Guard.NOT_HOLD: state.mode != vs.Mode.HOLD,
+        vs.Guard.OFFBOARD: state.mode == vs.Mode.OFFBOARD,
+        vs.Guard.NOT_OFFBOARD: state.mode != vs.Mode.OFFBOARD,
+        vs.Guard.PILOTED: state.mode in (vs.Mode.MANUAL, vs.Mode.POSITION),
+        vs.Guard.NOT_PILOTED: state.mode not in (vs.Mode.MANUAL, vs.Mode.POSITION),
+        vs.Guard.RAMPING: state.setpoint == vs.SetpointStream.RAMPING,
     }[guard]
 
 
@@ -90,27 +93,47 @@ def test_the_safety_properties_of_the_table():
     for state in reachable:
         assert not state.armed or state.telemetry is vs.TelemetryLink.LIVE      # armed only with live telemetry
         if state.mode is vs.Mode.HOLD:
-            assert state.setpoint is vs.SetpointStream.NONE                     # hold follows no setpoint
+            assert state.setpoint in (vs.SetpointStream.NONE, vs.SetpointStream.STOPPED)   # hold follows none
+        step = vs.apply(state, vs.Trigger.SETPOINT)
+        if state.mode is not vs.Mode.OFFBOARD:                                   # setpoints act only in OFFBOARD
+            assert step.refused and step.state == state
+        step = vs.apply(state, vs.Trigger.MANUAL_INPUT)
+        if state.mode not in (vs.Mode.MANUAL, vs.Mode.POSITION):                 # the pilot only in those
+            assert step.refused and step.state == state
+        if state.mode is not vs.Mode.OFFBOARD:                                   # no OFFBOARD without a stream
+            assert vs.apply(state, vs.Trigger.MODE_OFFBOARD_NO_STREAM).state == state
         assert not vs.apply(state, vs.Trigger.TELEMETRY_TIMEOUT).state.armed   # telemetry loss disarms
         assert not vs.apply(state, vs.Trigger.SHUTDOWN).state.armed
         held = vs.apply(state, vs.Trigger.MODE_HOLD).state
         assert held.mode is vs.Mode.HOLD and held.setpoint is vs.SetpointStream.NONE
-        assert vs.apply(held, vs.Trigger.SETPOINT).refused == "setpoint_refused_in_hold"
+        assert vs.apply(held, vs.Trigger.SETPOINT).refused == "setpoint_refused_outside_offboard"
 
 
 def test_a_typical_session_walks_through_the_table():
     names: list[str] = []
     state = vs.VehicleState()
-    for trigger in (vs.Trigger.ARM, vs.Trigger.TELEMETRY, vs.Trigger.ARM, vs.Trigger.MODE_OFFBOARD,
-                    vs.Trigger.SETPOINT, vs.Trigger.SETPOINT_TIMEOUT, vs.Trigger.RAMP_END, vs.Trigger.SETPOINT,
-                    vs.Trigger.TELEMETRY_TIMEOUT, vs.Trigger.TELEMETRY, vs.Trigger.MODE_HOLD, vs.Trigger.SETPOINT):
+    for trigger in (vs.Trigger.ARM, vs.Trigger.TELEMETRY, vs.Trigger.ARM, vs.Trigger.MODE_OFFBOARD_NO_STREAM,
+                    vs.Trigger.SETPOINT, vs.Trigger.MODE_OFFBOARD, vs.Trigger.SETPOINT, vs.Trigger.SETPOINT_TIMEOUT,
+                    vs.Trigger.RAMP_END, vs.Trigger.SETPOINT, vs.Trigger.MODE_POSITION, vs.Trigger.MANUAL_INPUT,
+                    vs.Trigger.TELEMETRY_TIMEOUT, vs.Trigger.TELEMETRY, vs.Trigger.MODE_HOLD, vs.Trigger.MANUAL_INPUT):
         step = vs.apply(state, trigger)
         names += step.fired
         state = step.state
-    assert names == ["arm_refused_no_telemetry", "telemetry_first", "armed", "mode_offboard", "setpoint_first",
-                     "setpoint_lost", "ramp_ended", "setpoint_back", "disarmed_telemetry_lost", "telemetry_lost",
-                     "telemetry_back", "mode_hold", "setpoint_cleared_for_hold", "setpoint_refused_in_hold"]
+    assert names == ["arm_refused_no_telemetry", "telemetry_first", "armed", "offboard_refused_no_stream",
+                     "setpoint_refused_outside_offboard", "mode_offboard", "setpoint_cleared_for_offboard",
+                     "setpoint_first", "setpoint_lost", "offboard_lost_hold", "ramp_ended",
+                     "setpoint_refused_outside_offboard", "mode_position", "manual_back",
+                     "disarmed_telemetry_lost", "telemetry_lost", "telemetry_back", "mode_hold",
+                     "setpoint_cleared_for_hold", "manual_refused_outside_piloted_modes"]
     assert state == vs.VehicleState(vs.Arming.DISARMED, vs.Mode.HOLD, vs.TelemetryLink.LIVE, vs.SetpointStream.NONE)
+
+
+def test_a_lost_offboard_stream_disarms_when_the_loss_action_says_so():
+    state = vs.VehicleState(vs.Arming.ARMED, vs.Mode.OFFBOARD, vs.TelemetryLink.LIVE, vs.SetpointStream.RAMPING)
+    step = vs.apply(state, vs.Trigger.RAMP_END_DISARM)
+    assert step.fired == ("disarmed_offboard_lost", "ramp_ended_disarming")
+    assert step.state == vs.VehicleState(vs.Arming.DISARMED, vs.Mode.OFFBOARD, vs.TelemetryLink.LIVE,
+                                         vs.SetpointStream.STOPPED)
 
 
 def test_the_documented_table_is_the_code():

@@ -94,8 +94,9 @@ def odometry(k: int, u: float = 0.1) -> ev.Odometry:
 def armed_core() -> BridgeCore:
     core = BridgeCore(load_vehicle(VEHICLES / "bluerov2_heavy.toml"))
     core.on_vehicle(odometry(0), 0.0)
-    core.on_gcs(ev.CommandLong(command=400, params=(1.0, 0, 0, 0, 0, 0, 0), target_system=1, target_component=1),
-                0.0)
+    core.accept_twist((0.0,) * 6, 0.0)                 # a live stream, then OFFBOARD (zenoh acts there) and ARM
+    for command, params in ((176, (1.0, 6.0, 0, 0, 0, 0, 0)), (400, (1.0, 0, 0, 0, 0, 0, 0))):
+        core.on_gcs(ev.CommandLong(command=command, params=params, target_system=1, target_component=1), 0.0)
     assert core.armed
     return core
 
@@ -491,7 +492,7 @@ def test_fleet_and_cmd_tools_through_the_router(router, tmp_path: Path):
         out, err = fleet.communicate(timeout=5)
         assert fleet.returncode == 0, err
         rows = [line for line in out.splitlines() if line.startswith("rov9")]
-        assert rows and "ARMED" in rows[0] and "position" in rows[0], out
+        assert rows and "ARMED" in rows[0] and "offboard" in rows[0], out
         cmd.communicate(timeout=5)
         assert cmd.returncode == 0
         assert twists and twists[-1] == ((0.2, None, None, None, None, 0.05), "cli")

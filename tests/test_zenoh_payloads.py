@@ -30,8 +30,9 @@ def odometry(k: int, q=(1.0, 0.0, 0.0, 0.0)) -> ev.Odometry:
 def running_core(vehicle: str) -> BridgeCore:
     core = BridgeCore(load_vehicle(VEHICLES / f"{vehicle}.toml"))
     core.on_vehicle(odometry(0), 0.0)
-    core.on_gcs(ev.CommandLong(command=400, params=(1.0, 0, 0, 0, 0, 0, 0), target_system=1, target_component=1),
-                0.0)
+    core.accept_twist((0.0, 0.0, None, None, None, 0.0), 0.0)        # a live stream, then OFFBOARD and ARM
+    for command, params in ((176, (1.0, 6.0, 0, 0, 0, 0, 0)), (400, (1.0, 0, 0, 0, 0, 0, 0))):
+        core.on_gcs(ev.CommandLong(command=command, params=params, target_system=1, target_component=1), 0.0)
     core.accept_twist((0.5, 0.0, None, None, None, 0.1), 0.005)
     core.on_vehicle(odometry(1), 0.01)
     return core
@@ -61,7 +62,7 @@ def test_snapshot_of_every_vehicle(vehicle):
         assert allocation is not None
         np.testing.assert_allclose(snap.actuators.forces_N, allocation.forces_N)
     s = snap.status
-    assert s.armed and s.mode is zs.Mode.POSITION and s.failsafe == 0 and s.link == zs.LinkFlags.VEHICLE
+    assert s.armed and s.mode is zs.Mode.OFFBOARD and s.failsafe == 0 and s.link == zs.LinkFlags.VEHICLE
     assert s.active_source is zs.SetpointSource.OTHER
     assert s.telemetry_age_s == pytest.approx(0.002) and s.setpoint_age_s == pytest.approx(0.007)
     assert s.counters[zs.COUNTER_NAMES.index("control_steps")] == 1

@@ -105,8 +105,9 @@ def odometry(k: int) -> ev.Odometry:
 def armed_core() -> BridgeCore:
     core = BridgeCore(load_vehicle(VEHICLES / "bluerov2_heavy.toml"))
     core.on_vehicle(odometry(0), 0.0)
-    core.on_gcs(ev.CommandLong(command=400, params=(1.0, 0, 0, 0, 0, 0, 0), target_system=1, target_component=1),
-                0.0)
+    core.accept_twist((0.0,) * 6, 0.0)                 # a live stream, then OFFBOARD (zenoh acts there) and ARM
+    for command, params in ((176, (1.0, 6.0, 0, 0, 0, 0, 0)), (400, (1.0, 0, 0, 0, 0, 0, 0))):
+        core.on_gcs(ev.CommandLong(command=command, params=params, target_system=1, target_component=1), 0.0)
     assert core.armed
     return core
 

@@ -81,6 +81,10 @@ class ScriptedGcs:
         while time.monotonic() < deadline and (self.acks.get(ARM) != 0):
             self.send(hb)
             if self.heartbeat is not None:
+                # PX4 enters OFFBOARD only with setpoints streaming: a zero one first, as MAVSDK does
+                self.send(ev.SetPositionTargetLocalNed(time_boot_ms=0, coordinate_frame=FRAME_BODY_FRD,
+                                                       type_mask=MASK_VELOCITY_YAW_RATE, target_system=self.target,
+                                                       target_component=1))
                 self.command(SET_MODE, 1.0, 6.0)     # PX4 OFFBOARD, as MAVSDK's offboard.start()
                 self.command(ARM, 1.0)
             await asyncio.sleep(0.2)

@@ -30,7 +30,7 @@ from gcs_bridge.core import vehicle_state as vs
 from gcs_bridge.core.actuation import ZERO_CHANNELS, ActuationChain, ActuatorCommand, channels_used, encoder_for
 from gcs_bridge.core.assembly import build_vehicle
 from gcs_bridge.core.operator import GCS_LOSS_TIMEOUT_S, OperatorControl
-from gcs_bridge.core.parameters import ParameterService, Settings
+from gcs_bridge.core.parameters import LOSS_ACTION_DISARM, ParameterService, Settings
 from gcs_bridge.core.reporting import (
     StatusTexts,
     autopilot_version,
@@ -66,6 +66,9 @@ Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 # messages that steer or configure the vehicle: only from allowed GCS systems
+#: PX4 enters OFFBOARD only with a setpoint stream of more than 2 Hz: the last setpoint at most this old
+OFFBOARD_PROOF_OF_LIFE_S = 0.5
+
 _CONTROLLING = (ev.SetPositionTargetLocalNed, ev.SetAttitudeTarget, ev.ManualControl, ev.CommandLong,
                 ev.CommandInt, ev.ParamSet)
 _TELEMETRY = (ev.Odometry, ev.Attitude, ev.AttitudeQuaternion, ev.LocalPositionNed)
@@ -149,6 +152,7 @@ class BridgeCore:
         self._max_twist_full = self._full_limits()
         self.operator = OperatorControl(self.config.system_id, self.config.gcs_loss_timeout_s)
         self._gcs_lost_s: float | None = None       # when the owner's link was lost (GCS-loss failsafe running)
+        self._offboard_setpoint_s: float | None = None   # the last valid offboard setpoint, acted on or not
 
     # ---------------------------------------------------------------- observers
     @property
@@ -243,6 +247,19 @@ class BridgeCore:
     def _setpoint_cleared(self, step: vs.Step, now: float, out: Outputs) -> None:
         self._setpoints.clear()
 
+    def _offboard_refused(self, step: vs.Step, now: float, out: Outputs) -> None:
+        out.to_gcs.extend(self._statustexts.text(now, "offboard", MavSeverity.WARNING,
+                                                 "offboard refused: stream setpoints (> 2 Hz) first", force=True))
+
+    def _offboard_lost_hold(self, step: vs.Step, now: float, out: Outputs) -> None:
+        out.to_gcs.extend(self._statustexts.text(now, "setpoint_lost", MavSeverity.WARNING,
+                                                 "setpoint stream lost: holding (mode HOLD)", force=True))
+
+    def _disarmed_offboard_lost(self, step: vs.Step, now: float, out: Outputs) -> None:
+        self._disarmed(step, now, out)
+        out.to_gcs.extend(self._statustexts.text(now, "setpoint_lost", MavSeverity.WARNING,
+                                                 "setpoint stream lost: disarmed (SP_LOSS_ACT 1)", force=True))
+
     #: what each transition of the state table means for the bridge (rows not named here change only the
     #: state: the modes, the first telemetry and setpoint, the end of the ramp; a refused setpoint is
     #: answered where it is offered)
@@ -257,6 +274,12 @@ class BridgeCore:
         "setpoint_lost": _setpoint_lost,
         "setpoint_back": _setpoint_back,
         "setpoint_cleared_for_hold": _setpoint_cleared,
+        "setpoint_cleared_for_offboard": _setpoint_cleared,
+        "setpoint_cleared_for_manual": _setpoint_cleared,
+        "setpoint_cleared_for_position": _setpoint_cleared,
+        "offboard_refused_no_stream": _offboard_refused,
+        "offboard_lost_hold": _offboard_lost_hold,
+        "disarmed_offboard_lost": _disarmed_offboard_lost,
     }
 
     def _send_zero(self, now: float, out: Outputs) -> None:
@@ -291,7 +314,8 @@ class BridgeCore:
         elif isinstance(event, ev.SetAttitudeTarget):
             self._offer_setpoint(body_rates_from_attitude_target(event), now, out)
         elif isinstance(event, ev.ManualControl):
-            self._offer_setpoint(twist_from_manual_control(event, tuple(self._max_twist_full.tolist())), now, out)
+            self._offer_setpoint(twist_from_manual_control(event, tuple(self._max_twist_full.tolist())), now, out,
+                                 manual=True)
         elif isinstance(event, ev.CommandLong):
             self._command(event.command, event.params, (event.source_system, event.source_component), now, out)
         elif isinstance(event, ev.CommandInt):
@@ -310,6 +334,11 @@ class BridgeCore:
         elif isinstance(event, ev.FileTransferProtocol) and ftp_is_request(event):
             out.to_gcs.append(ftp_nak(event))     # no MAVLink-FTP here; a stray ACK/NAK is not answered
         return out
+
+    def _offboard_stream_alive(self, now: float) -> bool:
+        """PX4 enters OFFBOARD only while setpoints stream (> 2 Hz): the last one at most 0.5 s old."""
+        last = self._offboard_setpoint_s
+        return last is not None and now - last <= OFFBOARD_PROOF_OF_LIFE_S
 
     @staticmethod
     def _changes_state(event: ev.MavlinkEvent) -> bool:
@@ -347,7 +376,8 @@ class BridgeCore:
         return full
 
     def _offer_setpoint(self, setpoint: TwistCommand | RatesCommand | ManualTwist | SetpointRejected, now: float,
-                        out: Outputs) -> None:
+                        out: Outputs, *, manual: bool = False) -> None:
+        """One setpoint: an offboard one (MAVLink velocity or rates, zenoh) or the pilot's (``manual``)."""
         say = self._statustexts.text
         reason = unflyable(setpoint) if not isinstance(setpoint, SetpointRejected) else None
         if reason is not None:
@@ -357,11 +387,15 @@ class BridgeCore:
             out.to_gcs.extend(say(now, "setpoint_rejected", MavSeverity.WARNING,
                                   f"setpoint rejected: {setpoint.reason}"))
             return
+        if not manual:
+            self._offboard_setpoint_s = now            # proof of life for a switch to OFFBOARD
         stream_before = self.state.setpoint
-        step = self._fire(vs.Trigger.SETPOINT, now, out)
+        step = self._fire(vs.Trigger.MANUAL_INPUT if manual else vs.Trigger.SETPOINT, now, out)
         if step.refused:
-            self.counters.setpoints_refused_in_hold += 1
-            out.to_gcs.extend(say(now, "setpoint_hold", MavSeverity.NOTICE, "setpoint ignored: vehicle in hold"))
+            self.counters.setpoints_ignored_in_mode += 1
+            text = (f"manual control ignored in {self.state.mode.value}: MANUAL or POSITION follow it" if manual
+                    else f"setpoint ignored in {self.state.mode.value}: only OFFBOARD follows setpoints")
+            out.to_gcs.extend(say(now, f"ignored_{manual}", MavSeverity.NOTICE, text))
             return
         intake = self._setpoints.accept(setpoint, self._max_twist_full, stream_before, now)
         if intake.clamped:
@@ -382,7 +416,11 @@ class BridgeCore:
             if "disarmed" not in self._fire(vs.Trigger.DISARM, now, out):
                 self._send_zero(now, out)      # already disarmed: zero once more all the same
         elif isinstance(request, cmd.SetMode):
-            self._fire(cmd.MODE_TRIGGER[request.mode], now, out)
+            trigger = cmd.MODE_TRIGGER[request.mode]
+            if trigger is vs.Trigger.MODE_OFFBOARD and not self._offboard_stream_alive(now):
+                trigger = vs.Trigger.MODE_OFFBOARD_NO_STREAM
+            if self._fire(trigger, now, out).refused:
+                result = MavResult.TEMPORARILY_REJECTED
         elif isinstance(request, cmd.RequestMessage):
             if request.message_id == MessageId.HOME_POSITION:
                 out.to_gcs.append(home_position(self.config.origin))
@@ -470,7 +508,8 @@ class BridgeCore:
         nu_d = self._setpoints.nu_d(self.state.setpoint, now, s.setpoint_ramp_s)
         if self.state.setpoint is vs.SetpointStream.RAMPING and \
                 self._setpoints.ramp_factor(now, s.setpoint_ramp_s) == 0.0:
-            self._fire(vs.Trigger.RAMP_END, now, out)
+            disarm = self.settings.setpoint_loss_action == LOSS_ACTION_DISARM
+            self._fire(vs.Trigger.RAMP_END_DISARM if disarm else vs.Trigger.RAMP_END, now, out)
         self._nu_d = nu_d
         if not self.state.armed:
             self._emit(ActuatorCommand.zero(sample.time_usec), now, out)

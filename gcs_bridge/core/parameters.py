@@ -27,6 +27,8 @@ from protocols.mavlink.enums import MavParamType
 Array = NDArray[np.float64]
 GainArrays = dict[str, Array]     # {"k_D", "k_I", "Lambda"} -> (n,)
 CONTROLLER_CODES = {"transformed": 0, "classical": 1}
+#: SP_LOSS_ACT: what a lost offboard setpoint stream ends in after its ramp (like PX4's COM_OBL_RC_ACT)
+LOSS_ACTION_HOLD, LOSS_ACTION_DISARM = 0, 1
 GAIN_KEYS = (("KD", "k_D"), ("KI", "k_I"), ("LAM", "Lambda"))
 LAW_PREFIX = {"transformed": "TR", "classical": "CL"}
 
@@ -62,6 +64,7 @@ class Settings:
     telemetry_timeout_s: float
     anti_windup: bool
     failed_thrusters: int = 0             # bitmask by thruster index (vehicle-file order): declared failed
+    setpoint_loss_action: int = LOSS_ACTION_HOLD
 
 
 class ParameterTable:
@@ -86,7 +89,8 @@ class ParameterTable:
         specs += [ParamSpec("SP_TIMEOUT", 0.05, 10.0, description="setpoint stream timeout, s"),
                   ParamSpec("SP_RAMP", 0.0, 10.0, description="ramp of ν_d to zero after it, s"),
                   ParamSpec("TLM_TIMEOUT", 0.02, 5.0, description="telemetry timeout -> zero thrust, s"),
-                  ParamSpec("AW_ENABLE", 0, 1, True, "1 conditional anti-windup, 0 off")]
+                  ParamSpec("AW_ENABLE", 0, 1, True, "1 conditional anti-windup, 0 off"),
+                  ParamSpec("SP_LOSS_ACT", 0, 1, True, "after a lost offboard stream's ramp: 0 hold, 1 disarm")]
         if n_thrusters:
             specs.append(ParamSpec("THR_FAILED", 0, 2 ** n_thrusters - 1, True,
                                    "bitmask of thrusters declared failed (vehicle-file order)"))
@@ -111,6 +115,8 @@ class ParameterTable:
             return s.telemetry_timeout_s
         if name == "AW_ENABLE":
             return 1.0 if s.anti_windup else 0.0
+        if name == "SP_LOSS_ACT":
+            return float(s.setpoint_loss_action)
         if name == "THR_FAILED":
             return float(s.failed_thrusters)
         if name.startswith("MAX_"):
@@ -146,6 +152,8 @@ class ParameterTable:
             changes["telemetry_timeout_s"] = value
         elif name == "AW_ENABLE":
             changes["anti_windup"] = bool(int(value))
+        elif name == "SP_LOSS_ACT":
+            changes["setpoint_loss_action"] = int(value)
         elif name == "THR_FAILED":
             changes["failed_thrusters"] = int(value)
         elif name.startswith("MAX_"):

@@ -24,7 +24,9 @@ class Arming(StrEnum):
 
 
 class Mode(StrEnum):
-    """PX4 main modes a GCS may select. HOLD is what PX4's AUTO modes mean for this vehicle: zero twist."""
+    """PX4 main modes a GCS may select, and what they mean here: OFFBOARD follows the setpoint stream
+    (SET_POSITION_TARGET_LOCAL_NED, SET_ATTITUDE_TARGET, zenoh); MANUAL and POSITION follow the pilot's
+    MANUAL_CONTROL (as velocity commands); HOLD — PX4's AUTO.LOITER — holds zero twist."""
 
     MANUAL = "manual"
     POSITION = "position"
@@ -54,9 +56,12 @@ class Trigger(StrEnum):
     MODE_HOLD = "mode_hold"
     TELEMETRY = "telemetry"                    # a valid telemetry sample arrived
     TELEMETRY_TIMEOUT = "telemetry_timeout"
-    SETPOINT = "setpoint"                      # a valid setpoint arrived
+    MODE_OFFBOARD_NO_STREAM = "mode_offboard_no_stream"   # OFFBOARD asked for without a live setpoint stream
+    SETPOINT = "setpoint"                      # a valid setpoint arrived (offboard: MAVLink or zenoh)
+    MANUAL_INPUT = "manual_input"              # a valid MANUAL_CONTROL arrived
     SETPOINT_TIMEOUT = "setpoint_timeout"
-    RAMP_END = "ramp_end"                      # the setpoint-loss ramp reached zero
+    RAMP_END = "ramp_end"                      # the setpoint-loss ramp reached zero (loss action: hold)
+    RAMP_END_DISARM = "ramp_end_disarm"        # the same with the loss action "disarm" (SP_LOSS_ACT 1)
     SHUTDOWN = "shutdown"                      # the bridge is stopping
 
 
@@ -72,8 +77,11 @@ class Guard(StrEnum):
 
     TELEMETRY_LIVE = "telemetry live"
     TELEMETRY_NOT_LIVE = "telemetry not live"
-    NOT_HOLD = "mode is not hold"
-    HOLD = "mode is hold"
+    OFFBOARD = "mode is offboard"
+    NOT_OFFBOARD = "mode is not offboard"
+    PILOTED = "mode is manual or position"
+    NOT_PILOTED = "mode is neither manual nor position"
+    RAMPING = "setpoint stream ramping"
 
 
 State = Arming | Mode | TelemetryLink | SetpointStream
@@ -118,6 +126,7 @@ class Transition:
 
 
 _ALL_MODES = tuple(Mode)
+_NOT_OFFBOARD_MODES = (Mode.MANUAL, Mode.POSITION, Mode.HOLD)
 _LOST = (SetpointStream.RAMPING, SetpointStream.STOPPED)
 
 TRANSITIONS: tuple[Transition, ...] = (
@@ -129,27 +138,48 @@ TRANSITIONS: tuple[Transition, ...] = (
     Transition("disarmed_telemetry_lost", Trigger.TELEMETRY_TIMEOUT, Part.ARMING, (Arming.ARMED,),
                Arming.DISARMED),
     Transition("disarmed_shutdown", Trigger.SHUTDOWN, Part.ARMING, (Arming.ARMED,), Arming.DISARMED),
-    # modes: any mode may be entered from any other; entering HOLD stops the setpoint stream's effect
+    Transition("disarmed_offboard_lost", Trigger.RAMP_END_DISARM, Part.ARMING, (Arming.ARMED,), Arming.DISARMED,
+               Guard.RAMPING),
+    # modes: any may be entered from any other; OFFBOARD only with a live setpoint stream (PX4: > 2 Hz
+    # before the switch); a lost offboard stream ends, after its ramp, in HOLD (or disarmed)
     Transition("mode_manual", Trigger.MODE_MANUAL, Part.MODE, _ALL_MODES, Mode.MANUAL),
     Transition("mode_position", Trigger.MODE_POSITION, Part.MODE, _ALL_MODES, Mode.POSITION),
     Transition("mode_offboard", Trigger.MODE_OFFBOARD, Part.MODE, _ALL_MODES, Mode.OFFBOARD),
+    Transition("offboard_refused_no_stream", Trigger.MODE_OFFBOARD_NO_STREAM, Part.MODE, _NOT_OFFBOARD_MODES,
+               Mode.OFFBOARD, refused=True),
     Transition("mode_hold", Trigger.MODE_HOLD, Part.MODE, _ALL_MODES, Mode.HOLD),
+    Transition("offboard_lost_hold", Trigger.RAMP_END, Part.MODE, (Mode.OFFBOARD,), Mode.HOLD, Guard.RAMPING),
     # the vehicle link
     Transition("telemetry_first", Trigger.TELEMETRY, Part.TELEMETRY, (TelemetryLink.WAITING,), TelemetryLink.LIVE),
     Transition("telemetry_lost", Trigger.TELEMETRY_TIMEOUT, Part.TELEMETRY, (TelemetryLink.LIVE,),
                TelemetryLink.LOST),
     Transition("telemetry_back", Trigger.TELEMETRY, Part.TELEMETRY, (TelemetryLink.LOST,), TelemetryLink.LIVE),
-    # the setpoint stream (held at zero in HOLD: a setpoint then is refused)
+    # the setpoint stream: offboard setpoints act only in OFFBOARD, the pilot's input only in MANUAL and
+    # POSITION; anything else is refused (counted, told once). A mode change to another kind of input starts
+    # from zero, never from the other kind's last value.
     Transition("setpoint_first", Trigger.SETPOINT, Part.SETPOINT, (SetpointStream.NONE,), SetpointStream.LIVE,
-               Guard.NOT_HOLD),
-    Transition("setpoint_back", Trigger.SETPOINT, Part.SETPOINT, _LOST, SetpointStream.LIVE, Guard.NOT_HOLD),
-    Transition("setpoint_refused_in_hold", Trigger.SETPOINT, Part.SETPOINT, tuple(SetpointStream),
-               SetpointStream.NONE, Guard.HOLD, refused=True),
+               Guard.OFFBOARD),
+    Transition("setpoint_back", Trigger.SETPOINT, Part.SETPOINT, _LOST, SetpointStream.LIVE, Guard.OFFBOARD),
+    Transition("setpoint_refused_outside_offboard", Trigger.SETPOINT, Part.SETPOINT, tuple(SetpointStream),
+               SetpointStream.NONE, Guard.NOT_OFFBOARD, refused=True),
+    Transition("manual_first", Trigger.MANUAL_INPUT, Part.SETPOINT, (SetpointStream.NONE,), SetpointStream.LIVE,
+               Guard.PILOTED),
+    Transition("manual_back", Trigger.MANUAL_INPUT, Part.SETPOINT, _LOST, SetpointStream.LIVE, Guard.PILOTED),
+    Transition("manual_refused_outside_piloted_modes", Trigger.MANUAL_INPUT, Part.SETPOINT, tuple(SetpointStream),
+               SetpointStream.NONE, Guard.NOT_PILOTED, refused=True),
     Transition("setpoint_lost", Trigger.SETPOINT_TIMEOUT, Part.SETPOINT, (SetpointStream.LIVE,),
                SetpointStream.RAMPING),
     Transition("ramp_ended", Trigger.RAMP_END, Part.SETPOINT, (SetpointStream.RAMPING,), SetpointStream.STOPPED),
+    Transition("ramp_ended_disarming", Trigger.RAMP_END_DISARM, Part.SETPOINT, (SetpointStream.RAMPING,),
+               SetpointStream.STOPPED),
     Transition("setpoint_cleared_for_hold", Trigger.MODE_HOLD, Part.SETPOINT, tuple(SetpointStream),
                SetpointStream.NONE),
+    Transition("setpoint_cleared_for_offboard", Trigger.MODE_OFFBOARD, Part.SETPOINT, tuple(SetpointStream),
+               SetpointStream.NONE, Guard.NOT_OFFBOARD),
+    Transition("setpoint_cleared_for_manual", Trigger.MODE_MANUAL, Part.SETPOINT, tuple(SetpointStream),
+               SetpointStream.NONE, Guard.OFFBOARD),
+    Transition("setpoint_cleared_for_position", Trigger.MODE_POSITION, Part.SETPOINT, tuple(SetpointStream),
+               SetpointStream.NONE, Guard.OFFBOARD),
 )
 
 
@@ -160,9 +190,14 @@ def _holds(guard: Guard | None, state: VehicleState) -> bool:
         return state.telemetry_live
     if guard is Guard.TELEMETRY_NOT_LIVE:
         return not state.telemetry_live
-    if guard is Guard.HOLD:
-        return state.mode is Mode.HOLD
-    return state.mode is not Mode.HOLD
+    if guard is Guard.OFFBOARD:
+        return state.mode is Mode.OFFBOARD
+    if guard is Guard.NOT_OFFBOARD:
+        return state.mode is not Mode.OFFBOARD
+    if guard is Guard.RAMPING:
+        return state.setpoint is SetpointStream.RAMPING
+    piloted = state.mode in (Mode.MANUAL, Mode.POSITION)
+    return piloted if guard is Guard.PILOTED else not piloted
 
 
 _BY_TRIGGER: dict[Trigger, tuple[Transition, ...]] = {

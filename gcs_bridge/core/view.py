@@ -26,7 +26,7 @@ class Counters:
     setpoints_accepted: int = 0
     setpoints_rejected: int = 0
     setpoints_clamped: int = 0
-    setpoints_refused_in_hold: int = 0
+    setpoints_ignored_in_mode: int = 0   # a setpoint for another mode (offboard ones outside OFFBOARD, …)
     not_in_control: int = 0          # state-changing messages from a GCS that does not control the vehicle
     foreign_target: int = 0
     non_finite_telemetry: int = 0
