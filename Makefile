@@ -11,6 +11,8 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev]'
+	# MAVProxy for the client tests, headless: its declared vtk/opencv/matplotlib GUI stack is ~1 GB
+	$(PY) -m pip install --quiet --no-deps MAVProxy==1.8.75
 	touch $(STAMP)
 
 # the generated MAVLink dialect is 2 MB of source: compiled once here, so that a process start does not
