@@ -84,6 +84,9 @@ def test_a_component_the_mask_ignores_is_zero_not_the_last_value_sent():
     s.accept(RatesCommand(body_rates_rad_s=(0.1, 0.2, 0.3), thrust=0.5), LIMIT, LIVE, 0.1)
     s.accept(RatesCommand(body_rates_rad_s=(None, 0.2, 0.3), thrust=None), LIMIT, LIVE, 0.15)
     np.testing.assert_allclose(s.twist, [0.3, 0, 0, 0, 0.2, 0.3])   # p ignored: zero; u from the velocity stream
+    s.accept(velocity(0.3, r=0.25), LIMIT, LIVE, 0.2)
+    s.accept(RatesCommand(body_rates_rad_s=(0.1, 0.0, None), thrust=None), LIMIT, LIVE, 0.25)
+    np.testing.assert_allclose(s.twist, [0.3, 0, 0, 0.1, 0, 0.25])  # a rates stream ignoring yaw leaves r alone
 
 
 def test_what_a_velocity_controller_cannot_fly_is_named():

@@ -3,9 +3,11 @@
 Setpoints arrive as partial body twists (MAVLink SET_POSITION_TARGET_LOCAL_NED, SET_ATTITUDE_TARGET,
 MANUAL_CONTROL, a zenoh command) over the full 6-DOF twist [u, v, w, p, q, r] (body FRD); the
 controlled DOFs are selected from it at the end. What the mask says is what a message means: a
-SET_POSITION_TARGET_LOCAL_NED sets u, v, w and r and a SET_ATTITUDE_TARGET sets p, q and r, each a
-component its type_mask ignores to zero — an ignored component is never a stale one from an earlier
-message. The other components keep their values, so a velocity stream and a body-rate stream combine.
+SET_POSITION_TARGET_LOCAL_NED owns u, v, w and r, a SET_ATTITUDE_TARGET owns p and q, and each sets a
+component it owns but its type_mask ignores to zero — an ignored component is never a stale one from an
+earlier message. SET_ATTITUDE_TARGET's yaw rate, when used, sets r too; ignored, it leaves r to the
+velocity stream. The other components keep their values, so a velocity stream and a body-rate stream
+combine (MAVSDK's and the scripted GCS's way of sending all six).
 MANUAL_CONTROL and zenoh commands set the axes they carry. What the bridge cannot fly — an absolute
 yaw, an attitude target — is refused with the reason (`unflyable`), never dropped in silence.
 
@@ -41,9 +43,9 @@ _ZERO6 = np.zeros(6)
 _ZERO6.flags.writeable = False
 
 
-#: the components of the 6-DOF twist each mask-carrying message sets (ignored ones to zero)
+#: the components of the 6-DOF twist each mask-carrying message owns (ignored ones are set to zero)
 TWIST_COMPONENTS = (0, 1, 2, 5)    # SET_POSITION_TARGET_LOCAL_NED: vx, vy, vz, yaw_rate
-RATE_COMPONENTS = (3, 4, 5)        # SET_ATTITUDE_TARGET: body roll, pitch, yaw rates
+RATE_COMPONENTS = (3, 4)           # SET_ATTITUDE_TARGET: body roll and pitch rates (its yaw rate: r when used)
 
 
 def unflyable(cmd: TwistCommand | RatesCommand | ManualTwist) -> str | None:
@@ -98,8 +100,11 @@ class SetpointStreamData:
                 if value is not None:
                     twist[i] = value
         else:
-            for i, value in zip(RATE_COMPONENTS, cmd.body_rates_rad_s, strict=True):
+            p, q, r = cmd.body_rates_rad_s
+            for i, value in zip(RATE_COMPONENTS, (p, q), strict=True):
                 twist[i] = 0.0 if value is None else value
+            if r is not None:
+                twist[5] = r
         clamped = np.clip(twist, -limit, limit)
         if live and self.received_s is not None:
             gap = now - self.received_s
