@@ -160,3 +160,50 @@ def test_mavsdk_drives_the_vehicle_in_offboard(ports, tmp_path):
     assert armed["velocity_ned"][0] == pytest.approx(0.4, abs=0.1), armed    # heading north at the start
     assert 0.0 <= armed["heading_deg"] < 360.0 and armed["in_air"] is True, armed
     assert armed["landed_state"] == "2", armed        # MAVSDK's LandedState.IN_AIR: under way while armed
+
+
+@REAL_TIME
+def test_the_readme_mavproxy_recipe_flies_the_vehicle(ports, tmp_path):
+    """MAVProxy 1.8.75, unchanged and headless, typed at as the README says: a setpoint stream, OFFBOARD,
+    arm, then 0.3 m/s forward — the bridge accepts each step and the vehicle reaches the velocity."""
+    import os
+    import shutil
+    import sys
+
+    pytest.importorskip("MAVProxy")
+    bin_dir = os.path.dirname(sys.executable)
+    mavproxy = shutil.which("mavproxy.py", path=bin_dir)
+    if mavproxy is None:
+        pytest.skip("mavproxy.py is not installed next to this Python")
+    gcs_port, vehicle_port = ports
+    log = tmp_path / "bridge.csv"
+    recipe = ["repeat add 0.2 velocity 0 0 0", "long DO_SET_MODE 1 6 0", "arm throttle", "repeat remove 0",
+              "repeat add 0.2 velocity 0.3 0 0"]
+    with processes(("bridge", bridge_args("bluerov2_heavy", gcs_port, vehicle_port, "--log", str(log))),
+                   ("sim", sim_args("bluerov2_heavy", vehicle_port)), tmp=tmp_path) as procs, \
+            open(tmp_path / "mavproxy.out", "wb") as out:
+        proc = subprocess.Popen([mavproxy, f"--master=udpin:127.0.0.1:{gcs_port}", "--no-state"], cwd=tmp_path,
+                                stdin=subprocess.PIPE, stdout=out, stderr=subprocess.STDOUT)
+        assert proc.stdin is not None
+        try:
+            time.sleep(4.0)                                  # MAVProxy finds the vehicle and its parameters
+            for line in recipe:
+                proc.stdin.write((line + "\n").encode())
+                proc.stdin.flush()
+                time.sleep(1.0)
+            time.sleep(5.0)                                  # streaming 0.3 m/s
+        finally:
+            proc.stdin.close()                               # MAVProxy ends at the end of its input
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(10)
+        said = (tmp_path / "mavproxy.out").read_text(errors="replace")
+        procs[0].stop()
+    assert "DO_SET_MODE: ACCEPTED" in said and "COMPONENT_ARM_DISARM: ACCEPTED" in said, said[-800:]
+    with open(log, newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r["armed"] == "1"]
+    late = [r for r in rows if float(r["nu_d_u"]) > 0.29][-100:]
+    assert len(late) == 100, f"{len(rows)} armed rows"
+    assert np.mean([float(r["nu_u"]) for r in late]) == pytest.approx(0.3, abs=0.02)
