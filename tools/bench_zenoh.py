@@ -99,8 +99,9 @@ def main() -> int:
         core = BridgeCore(load_vehicle(ROOT / "configs" / "vehicles" / "bluerov2_heavy.toml"))
         k = 0
         core.on_vehicle(_odometry(k), 0.0)
-        core.on_gcs(ev.CommandLong(command=400, params=(1.0, 0, 0, 0, 0, 0, 0), target_system=1,
-                                   target_component=1), 0.0)
+        core.accept_twist((0.3, 0.1, None, None, None, 0.1), 0.0)      # the stream OFFBOARD needs, then ARM
+        for command, params in ((176, (1.0, 6.0, 0, 0, 0, 0, 0)), (400, (1.0, 0, 0, 0, 0, 0, 0))):
+            core.on_gcs(ev.CommandLong(command=command, params=params, target_system=1, target_component=1), 0.0)
         core.accept_twist((0.3, 0.1, None, None, None, 0.1), 0.0)
         snap = Snapshotter(core.params)
         period_ns = int(1e9 / args.rate)
