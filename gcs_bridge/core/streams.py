@@ -6,10 +6,10 @@ default, a positive interval sets it. HEARTBEAT keeps its 1 Hz (DENIED), a messa
 stream is FAILED, a non-finite or other negative interval DENIED. Forwarded vehicle telemetry cannot go
 faster than the vehicle sends it: a shorter interval gives the vehicle's rate.
 
-Each stream keeps a deadline that advances by one period per message sent, not from the send time, so
-the mean rate is the asked one even when the vehicle's samples arrive with jitter (a "period since the
-last send" rule loses half a sample interval per message). A stream more than a period behind starts
-afresh instead of bursting.
+Each stream is a `PublishSchedule` (the zenoh publisher's too): its deadline advances by one period per
+message sent, not from the send time, so the mean rate is the asked one even when the vehicle's samples
+arrive with jitter (a "period since the last send" rule loses half a sample interval per message). A
+stream more than a period behind starts afresh instead of bursting.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from gcs_bridge.core.reporting import CLOCK_EPS_S
+from gcs_bridge.core.publish_schedule import PublishSchedule
 from protocols.mavlink.enums import MavResult, MessageId
 
 #: a period of "never": the stream is stopped
@@ -45,22 +45,22 @@ class StreamDefaults:
 class MessageStreams:
     """Per-message periods and the deadline of each next message."""
 
-    __slots__ = ("_deadline_s", "_defaults", "periods_s")
+    __slots__ = ("_defaults", "_schedules", "periods_s")
 
     def __init__(self, defaults: StreamDefaults) -> None:
         self._defaults = defaults.periods()
         self.periods_s: dict[int, float] = dict(self._defaults)
-        self._deadline_s: dict[int, float] = {}
+        self._schedules: dict[int, PublishSchedule] = {}
 
     def due(self, message_id: int, now: float) -> bool:
         """Whether ``message_id`` may go out at ``now``; if so, it is counted as sent."""
         period = self.periods_s[message_id]
-        deadline = self._deadline_s.get(message_id)
-        if period == STOPPED or (deadline is not None and now < deadline - CLOCK_EPS_S):
+        if period == STOPPED:
             return False
-        on_time = deadline is not None and now - deadline < period
-        self._deadline_s[message_id] = (deadline + period) if on_time and deadline is not None else now + period
-        return True
+        schedule = self._schedules.get(message_id)
+        if schedule is None:
+            schedule = self._schedules[message_id] = PublishSchedule(period)
+        return schedule.due(now)
 
     def set_interval(self, message_id: int, interval_us: float) -> MavResult:
         if message_id == MessageId.HEARTBEAT:
@@ -75,7 +75,7 @@ class MessageStreams:
             self.periods_s[message_id] = interval_us * 1e-6
         else:
             return MavResult.DENIED
-        self._deadline_s.pop(message_id, None)     # the new rate starts with the next message
+        self._schedules.pop(message_id, None)      # the new rate starts with the next message
         return MavResult.ACCEPTED
 
 
