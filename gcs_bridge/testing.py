@@ -73,8 +73,19 @@ UNIX_EPOCH_S = 1_800_000_000.0
 VELOCITY_ONLY = 1479                # type_mask: velocities and yaw rate used, everything else ignored
 ARMED_FLAG = MavModeFlag.SAFETY_ARMED
 
-__all__ = ["SERVICE_TICK_PERIOD_S", "UNIX_EPOCH_S", "VEHICLES_DIR", "LinkImpairment",
-           "MemoryGcs", "MemoryLink", "SystemPair", "system_pair", "system_pair_factory", "vehicle_params"]
+__all__ = [
+    "SERVICE_TICK_PERIOD_S",
+    "UNIX_EPOCH_S",
+    "VEHICLES_DIR",
+    "LinkImpairment",
+    "MemoryGcs",
+    "MemoryLink",
+    "SystemPair",
+    "armed_offboard_core",
+    "system_pair",
+    "system_pair_factory",
+    "vehicle_params",
+]
 
 
 def vehicle_params(vehicle: VehicleParams | str | PathLike[str]) -> VehicleParams:
@@ -85,6 +96,22 @@ def vehicle_params(vehicle: VehicleParams | str | PathLike[str]) -> VehicleParam
     if path.suffix != ".toml" and len(path.parts) == 1:
         path = VEHICLES_DIR / f"{path.name}.toml"
     return load_vehicle(path)
+
+
+def armed_offboard_core(vehicle: VehicleParams | str | PathLike[str], telemetry: ev.Odometry,
+                        now: float = 0.0) -> BridgeCore:
+    """A bare `BridgeCore` (no pair) that has ``telemetry``, a live zero setpoint stream, OFFBOARD and ARM, as
+    a GCS would leave it: for tests of what reads or feeds a running core (zenoh, arbitration, payloads)."""
+    core = BridgeCore(vehicle_params(vehicle))
+    core.on_vehicle(telemetry, now)
+    core.accept_twist((0.0,) * 6, now)
+    for command, params in ((MavCmd.DO_SET_MODE, (1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
+                            (MavCmd.COMPONENT_ARM_DISARM, (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))):
+        core.on_gcs(ev.CommandLong(command=command, params=params, target_system=core.config.system_id,
+                                   target_component=core.config.component_id), now)
+    if not core.armed:
+        raise AssertionError(f"the core did not arm: {core.view().state}")
+    return core
 
 
 @dataclass(frozen=True, slots=True)

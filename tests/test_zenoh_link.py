@@ -23,6 +23,7 @@ import zenoh
 from gcs_bridge.core.arbitration import SetpointArbiter
 from gcs_bridge.core.bridge import BridgeCore
 from gcs_bridge.model import load_vehicle
+from gcs_bridge.testing import armed_offboard_core
 from gcs_bridge.transports.zenoh_session import ZenohSettings, open_session
 from gcs_bridge.zenoh_link import ZenohLink, ZenohLinkError
 from protocols import zenoh_schema as zs
@@ -92,13 +93,7 @@ def odometry(k: int, u: float = 0.1) -> ev.Odometry:
 
 
 def armed_core() -> BridgeCore:
-    core = BridgeCore(load_vehicle(VEHICLES / "bluerov2_heavy.toml"))
-    core.on_vehicle(odometry(0), 0.0)
-    core.accept_twist((0.0,) * 6, 0.0)                 # a live stream, then OFFBOARD (zenoh acts there) and ARM
-    for command, params in ((176, (1.0, 6.0, 0, 0, 0, 0, 0)), (400, (1.0, 0, 0, 0, 0, 0, 0))):
-        core.on_gcs(ev.CommandLong(command=command, params=params, target_system=1, target_component=1), 0.0)
-    assert core.armed
-    return core
+    return armed_offboard_core("bluerov2_heavy", odometry(0))     # zenoh setpoints act in OFFBOARD
 
 
 def wait_until(predicate, timeout: float = 10.0, every: float = 0.005) -> bool:

@@ -17,6 +17,7 @@ from gcs_bridge.core.zenoh_payloads import (
 )
 from gcs_bridge.model import load_vehicle
 from gcs_bridge.model.kinematics import quaternion_from_euler, rotation_zyx
+from gcs_bridge.testing import armed_offboard_core
 from protocols import zenoh_schema as zs
 from protocols.mavlink import events as ev
 from tests.conftest import VEHICLES
@@ -28,11 +29,7 @@ def odometry(k: int, q=(1.0, 0.0, 0.0, 0.0)) -> ev.Odometry:
 
 
 def running_core(vehicle: str) -> BridgeCore:
-    core = BridgeCore(load_vehicle(VEHICLES / f"{vehicle}.toml"))
-    core.on_vehicle(odometry(0), 0.0)
-    core.accept_twist((0.0, 0.0, None, None, None, 0.0), 0.0)        # a live stream, then OFFBOARD and ARM
-    for command, params in ((176, (1.0, 6.0, 0, 0, 0, 0, 0)), (400, (1.0, 0, 0, 0, 0, 0, 0))):
-        core.on_gcs(ev.CommandLong(command=command, params=params, target_system=1, target_component=1), 0.0)
+    core = armed_offboard_core(vehicle, odometry(0))
     core.accept_twist((0.5, 0.0, None, None, None, 0.1), 0.005)
     core.on_vehicle(odometry(1), 0.01)
     return core

@@ -24,7 +24,7 @@ import zenoh
 
 from gcs_bridge.core.arbitration import SetpointArbiter
 from gcs_bridge.core.bridge import BridgeCore
-from gcs_bridge.model import load_vehicle
+from gcs_bridge.testing import armed_offboard_core
 from gcs_bridge.transports.zenoh_security import FleetRoles, access_control
 from gcs_bridge.transports.zenoh_session import (
     ZenohSessionError,
@@ -36,7 +36,7 @@ from gcs_bridge.transports.zenoh_session import (
 from gcs_bridge.zenoh_link import ZenohLink
 from protocols import zenoh_schema as zs
 from protocols.mavlink import events as ev
-from tests.conftest import ROOT, VEHICLES
+from tests.conftest import ROOT
 
 sys.path.insert(0, str(ROOT / "tools"))
 from zenoh_dev_security import write_setup
@@ -103,13 +103,7 @@ def odometry(k: int) -> ev.Odometry:
 
 
 def armed_core() -> BridgeCore:
-    core = BridgeCore(load_vehicle(VEHICLES / "bluerov2_heavy.toml"))
-    core.on_vehicle(odometry(0), 0.0)
-    core.accept_twist((0.0,) * 6, 0.0)                 # a live stream, then OFFBOARD (zenoh acts there) and ARM
-    for command, params in ((176, (1.0, 6.0, 0, 0, 0, 0, 0)), (400, (1.0, 0, 0, 0, 0, 0, 0))):
-        core.on_gcs(ev.CommandLong(command=command, params=params, target_system=1, target_component=1), 0.0)
-    assert core.armed
-    return core
+    return armed_offboard_core("bluerov2_heavy", odometry(0))     # zenoh setpoints act in OFFBOARD
 
 
 def wait_until(predicate, timeout: float = 10.0, every: float = 0.02) -> bool:

@@ -32,9 +32,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from gcs_bridge.core.bridge import BridgeCore  # noqa: E402
 from gcs_bridge.core.zenoh_payloads import Snapshotter  # noqa: E402
-from gcs_bridge.model import load_vehicle  # noqa: E402
+from gcs_bridge.testing import armed_offboard_core  # noqa: E402
 from gcs_bridge.zenoh_link import ZenohLink  # noqa: E402
 from protocols.mavlink import events as ev  # noqa: E402
 
@@ -96,12 +95,8 @@ def main() -> int:
         if "ready" not in _wait_line(subscriber):
             print("bench_zenoh: the subscriber did not start", file=sys.stderr)
             return 1
-        core = BridgeCore(load_vehicle(ROOT / "configs" / "vehicles" / "bluerov2_heavy.toml"))
         k = 0
-        core.on_vehicle(_odometry(k), 0.0)
-        core.accept_twist((0.3, 0.1, None, None, None, 0.1), 0.0)      # the stream OFFBOARD needs, then ARM
-        for command, params in ((176, (1.0, 6.0, 0, 0, 0, 0, 0)), (400, (1.0, 0, 0, 0, 0, 0, 0))):
-            core.on_gcs(ev.CommandLong(command=command, params=params, target_system=1, target_component=1), 0.0)
+        core = armed_offboard_core("bluerov2_heavy", _odometry(k))
         core.accept_twist((0.3, 0.1, None, None, None, 0.1), 0.0)
         snap = Snapshotter(core.params)
         period_ns = int(1e9 / args.rate)
