@@ -95,6 +95,13 @@ STRATEGIES: dict[type, st.SearchStrategy[ev.MavlinkEvent]] = {
     ev.FileTransferProtocol: st.builds(ev.FileTransferProtocol, target_network=u8, target_system=u8,
                                        target_component=u8, payload=st.binary(max_size=251)),
     ev.Timesync: st.builds(ev.Timesync, tc1_ns=i64, ts1_ns=i64),
+    ev.SetMode: st.builds(ev.SetMode, target_system=u8, base_mode=u8, custom_mode=u32),
+    ev.RequestDataStream: st.builds(ev.RequestDataStream, target_system=u8, target_component=u8, req_stream_id=u8,
+                                    req_message_rate=u16, start_stop=u8),
+    ev.BatteryStatus: st.builds(ev.BatteryStatus, id=u8, battery_function=u8, type=u8, temperature=i16,
+                                voltages=st.tuples(*[u16] * 10), current_battery=i16, current_consumed=i32,
+                                energy_consumed=i32, battery_remaining=i8, time_remaining=i32,
+                                charge_state=u8, voltages_ext=st.tuples(*[u16] * 4), mode=u8, fault_bitmask=u32),
     ev.MissionRequestList: st.builds(ev.MissionRequestList, target_system=u8, target_component=u8, mission_type=u8),
     ev.MissionCount: st.builds(ev.MissionCount, target_system=u8, target_component=u8, count=u16, mission_type=u8),
     ev.MissionClearAll: st.builds(ev.MissionClearAll, target_system=u8, target_component=u8, mission_type=u8),
@@ -479,6 +486,7 @@ def test_enums_match_the_dialect():
         MavAutopilot,
         MavCmd,
         MavComponent,
+        MavDataStream,
         MavEstimatorType,
         MavLandedState,
         MavMissionResult,
@@ -508,7 +516,7 @@ def test_enums_match_the_dialect():
                          (MavParamType, "MAV_PARAM_TYPE_"), (MavSysStatusSensor, "MAV_SYS_STATUS_"),
                          (MavMissionType, "MAV_MISSION_TYPE_"), (MavMissionResult, "MAV_MISSION_"),
                          (MavLandedState, "MAV_LANDED_STATE_"), (GcsControlStatusFlags, "GCS_CONTROL_STATUS_FLAGS_"),
-                         (MavProtocolCapability, "MAV_PROTOCOL_CAPABILITY_"),
+                         (MavProtocolCapability, "MAV_PROTOCOL_CAPABILITY_"), (MavDataStream, "MAV_DATA_STREAM_"),
                          (MessageId, "MAVLINK_MSG_ID_")):
         for member in enum:
             assert getattr(dialect, f"{prefix}{member.name}") == member, f"{prefix}{member.name}"

@@ -3,8 +3,6 @@ clock, deterministic, impairable links, the fixtures."""
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -43,18 +41,16 @@ def test_the_clock_moves_only_when_told_and_the_ticks_keep_the_service_period():
     assert pair.vehicle.step_index == 106 and pair.now == pytest.approx(1.05)
 
 
-def test_runs_are_deterministic_and_faster_than_real_time():
+def test_runs_are_deterministic():
+    """Two runs of the same impaired session give the same events (speed is `make bench`'s business)."""
     def run() -> list[str]:
         pair = SystemPair("cybership2", vehicle_link=LinkImpairment(delay_s=0.003, loss=0.05, seed=3))
         pair.gcs.arm_when_ready()
         pair.run(10.0, every=lambda p: p.gcs.velocity(0.15, 0.0, 0.0, 0.03))
         return [repr(e) for e in pair.gcs.events]     # repr: ODOMETRY's NaN covariance is never == itself
 
-    wall = time.perf_counter()
     first = run()
-    wall = time.perf_counter() - wall
-    assert first == run()
-    assert wall < 10.0, f"10 s simulated took {wall:.1f} s"
+    assert len(first) > 100 and first == run()
 
 
 def test_a_slow_vehicle_link_gives_real_time_semantics():

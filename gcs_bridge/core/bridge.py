@@ -30,7 +30,8 @@ from gcs_bridge.core import vehicle_state as vs
 from gcs_bridge.core.actuation import ZERO_CHANNELS, ActuationChain, ActuatorCommand, channels_used, encoder_for
 from gcs_bridge.core.assembly import build_vehicle
 from gcs_bridge.core.operator import GCS_LOSS_TIMEOUT_S, OperatorControl
-from gcs_bridge.core.parameters import LOSS_ACTION_DISARM, ParameterService, Settings
+from gcs_bridge.core.parameters import PILOT_LOSS_DISARM, PILOT_LOSS_WARN, ParameterService, Settings
+from gcs_bridge.core.personality import LOSS_ACTION_DISARM, LOSS_ACTION_STOP, Personality, personality_for
 from gcs_bridge.core.reporting import (
     StatusTexts,
     autopilot_version,
@@ -70,8 +71,11 @@ BoolArray = NDArray[np.bool_]
 OFFBOARD_PROOF_OF_LIFE_S = 0.5
 
 _CONTROLLING = (ev.SetPositionTargetLocalNed, ev.SetAttitudeTarget, ev.ManualControl, ev.CommandLong,
-                ev.CommandInt, ev.ParamSet)
+                ev.CommandInt, ev.ParamSet, ev.SetMode, ev.RequestDataStream)
 _TELEMETRY = (ev.Odometry, ev.Attitude, ev.AttitudeQuaternion, ev.LocalPositionNed)
+#: SET_MODE is a message, not a command; ArduPilot acknowledges it all the same, with a COMMAND_ACK whose
+#: command is the message id (11)
+SET_MODE_ACK_COMMAND = 11
 _FORWARDED_AS: dict[type[ev.MavlinkEvent], MessageId] = {
     ev.Odometry: MessageId.ODOMETRY, ev.Attitude: MessageId.ATTITUDE,
     ev.AttitudeQuaternion: MessageId.ATTITUDE_QUATERNION, ev.LocalPositionNed: MessageId.LOCAL_POSITION_NED}
@@ -105,12 +109,13 @@ class BridgeConfig:
     actuator_status_period_s: float = 0.1
     statustext_min_interval_s: float = 1.0
     max_control_dt_s: float = 0.1         # longer gaps (a paused sender) integrate as this much
-    setpoint_timeout_s: float | None = None   # None: 1 s (PX4's COM_OF_LOSS_T)
+    setpoint_timeout_s: float | None = None   # None: the personality's (PX4 COM_OF_LOSS_T 1 s, ArduSub GUIDED 3 s)
     telemetry_timeout_s: float | None = None  # None: 0.3 s
     gcs_allowed_systems: frozenset[int] | None = None   # None: any GCS; else setpoints/commands/params only from these
     origin: GeodeticOrigin = field(default_factory=lambda: GeodeticOrigin(*PX4_SITL_ORIGIN))   # of the local frame
     gcs_loss_timeout_s: float = GCS_LOSS_TIMEOUT_S   # the owner's HEARTBEAT silent this long: hold
     gcs_loss_disarm_s: float = 10.0                  # ... and disarm this long after (PX4's COM_DL_LOSS_T is 10 s)
+    personality: str = "px4"                         # "px4" | "ardusub" (`personality`)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -131,8 +136,9 @@ class BridgeCore:
         self.dofs = params.dofs
         self.counters = Counters()
         self.state = vs.VehicleState()            # a restarted bridge comes up disarmed
+        self.personality: Personality = personality_for(self.config.personality, params.kind)
         self.parameters = ParameterService(
-            params, model, setpoint_timeout_s=self.config.setpoint_timeout_s or 1.0,
+            params, model, self.personality, setpoint_timeout_s=self.config.setpoint_timeout_s,
             telemetry_timeout_s=self.config.telemetry_timeout_s or 0.3,
             n_thrusters=setup.actuation.n_thrusters)
         self.actuation = ActuationChain(params, setup.actuation, self.parameters.controller)
@@ -178,7 +184,7 @@ class BridgeCore:
             operator_system_id=self.operator.owner.system_id if self.operator.owner else 0)
 
     def heartbeat(self) -> ev.Heartbeat:
-        return heartbeat(self.state, self.params.kind)
+        return heartbeat(self.state, self.personality)
 
     # ---------------------------------------------------------------- state changes
     def _fire(self, trigger: vs.Trigger, now: float, out: Outputs) -> vs.Step:
@@ -236,9 +242,13 @@ class BridgeCore:
 
     def _setpoint_lost(self, step: vs.Step, now: float, out: Outputs) -> None:
         self.counters.setpoint_timeouts += 1
-        self._setpoints.lose(self.settings.setpoint_timeout_s)
+        self._setpoints.lose(self._stream_timeout_s())
+        s = self.settings
+        if self._piloted and s.pilot_loss_action is not None and s.pilot_loss_action < PILOT_LOSS_WARN:
+            return                                  # FS_PILOT_INPUT 0: no warning
+        what = "pilot input" if self._piloted else "setpoint stream"
         out.to_gcs.extend(self._statustexts.text(now, "setpoint_lost", MavSeverity.WARNING,
-                                                 "setpoint stream lost: ramping to zero twist", force=True))
+                                                 f"{what} lost: ramping to zero twist", force=True))
 
     def _setpoint_back(self, step: vs.Step, now: float, out: Outputs) -> None:
         out.to_gcs.extend(self._statustexts.text(now, "setpoint_back", MavSeverity.INFO, "setpoint stream back",
@@ -253,12 +263,21 @@ class BridgeCore:
 
     def _offboard_lost_hold(self, step: vs.Step, now: float, out: Outputs) -> None:
         out.to_gcs.extend(self._statustexts.text(now, "setpoint_lost", MavSeverity.WARNING,
-                                                 "setpoint stream lost: holding (mode HOLD)", force=True))
+                                                 f"setpoint stream lost: holding (mode "
+                                                 f"{self.personality.mode_name(vs.Mode.HOLD)})", force=True))
 
     def _disarmed_offboard_lost(self, step: vs.Step, now: float, out: Outputs) -> None:
         self._disarmed(step, now, out)
-        out.to_gcs.extend(self._statustexts.text(now, "setpoint_lost", MavSeverity.WARNING,
-                                                 "setpoint stream lost: disarmed (SP_LOSS_ACT 1)", force=True))
+        why = "pilot input lost: disarmed (FS_PILOT_INPUT 2)" if self._piloted and \
+            self.settings.pilot_loss_action is not None else "setpoint stream lost: disarmed (SP_LOSS_ACT 1)"
+        out.to_gcs.extend(self._statustexts.text(now, "setpoint_lost", MavSeverity.WARNING, why, force=True))
+
+    def _stopped_in_mode(self, step: vs.Step, now: float, out: Outputs) -> None:
+        if self._piloted:            # the pilot's stream: told when it was lost (FS_PILOT_INPUT)
+            return
+        out.to_gcs.extend(self._statustexts.text(
+            now, "setpoint_lost", MavSeverity.WARNING,
+            f"stream lost: stopped, staying in {self.personality.mode_name(self.state.mode)}", force=True))
 
     #: what each transition of the state table means for the bridge (rows not named here change only the
     #: state: the modes, the first telemetry and setpoint, the end of the ramp; a refused setpoint is
@@ -280,6 +299,7 @@ class BridgeCore:
         "offboard_refused_no_stream": _offboard_refused,
         "offboard_lost_hold": _offboard_lost_hold,
         "disarmed_offboard_lost": _disarmed_offboard_lost,
+        "ramp_ended_stopped": _stopped_in_mode,
     }
 
     def _send_zero(self, now: float, out: Outputs) -> None:
@@ -314,13 +334,20 @@ class BridgeCore:
         elif isinstance(event, ev.SetAttitudeTarget):
             self._offer_setpoint(body_rates_from_attitude_target(event), now, out)
         elif isinstance(event, ev.ManualControl):
-            self._offer_setpoint(twist_from_manual_control(event, tuple(self._max_twist_full.tolist())), now, out,
-                                 manual=True)
+            twist = twist_from_manual_control(event, tuple(self._max_twist_full.tolist()),
+                                              z_centered_at_500=self.personality.throttle_centred_at_500)
+            self._offer_setpoint(twist, now, out, manual=True)
         elif isinstance(event, ev.CommandLong):
             self._command(event.command, event.params, (event.source_system, event.source_component), now, out)
         elif isinstance(event, ev.CommandInt):
             self._command(event.command, (*event.params, float(event.x), float(event.y), event.z),
                           (event.source_system, event.source_component), now, out)
+        elif isinstance(event, ev.SetMode):
+            self._set_mode_message(event, now, out)
+        elif isinstance(event, ev.RequestDataStream):
+            if self.personality.ardupilot:       # PX4 does not implement it
+                self._streams.request_data_stream(event.req_stream_id, event.req_message_rate,
+                                                  bool(event.start_stop))
         elif isinstance(event, ev.ParamRequestList):
             out.to_gcs.extend(self.parameters.request_list())
         elif isinstance(event, ev.ParamRequestRead):
@@ -340,18 +367,23 @@ class BridgeCore:
         last = self._offboard_setpoint_s
         return last is not None and now - last <= OFFBOARD_PROOF_OF_LIFE_S
 
-    @staticmethod
-    def _changes_state(event: ev.MavlinkEvent) -> bool:
+    def _changes_state(self, event: ev.MavlinkEvent) -> bool:
         """Whether only the GCS in control may send ``event`` (telemetry requests are open to all)."""
         if isinstance(event, ev.CommandLong | ev.CommandInt):
-            return isinstance(cmd.interpret(event.command, (*event.params, 0.0, 0.0, 0.0)[:7]), cmd.STATE_CHANGING)
-        return isinstance(event, ev.SetPositionTargetLocalNed | ev.SetAttitudeTarget | ev.ManualControl | ev.ParamSet)
+            request = cmd.interpret(event.command, (*event.params, 0.0, 0.0, 0.0)[:7], self.personality)
+            return isinstance(request, cmd.STATE_CHANGING)
+        return isinstance(event, ev.SetPositionTargetLocalNed | ev.SetAttitudeTarget | ev.ManualControl | ev.ParamSet
+                          | ev.SetMode)
 
     def _refuse_not_in_control(self, event: ev.MavlinkEvent, now: float, out: Outputs) -> None:
         self.counters.not_in_control += 1
         owner = self.operator.owner.system_id if self.operator.owner else 0
         if isinstance(event, ev.CommandLong | ev.CommandInt):
             out.to_gcs.append(ev.CommandAck(command=event.command, result=MavResult.NOT_IN_CONTROL,
+                                            target_system=event.source_system,
+                                            target_component=event.source_component))
+        elif isinstance(event, ev.SetMode) and self.personality.ardupilot:
+            out.to_gcs.append(ev.CommandAck(command=SET_MODE_ACK_COMMAND, result=MavResult.NOT_IN_CONTROL,
                                             target_system=event.source_system,
                                             target_component=event.source_component))
         elif isinstance(event, ev.ParamSet):            # the echo tells a parameter editor the value in force
@@ -393,8 +425,10 @@ class BridgeCore:
         step = self._fire(vs.Trigger.MANUAL_INPUT if manual else vs.Trigger.SETPOINT, now, out)
         if step.refused:
             self.counters.setpoints_ignored_in_mode += 1
-            text = (f"manual control ignored in {self.state.mode.value}: MANUAL or POSITION follow it" if manual
-                    else f"setpoint ignored in {self.state.mode.value}: only OFFBOARD follows setpoints")
+            name = self.personality.mode_name
+            text = (f"manual control ignored in {name(self.state.mode)}: {name(vs.Mode.MANUAL)} or "
+                    f"{name(vs.Mode.POSITION)} follow it" if manual
+                    else f"setpoint ignored in {name(self.state.mode)}: only {self._offboard_name} follows setpoints")
             out.to_gcs.extend(say(now, f"ignored_{manual}", MavSeverity.NOTICE, text))
             return
         intake = self._setpoints.accept(setpoint, self._max_twist_full, stream_before, now)
@@ -407,7 +441,7 @@ class BridgeCore:
     def _command(self, command: int, params: tuple[float, ...], sender: tuple[int, int], now: float,
                  out: Outputs) -> None:
         """Carry out one command; the messages it asked for go out before its one COMMAND_ACK."""
-        request = cmd.interpret(command, params)
+        request = cmd.interpret(command, params, self.personality)
         result = MavResult.ACCEPTED
         if isinstance(request, cmd.Arm):
             if self._fire(vs.Trigger.ARM, now, out).refused:
@@ -416,16 +450,12 @@ class BridgeCore:
             if "disarmed" not in self._fire(vs.Trigger.DISARM, now, out):
                 self._send_zero(now, out)      # already disarmed: zero once more all the same
         elif isinstance(request, cmd.SetMode):
-            trigger = cmd.MODE_TRIGGER[request.mode]
-            if trigger is vs.Trigger.MODE_OFFBOARD and not self._offboard_stream_alive(now):
-                trigger = vs.Trigger.MODE_OFFBOARD_NO_STREAM
-            if self._fire(trigger, now, out).refused:
-                result = MavResult.TEMPORARILY_REJECTED
+            result = self._enter_mode(request.mode, now, out)
         elif isinstance(request, cmd.RequestMessage):
             if request.message_id == MessageId.HOME_POSITION:
                 out.to_gcs.append(home_position(self.config.origin))
             elif request.message_id == MessageId.AUTOPILOT_VERSION:
-                out.to_gcs.append(autopilot_version(self.params.name, self.config.system_id))
+                out.to_gcs.append(autopilot_version(self.params.name, self.config.system_id, self.personality))
             elif request.message_id == MessageId.PROTOCOL_VERSION:
                 out.to_gcs.append(protocol_version())
             else:
@@ -445,12 +475,44 @@ class BridgeCore:
         # the first station to arm the vehicle or set its mode controls it
         claims = result == MavResult.ACCEPTED and (isinstance(request, cmd.SetMode) or
                                                    (isinstance(request, cmd.Arm) and self.state.armed))
-        if claims and self.operator.claim(sender[0], now):
-            self._gcs_lost_s = None
-            out.to_gcs.append(self.operator.status())
+        if claims:
+            self._claim(sender[0], now, out)
         # addressed to the sender, as the spec says (several stations may share the link)
         out.to_gcs.append(ev.CommandAck(command=command, result=result, target_system=sender[0],
                                         target_component=sender[1]))
+
+    def _claim(self, system_id: int, now: float, out: Outputs) -> None:
+        if self.operator.claim(system_id, now):
+            self._gcs_lost_s = None
+            out.to_gcs.append(self.operator.status())
+
+    @property
+    def _offboard_name(self) -> str:
+        return self.personality.mode_name(vs.Mode.OFFBOARD) if vs.Mode.OFFBOARD in self.personality.modes \
+            else "OFFBOARD (PX4 personality)"
+
+    def _enter_mode(self, mode: vs.Mode, now: float, out: Outputs) -> MavResult:
+        trigger = cmd.MODE_TRIGGER[mode]
+        if trigger is vs.Trigger.MODE_OFFBOARD and self.personality.offboard_needs_stream and \
+                not self._offboard_stream_alive(now):
+            trigger = vs.Trigger.MODE_OFFBOARD_NO_STREAM
+        return MavResult.TEMPORARILY_REJECTED if self._fire(trigger, now, out).refused else MavResult.ACCEPTED
+
+    def _set_mode_message(self, event: ev.SetMode, now: float, out: Outputs) -> None:
+        """SET_MODE: as DO_SET_MODE; only ArduPilot answers it (with an ACK for "command" 11)."""
+        custom = event.custom_mode
+        if self.personality.ardupilot:
+            request = cmd.set_mode(event.base_mode, custom, 0, self.personality)
+        else:                          # PX4 packs main and sub mode into custom_mode
+            request = cmd.set_mode(event.base_mode, (custom >> 16) & 0xFF, (custom >> 24) & 0xFF, self.personality)
+        result = self._enter_mode(request.mode, now, out) if isinstance(request, cmd.SetMode) else \
+            MavResult.UNSUPPORTED
+        if result == MavResult.ACCEPTED:
+            self._claim(event.source_system, now, out)
+        if self.personality.ardupilot:
+            out.to_gcs.append(ev.CommandAck(command=SET_MODE_ACK_COMMAND, result=result,
+                                            target_system=event.source_system,
+                                            target_component=event.source_component))
 
     def _param_set(self, event: ev.ParamSet, now: float, out: Outputs) -> None:
         change = self.parameters.set(event)
@@ -474,6 +536,9 @@ class BridgeCore:
     # ---------------------------------------------------------------- vehicle side
     def on_vehicle(self, event: ev.MavlinkEvent, now: float) -> Outputs:
         out = Outputs()
+        if isinstance(event, ev.BatteryStatus):       # passed on as the vehicle sent it
+            self._forward(MessageId.BATTERY_STATUS, event, now, out)
+            return out
         if not isinstance(event, _TELEMETRY):
             return out
         sample = self._telemetry_reader.read(event, now)
@@ -508,8 +573,7 @@ class BridgeCore:
         nu_d = self._setpoints.nu_d(self.state.setpoint, now, s.setpoint_ramp_s)
         if self.state.setpoint is vs.SetpointStream.RAMPING and \
                 self._setpoints.ramp_factor(now, s.setpoint_ramp_s) == 0.0:
-            disarm = self.settings.setpoint_loss_action == LOSS_ACTION_DISARM
-            self._fire(vs.Trigger.RAMP_END_DISARM if disarm else vs.Trigger.RAMP_END, now, out)
+            self._fire(self._ramp_end_trigger(), now, out)
         self._nu_d = nu_d
         if not self.state.armed:
             self._emit(ActuatorCommand.zero(sample.time_usec), now, out)
@@ -522,10 +586,28 @@ class BridgeCore:
         self.counters.control_steps += 1
         self._emit(result.command, now, out)
 
+    @property
+    def _piloted(self) -> bool:
+        """The stream in force is the pilot's MANUAL_CONTROL (only the piloted modes take it)."""
+        return self.state.mode in (vs.Mode.MANUAL, vs.Mode.POSITION)
+
+    def _stream_timeout_s(self) -> float:
+        s = self.settings
+        return s.pilot_timeout_s if self._piloted and s.pilot_timeout_s is not None else s.setpoint_timeout_s
+
+    def _ramp_end_trigger(self) -> vs.Trigger:
+        """What the end of a lost stream's ramp does: the pilot's stream by FS_PILOT_INPUT (ArduSub),
+        otherwise by SP_LOSS_ACT."""
+        s = self.settings
+        if self._piloted and s.pilot_loss_action is not None:
+            return vs.Trigger.RAMP_END_DISARM if s.pilot_loss_action == PILOT_LOSS_DISARM else vs.Trigger.RAMP_END_STOP
+        if s.setpoint_loss_action == LOSS_ACTION_DISARM:
+            return vs.Trigger.RAMP_END_DISARM
+        return vs.Trigger.RAMP_END_STOP if s.setpoint_loss_action == LOSS_ACTION_STOP else vs.Trigger.RAMP_END
+
     def _check_setpoint_loss(self, now: float, out: Outputs) -> None:
         """The end of the setpoint stream, whichever of tick or a control step sees it first."""
-        if self.state.setpoint is vs.SetpointStream.LIVE and \
-                self._setpoints.expired(now, self.settings.setpoint_timeout_s):
+        if self.state.setpoint is vs.SetpointStream.LIVE and self._setpoints.expired(now, self._stream_timeout_s()):
             self._fire(vs.Trigger.SETPOINT_TIMEOUT, now, out)
 
     # ---------------------------------------------------------------- timers

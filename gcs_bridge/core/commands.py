@@ -1,11 +1,12 @@
 """The COMMAND microservice (pure): COMMAND_LONG / COMMAND_INT → what the GCS asks for.
 
 `interpret(command, params)` decodes a command into a request the bridge carries out; the bridge
-answers every command with exactly one COMMAND_ACK. PX4's numbering is used for modes: DO_SET_MODE
-param 1 must carry MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param 2 is the PX4 main mode and param 3 its
-sub-mode (MAVSDK decodes the flight mode from custom_mode bits 16..23 and 24..31). A mode the bridge
-cannot fly is refused, never mapped onto another: of PX4's AUTO modes only AUTO.LOITER (HOLD: zero
-twist) is flown — AUTO.RTL, MISSION, LAND, TAKEOFF … are UNSUPPORTED.
+answers every command with exactly one COMMAND_ACK. Modes are numbered as the personality says
+(`personality`): DO_SET_MODE param 1 must carry MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param 2 is the PX4
+main mode (param 3 its sub-mode; MAVSDK decodes the flight mode from custom_mode bits 16..23 and 24..31)
+or the ArduPilot mode number. A mode the bridge cannot fly is refused, never mapped onto another: of
+PX4's AUTO modes only AUTO.LOITER (HOLD: zero twist) is flown — AUTO.RTL, MISSION, LAND, TAKEOFF … are
+UNSUPPORTED, as are ArduSub's STABILIZE, AUTO, SURFACE ….
 """
 
 from __future__ import annotations
@@ -13,18 +14,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from gcs_bridge.core.personality import Personality
 from gcs_bridge.core.vehicle_state import Mode, Trigger
 from protocols.mavlink.enums import MavCmd, MavModeFlag, MessageId
 
-#: PX4 main modes (custom_mode bits 16..23) and what each means here. AUTO (4) — MAVSDK's offboard.stop()
-#: and hold() ask for AUTO.LOITER — holds: zero twist.
-PX4_MAIN_MODE = {Mode.MANUAL: 1, Mode.POSITION: 3, Mode.HOLD: 4, Mode.OFFBOARD: 6}
-PX4_AUTO = PX4_MAIN_MODE[Mode.HOLD]
-#: PX4 AUTO sub-mode LOITER (custom_mode bits 24..31): the only AUTO mode the bridge flies
-PX4_AUTO_LOITER = 3
 MODE_TRIGGER = {Mode.MANUAL: Trigger.MODE_MANUAL, Mode.POSITION: Trigger.MODE_POSITION,
                 Mode.OFFBOARD: Trigger.MODE_OFFBOARD, Mode.HOLD: Trigger.MODE_HOLD}
-_MODE_OF_MAIN = {main: mode for mode, main in PX4_MAIN_MODE.items()}
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,7 +71,15 @@ def _integer(value: float) -> int:
     return int(value) if math.isfinite(value) else -1
 
 
-def interpret(command: int, params: tuple[float, ...]) -> Request:
+def set_mode(base_mode: int, custom_mode: int, sub_mode: int, personality: Personality) -> SetMode | Unsupported:
+    """DO_SET_MODE, or the SET_MODE message, in ``personality``'s numbering."""
+    if not base_mode & MavModeFlag.CUSTOM_MODE_ENABLED:
+        return Unsupported()             # a MAV_MODE without a custom mode: nothing the bridge flies
+    mode = personality.requested_mode(custom_mode, sub_mode)
+    return Unsupported() if mode is None else SetMode(mode)
+
+
+def interpret(command: int, params: tuple[float, ...], personality: Personality) -> Request:
     """What ``command`` with params 1..7 asks for (COMMAND_INT's x, y as params 5, 6)."""
     if command == MavCmd.COMPONENT_ARM_DISARM:
         if params[0] == 1.0:
@@ -85,13 +88,7 @@ def interpret(command: int, params: tuple[float, ...]) -> Request:
             return Disarm()
         return Unsupported(invalid_argument=True)
     if command == MavCmd.DO_SET_MODE:
-        if not _integer(params[0]) & MavModeFlag.CUSTOM_MODE_ENABLED:
-            return Unsupported()             # a MAV_MODE without a custom mode: nothing the bridge flies
-        main = _integer(params[1])
-        mode = _MODE_OF_MAIN.get(main)
-        if mode is None or (main == PX4_AUTO and _integer(params[2]) != PX4_AUTO_LOITER):
-            return Unsupported()
-        return SetMode(mode)
+        return set_mode(_integer(params[0]), _integer(params[1]), _integer(params[2]), personality)
     if command == MavCmd.REQUEST_MESSAGE:
         return RequestMessage(_integer(params[0]))
     if command == MavCmd.GET_HOME_POSITION:
@@ -109,9 +106,6 @@ def interpret(command: int, params: tuple[float, ...]) -> Request:
 
 __all__ = [
     "MODE_TRIGGER",
-    "PX4_AUTO",
-    "PX4_AUTO_LOITER",
-    "PX4_MAIN_MODE",
     "STATE_CHANGING",
     "Arm",
     "Disarm",
@@ -122,4 +116,5 @@ __all__ = [
     "SetMode",
     "Unsupported",
     "interpret",
+    "set_mode",
 ]

@@ -4,7 +4,10 @@ rebuilding the controllers (`ParameterService`, the only place the bridge's cont
 
 Names are ≤ 16 characters (PARAM_VALUE.param_id): ``TR_KD_U`` = transformed law's k_D for u,
 ``CL_LAM_R`` = classical Λ for r, ``MAX_U`` = setpoint limit for u, ``CTL_TYPE`` 0 = transformed,
-1 = classical. All are sent as MAV_MavParamType.REAL32.
+1 = classical. All are sent as MAV_MavParamType.REAL32. The ArduSub personality adds the ArduSub
+parameters that mean the same here: FRAME_CONFIG (read-only, the vehicle file's ``ardusub_frame``),
+FS_PILOT_INPUT and FS_PILOT_TIMEOUT (the pilot's MANUAL_CONTROL stream: its timeout and what its loss
+does — 0 and 1 ramp to zero twist, 1 with a warning, 2 disarms).
 """
 
 from __future__ import annotations
@@ -19,16 +22,17 @@ from numpy.typing import NDArray
 
 from gcs_bridge.control import Gains, VelocityController
 from gcs_bridge.core.assembly import check_gains, make_controller
+from gcs_bridge.core.personality import LOSS_ACTION_HOLD, LOSS_ACTION_STOP, Personality
 from gcs_bridge.model import DOF_NAMES, VehicleModel, VehicleParams
-from gcs_bridge.model.vehicle_file import GainSet
+from gcs_bridge.model.vehicle_file import ARDUSUB_FRAMES, GainSet
 from protocols.mavlink import events as ev
 from protocols.mavlink.enums import MavParamType
 
 Array = NDArray[np.float64]
 GainArrays = dict[str, Array]     # {"k_D", "k_I", "Lambda"} -> (n,)
 CONTROLLER_CODES = {"transformed": 0, "classical": 1}
-#: SP_LOSS_ACT: what a lost offboard setpoint stream ends in after its ramp (like PX4's COM_OBL_RC_ACT)
-LOSS_ACTION_HOLD, LOSS_ACTION_DISARM = 0, 1
+#: FS_PILOT_INPUT (ArduSub): what a lost MANUAL_CONTROL stream does after its ramp to zero twist
+PILOT_LOSS_SILENT, PILOT_LOSS_WARN, PILOT_LOSS_DISARM = 0, 1, 2
 GAIN_KEYS = (("KD", "k_D"), ("KI", "k_I"), ("LAM", "Lambda"))
 LAW_PREFIX = {"transformed": "TR", "classical": "CL"}
 
@@ -40,9 +44,12 @@ class ParamSpec:
     maximum: float
     integer: bool = False
     description: str = ""
+    read_only: bool = False
 
     def check(self, value: float) -> str | None:
         """None if ``value`` is acceptable, else the reason (one phrase)."""
+        if self.read_only:
+            return f"read-only ({self.description})"
         if not math.isfinite(value):
             return "not a finite number"
         if self.integer and value != round(value):
@@ -65,6 +72,9 @@ class Settings:
     anti_windup: bool
     failed_thrusters: int = 0             # bitmask by thruster index (vehicle-file order): declared failed
     setpoint_loss_action: int = LOSS_ACTION_HOLD
+    pilot_timeout_s: float | None = None  # the MANUAL_CONTROL stream's own timeout (ArduSub); None: setpoint's
+    pilot_loss_action: int | None = None  # FS_PILOT_INPUT (ArduSub); None: as the setpoint stream
+    frame_config: int | None = None       # ArduSub FRAME_CONFIG (read-only); None: not an ArduSub parameter set
 
 
 class ParameterTable:
@@ -90,7 +100,16 @@ class ParameterTable:
                   ParamSpec("SP_RAMP", 0.0, 10.0, description="ramp of ν_d to zero after it, s"),
                   ParamSpec("TLM_TIMEOUT", 0.02, 5.0, description="telemetry timeout -> zero thrust, s"),
                   ParamSpec("AW_ENABLE", 0, 1, True, "1 conditional anti-windup, 0 off"),
-                  ParamSpec("SP_LOSS_ACT", 0, 1, True, "after a lost offboard stream's ramp: 0 hold, 1 disarm")]
+                  ParamSpec("SP_LOSS_ACT", LOSS_ACTION_HOLD, LOSS_ACTION_STOP, True,
+                            "after a lost offboard stream's ramp: 0 hold, 1 disarm, 2 stop in the mode")]
+        if settings.frame_config is not None:
+            specs.append(ParamSpec("FRAME_CONFIG", 0, len(ARDUSUB_FRAMES) - 1, True,
+                                   "the vehicle file's ardusub_frame", read_only=True))
+        if settings.pilot_loss_action is not None:
+            specs.append(ParamSpec("FS_PILOT_INPUT", PILOT_LOSS_SILENT, PILOT_LOSS_DISARM, True,
+                                   "pilot input lost: 0 and 1 zero twist (1 warns), 2 disarm"))
+        if settings.pilot_timeout_s is not None:
+            specs.append(ParamSpec("FS_PILOT_TIMEOUT", 0.1, 3.0, description="pilot input timeout, s"))
         if n_thrusters:
             specs.append(ParamSpec("THR_FAILED", 0, 2 ** n_thrusters - 1, True,
                                    "bitmask of thrusters declared failed (vehicle-file order)"))
@@ -119,6 +138,12 @@ class ParameterTable:
             return float(s.setpoint_loss_action)
         if name == "THR_FAILED":
             return float(s.failed_thrusters)
+        if name == "FRAME_CONFIG":
+            return float(s.frame_config or 0)
+        if name == "FS_PILOT_INPUT":
+            return float(s.pilot_loss_action or 0)
+        if name == "FS_PILOT_TIMEOUT":
+            return float(s.pilot_timeout_s or 0.0)
         if name.startswith("MAX_"):
             return float(s.max_twist[self.dofs.index(name[4:].lower())])
         prefix, short, dof = name.split("_")
@@ -156,6 +181,10 @@ class ParameterTable:
             changes["setpoint_loss_action"] = int(value)
         elif name == "THR_FAILED":
             changes["failed_thrusters"] = int(value)
+        elif name == "FS_PILOT_INPUT":
+            changes["pilot_loss_action"] = int(value)
+        elif name == "FS_PILOT_TIMEOUT":
+            changes["pilot_timeout_s"] = value
         elif name.startswith("MAX_"):
             twist = s.max_twist.copy()
             twist[self.dofs.index(name[4:].lower())] = value
@@ -190,19 +219,25 @@ class ParamChange:
 class ParameterService:
     """The parameter table of one vehicle and the controllers built from it."""
 
-    def __init__(self, params: VehicleParams, model: VehicleModel, *, setpoint_timeout_s: float,
-                 telemetry_timeout_s: float, n_thrusters: int) -> None:
+    def __init__(self, params: VehicleParams, model: VehicleModel, personality: Personality, *,
+                 setpoint_timeout_s: float | None, telemetry_timeout_s: float, n_thrusters: int) -> None:
         self.params = params
         self.model = model
+        ardusub = personality.family == "ArduSub"
         settings = Settings(
             controller=params.controller_default,
             gains={k: {"k_D": g.k_D.copy(), "k_I": g.k_I.copy(), "Lambda": g.Lambda.copy()}
                    for k, g in params.gains.items()},
             max_twist=params.max_twist.copy(),
-            setpoint_timeout_s=setpoint_timeout_s,
+            setpoint_timeout_s=setpoint_timeout_s or personality.setpoint_timeout_s,
             setpoint_ramp_s=1.0,
             telemetry_timeout_s=telemetry_timeout_s,
             anti_windup=params.anti_windup == "conditional",
+            setpoint_loss_action=personality.loss_action,
+            # ArduSub's defaults: FS_PILOT_INPUT 1 (warn), FS_PILOT_TIMEOUT 3 s
+            pilot_timeout_s=3.0 if ardusub else None,
+            pilot_loss_action=PILOT_LOSS_WARN if ardusub else None,
+            frame_config=ARDUSUB_FRAMES.index(params.ardusub_frame) if ardusub else None,
         )
         self.table = ParameterTable(settings, params.dofs, self._veto_gains, n_thrusters=n_thrusters)
         self.controllers: dict[str, VelocityController] = {}

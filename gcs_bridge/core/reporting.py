@@ -10,16 +10,13 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs_bridge.core.commands import PX4_AUTO_LOITER, PX4_MAIN_MODE
+from gcs_bridge.core.personality import Personality
 from gcs_bridge.core.telemetry import TelemetrySample
-from gcs_bridge.core.vehicle_state import Mode, VehicleState
+from gcs_bridge.core.vehicle_state import VehicleState
 from gcs_bridge.model.geodesy import GeodeticOrigin
 from protocols.mavlink import events as ev
 from protocols.mavlink.enums import (
-    MAV_TYPE_BY_KIND,
-    MavAutopilot,
     MavLandedState,
-    MavModeFlag,
     MavProtocolCapability,
     MavSeverity,
     MavState,
@@ -38,18 +35,15 @@ def elapsed(now: float, since: float | None, period_s: float) -> bool:
     return since is None or now - since >= period_s - CLOCK_EPS_S
 
 
-def heartbeat(state: VehicleState, kind: str) -> ev.Heartbeat:
-    """A PX4-like HEARTBEAT: MAV_TYPE from the vehicle kind, the armed flag, the PX4 main mode."""
+def heartbeat(state: VehicleState, personality: Personality) -> ev.Heartbeat:
+    """HEARTBEAT as the personality's autopilot sends it: its MAV_TYPE, base_mode flags and mode number."""
     if state.telemetry is state.telemetry.LOST:
         status = MavState.CRITICAL
     else:
         status = MavState.ACTIVE if state.armed else MavState.STANDBY
-    custom_mode = PX4_MAIN_MODE[state.mode] << 16
-    if state.mode is Mode.HOLD:
-        custom_mode |= PX4_AUTO_LOITER << 24
-    base_mode = MavModeFlag.CUSTOM_MODE_ENABLED | (MavModeFlag.SAFETY_ARMED if state.armed else 0)
-    return ev.Heartbeat(type=MAV_TYPE_BY_KIND[kind], autopilot=MavAutopilot.PX4, base_mode=int(base_mode),
-                        custom_mode=custom_mode, system_status=status)
+    return ev.Heartbeat(type=personality.mav_type, autopilot=personality.autopilot,
+                        base_mode=personality.base_mode(state), custom_mode=personality.custom_mode(state.mode),
+                        system_status=status)
 
 
 #: what SYS_STATUS says is there: thruster outputs and the arming check
@@ -113,11 +107,13 @@ CAPABILITIES = (MavProtocolCapability.PARAM_FLOAT | MavProtocolCapability.COMMAN
                 | MavProtocolCapability.MAVLINK2)
 
 
-def autopilot_version(vehicle_name: str, system_id: int) -> ev.AutopilotVersion:
-    """AUTOPILOT_VERSION with the capabilities above and a uid that is stable for one vehicle and system
-    id (a GCS keys its per-vehicle settings on it)."""
+def autopilot_version(vehicle_name: str, system_id: int, personality: Personality) -> ev.AutopilotVersion:
+    """AUTOPILOT_VERSION with the capabilities above, the firmware version the personality claims (QGC
+    checks it against the oldest release it supports) and a uid that is stable for one vehicle and
+    system id (a GCS keys its per-vehicle settings on it)."""
     uid = int.from_bytes(hashlib.blake2b(f"{vehicle_name}/{system_id}".encode(), digest_size=8).digest(), "little")
-    return ev.AutopilotVersion(capabilities=int(CAPABILITIES), uid=uid)
+    return ev.AutopilotVersion(capabilities=int(CAPABILITIES), flight_sw_version=personality.flight_sw_version,
+                               uid=uid)
 
 
 class StatusTexts:

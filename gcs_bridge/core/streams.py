@@ -6,6 +6,11 @@ default, a positive interval sets it. HEARTBEAT keeps its 1 Hz (DENIED), a messa
 stream is FAILED, a non-finite or other negative interval DENIED. Forwarded vehicle telemetry cannot go
 faster than the vehicle sends it: a shorter interval gives the vehicle's rate.
 
+REQUEST_DATA_STREAM (ArduPilot's older per-group request; the ArduPilot personality honours it, PX4
+ignores it as PX4 does) sets every message of a MAV_DATA_STREAM group at once: the bridge's messages
+sit in the group where ArduPilot streams the same kind of data (`DATA_STREAM_GROUPS`); a rate of 0 or
+``start_stop`` 0 stops the group.
+
 Each stream is a `PublishSchedule` (the zenoh publisher's too): its deadline advances by one period per
 message sent, not from the send time, so the mean rate is the asked one even when the vehicle's samples
 arrive with jitter (a "period since the last send" rule loses half a sample interval per message). A
@@ -18,10 +23,21 @@ import math
 from dataclasses import dataclass
 
 from gcs_bridge.core.publish_schedule import PublishSchedule
-from protocols.mavlink.enums import MavResult, MessageId
+from protocols.mavlink.enums import MavDataStream, MavResult, MessageId
 
 #: a period of "never": the stream is stopped
 STOPPED = math.inf
+
+#: REQUEST_DATA_STREAM groups → the bridge's messages in them (ArduPilot: SYS_STATUS in EXTENDED_STATUS,
+#: servo outputs in RC_CHANNELS, positions in POSITION, attitude in EXTRA1, BATTERY_STATUS in EXTRA3)
+DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
+    MavDataStream.EXTENDED_STATUS: (MessageId.SYS_STATUS, MessageId.EXTENDED_SYS_STATE, MessageId.CONTROL_STATUS),
+    MavDataStream.RC_CHANNELS: (MessageId.ACTUATOR_OUTPUT_STATUS,),
+    MavDataStream.POSITION: (MessageId.GLOBAL_POSITION_INT, MessageId.LOCAL_POSITION_NED, MessageId.ODOMETRY),
+    MavDataStream.EXTRA1: (MessageId.ATTITUDE, MessageId.ATTITUDE_QUATERNION),
+    MavDataStream.EXTRA3: (MessageId.BATTERY_STATUS,),
+}
+DATA_STREAM_GROUPS[MavDataStream.ALL] = tuple(m for group in DATA_STREAM_GROUPS.values() for m in group)
 
 
 @dataclass(frozen=True, slots=True)
@@ -35,6 +51,7 @@ class StreamDefaults:
         return {MessageId.ODOMETRY: self.telemetry_period_s, MessageId.ATTITUDE: self.telemetry_period_s,
                 MessageId.ATTITUDE_QUATERNION: self.telemetry_period_s,
                 MessageId.LOCAL_POSITION_NED: self.telemetry_period_s,
+                MessageId.BATTERY_STATUS: self.telemetry_period_s,
                 MessageId.GLOBAL_POSITION_INT: self.global_position_period_s,
                 MessageId.SYS_STATUS: self.sys_status_period_s,
                 MessageId.EXTENDED_SYS_STATE: self.sys_status_period_s,
@@ -78,5 +95,16 @@ class MessageStreams:
         self._schedules.pop(message_id, None)      # the new rate starts with the next message
         return MavResult.ACCEPTED
 
+    def request_data_stream(self, stream_id: int, rate_hz: int, start: bool) -> bool:
+        """REQUEST_DATA_STREAM: every message of group ``stream_id`` at ``rate_hz`` (0 or not ``start``:
+        stopped). False for a group the bridge streams nothing in (nothing changes)."""
+        group = DATA_STREAM_GROUPS.get(stream_id)
+        if group is None:
+            return False
+        interval_us = 1e6 / rate_hz if start and rate_hz > 0 else -1
+        for message_id in group:
+            self.set_interval(message_id, interval_us)
+        return True
 
-__all__ = ["STOPPED", "MessageStreams", "StreamDefaults"]
+
+__all__ = ["DATA_STREAM_GROUPS", "STOPPED", "MessageStreams", "StreamDefaults"]

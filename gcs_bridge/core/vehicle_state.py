@@ -62,6 +62,8 @@ class Trigger(StrEnum):
     SETPOINT_TIMEOUT = "setpoint_timeout"
     RAMP_END = "ramp_end"                      # the setpoint-loss ramp reached zero (loss action: hold)
     RAMP_END_DISARM = "ramp_end_disarm"        # the same with the loss action "disarm" (SP_LOSS_ACT 1)
+    RAMP_END_STOP = "ramp_end_stop"            # the same with the loss action "stop" (SP_LOSS_ACT 2, ArduSub's
+                                               # GUIDED: zero twist, the mode stays)
     SHUTDOWN = "shutdown"                      # the bridge is stopping
 
 
@@ -141,7 +143,8 @@ TRANSITIONS: tuple[Transition, ...] = (
     Transition("disarmed_offboard_lost", Trigger.RAMP_END_DISARM, Part.ARMING, (Arming.ARMED,), Arming.DISARMED,
                Guard.RAMPING),
     # modes: any may be entered from any other; OFFBOARD only with a live setpoint stream (PX4: > 2 Hz
-    # before the switch); a lost offboard stream ends, after its ramp, in HOLD (or disarmed)
+    # before the switch); a lost offboard stream ends, after its ramp, in HOLD (or disarmed, or stopped in
+    # OFFBOARD)
     Transition("mode_manual", Trigger.MODE_MANUAL, Part.MODE, _ALL_MODES, Mode.MANUAL),
     Transition("mode_position", Trigger.MODE_POSITION, Part.MODE, _ALL_MODES, Mode.POSITION),
     Transition("mode_offboard", Trigger.MODE_OFFBOARD, Part.MODE, _ALL_MODES, Mode.OFFBOARD),
@@ -171,6 +174,8 @@ TRANSITIONS: tuple[Transition, ...] = (
                SetpointStream.RAMPING),
     Transition("ramp_ended", Trigger.RAMP_END, Part.SETPOINT, (SetpointStream.RAMPING,), SetpointStream.STOPPED),
     Transition("ramp_ended_disarming", Trigger.RAMP_END_DISARM, Part.SETPOINT, (SetpointStream.RAMPING,),
+               SetpointStream.STOPPED),
+    Transition("ramp_ended_stopped", Trigger.RAMP_END_STOP, Part.SETPOINT, (SetpointStream.RAMPING,),
                SetpointStream.STOPPED),
     Transition("setpoint_cleared_for_hold", Trigger.MODE_HOLD, Part.SETPOINT, tuple(SetpointStream),
                SetpointStream.NONE),

@@ -26,6 +26,9 @@ from gcs_bridge.model.dynamics import (
 Array = NDArray[np.float64]
 
 VEHICLE_KINDS = ("rov", "surface_vessel", "hovercraft", "airship")
+#: ArduSub's frames, in FRAME_CONFIG order (ArduSub Parameters.cpp); "custom" = the vehicle file's own layout
+ARDUSUB_FRAMES = ("bluerov1", "vectored", "vectored_6dof", "vectored_6dof_90", "simplerov_3", "simplerov_4",
+                  "simplerov_5", "custom")
 CONTROLLER_KINDS = ("transformed", "classical")
 ANTI_WINDUP_MODES = ("conditional", "none")
 
@@ -89,6 +92,7 @@ class VehicleParams:
     derivative_cutoff_hz: float
     anti_windup: str
     gains: dict[str, GainSet]
+    ardusub_frame: str = "custom"     # ArduSub's FRAME_CONFIG name (ARDUSUB_FRAMES), for the ArduSub personality
 
     @property
     def M_RB(self) -> Array:
@@ -252,6 +256,7 @@ def parse_vehicle(data: dict[str, Any], path: str = "<vehicle>") -> VehicleParam
     vehicle = root.table("vehicle")
     name = vehicle.string("name")
     kind = vehicle.string("kind", VEHICLE_KINDS)
+    ardusub_frame = vehicle.string("ardusub_frame", ARDUSUB_FRAMES, default="custom")
     dofs_raw = vehicle.raw("dofs")
     if (not isinstance(dofs_raw, list) or not dofs_raw or any(d not in DOF_NAMES for d in dofs_raw)
             or len(set(dofs_raw)) != len(dofs_raw)
@@ -423,7 +428,7 @@ def parse_vehicle(data: dict[str, Any], path: str = "<vehicle>") -> VehicleParam
         D_cubic=K, weight_N=weight, buoyancy_N=buoyancy, r_B_m=r_B, thrusters=tuple(thrusters),
         thrust_curves=curves, wrench_box_max_abs=box_max, max_twist=max_twist, priority_groups=groups,
         wrench_weights=weights, controller_default=default, derivative_cutoff_hz=cutoff,
-        anti_windup=anti_windup, gains=gains)
+        anti_windup=anti_windup, gains=gains, ardusub_frame=ardusub_frame)
 
 
 def move_origin(params: VehicleParams, point_m: Array) -> VehicleParams:

@@ -27,6 +27,7 @@ from protocols.mavlink.events import (
     Attitude,
     AttitudeQuaternion,
     AutopilotVersion,
+    BatteryStatus,
     CommandAck,
     CommandInt,
     CommandLong,
@@ -51,7 +52,9 @@ from protocols.mavlink.events import (
     ParamValue,
     Ping,
     ProtocolVersion,
+    RequestDataStream,
     SetAttitudeTarget,
+    SetMode,
     SetPositionTargetLocalNed,
     StatusText,
     SysStatus,
@@ -513,6 +516,26 @@ def _d_extended_sys_state(m: Any, s: int, c: int) -> MavlinkEvent:
                             source_component=c)
 
 
+def _d_set_mode(m: Any, s: int, c: int) -> MavlinkEvent:
+    return SetMode(target_system=m.target_system, base_mode=m.base_mode, custom_mode=m.custom_mode, source_system=s,
+                   source_component=c)
+
+
+def _d_request_data_stream(m: Any, s: int, c: int) -> MavlinkEvent:
+    return RequestDataStream(target_system=m.target_system, target_component=m.target_component,
+                             req_stream_id=m.req_stream_id, req_message_rate=m.req_message_rate,
+                             start_stop=m.start_stop, source_system=s, source_component=c)
+
+
+def _d_battery_status(m: Any, s: int, c: int) -> MavlinkEvent:
+    return BatteryStatus(id=m.id, battery_function=m.battery_function, type=m.type, temperature=m.temperature,
+                         voltages=tuple(m.voltages), current_battery=m.current_battery,
+                         current_consumed=m.current_consumed, energy_consumed=m.energy_consumed,
+                         battery_remaining=m.battery_remaining, time_remaining=m.time_remaining,
+                         charge_state=m.charge_state, voltages_ext=tuple(m.voltages_ext), mode=m.mode,
+                         fault_bitmask=m.fault_bitmask, source_system=s, source_component=c)
+
+
 def _d_timesync(m: Any, s: int, c: int) -> MavlinkEvent:
     return Timesync(tc1_ns=m.tc1, ts1_ns=m.ts1, source_system=s, source_component=c)
 
@@ -597,6 +620,9 @@ _DECODERS: dict[int, Decoder] = {
     mavlink2.MAVLINK_MSG_ID_MISSION_ACK: _d_mission_ack,
     mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: _d_extended_sys_state,
     mavlink2.MAVLINK_MSG_ID_TIMESYNC: _d_timesync,
+    mavlink2.MAVLINK_MSG_ID_SET_MODE: _d_set_mode,
+    mavlink2.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: _d_request_data_stream,
+    mavlink2.MAVLINK_MSG_ID_BATTERY_STATUS: _d_battery_status,
     mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION: _d_autopilot_version,
     mavlink2.MAVLINK_MSG_ID_PROTOCOL_VERSION: _d_protocol_version,
     mavlink2.MAVLINK_MSG_ID_CONTROL_STATUS: _d_control_status,
@@ -753,6 +779,13 @@ _ENCODERS: dict[type, Callable[[Any], Any]] = {
                                                                e.mission_type),
     ExtendedSysState: lambda e: mavlink2.MAVLink_extended_sys_state_message(e.vtol_state, e.landed_state),
     Timesync: lambda e: mavlink2.MAVLink_timesync_message(e.tc1_ns, e.ts1_ns),
+    SetMode: lambda e: mavlink2.MAVLink_set_mode_message(e.target_system, e.base_mode, e.custom_mode),
+    RequestDataStream: lambda e: mavlink2.MAVLink_request_data_stream_message(
+        e.target_system, e.target_component, e.req_stream_id, e.req_message_rate, e.start_stop),
+    BatteryStatus: lambda e: mavlink2.MAVLink_battery_status_message(
+        e.id, e.battery_function, e.type, e.temperature, _ints(e, "voltages", 10), e.current_battery,
+        e.current_consumed, e.energy_consumed, e.battery_remaining, e.time_remaining, e.charge_state,
+        _ints(e, "voltages_ext", 4), e.mode, e.fault_bitmask),
     AutopilotVersion: lambda e: mavlink2.MAVLink_autopilot_version_message(
         e.capabilities, e.flight_sw_version, e.middleware_sw_version, e.os_sw_version, e.board_version,
         _fixed_bytes(e, "flight_custom_version", 8), _fixed_bytes(e, "middleware_custom_version", 8),

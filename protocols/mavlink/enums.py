@@ -251,6 +251,7 @@ class MessageId(IntEnum):
     LOCAL_POSITION_NED = 32
     GLOBAL_POSITION_INT = 33
     TIMESYNC = 111
+    BATTERY_STATUS = 147
     AUTOPILOT_VERSION = 148
     HOME_POSITION = 242
     EXTENDED_SYS_STATE = 245
@@ -258,6 +259,20 @@ class MessageId(IntEnum):
     CONTROL_STATUS = 512
     ODOMETRY = 331
     ACTUATOR_OUTPUT_STATUS = 375
+
+
+class MavDataStream(IntEnum):
+    """MAV_DATA_STREAM groups of REQUEST_DATA_STREAM (ArduPilot's SRx_* stream groups)."""
+
+    ALL = 0
+    RAW_SENSORS = 1
+    EXTENDED_STATUS = 2
+    RC_CHANNELS = 3
+    RAW_CONTROLLER = 4
+    POSITION = 6
+    EXTRA1 = 10
+    EXTRA2 = 11
+    EXTRA3 = 12
 
 
 #: HIL_ACTUATOR_CONTROLS carries this many normalised channels (the PX4 simulator convention)

@@ -313,6 +313,49 @@ class MissionAck(MavlinkEvent):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class SetMode(MavlinkEvent):
+    """SET_MODE (11, deprecated for DO_SET_MODE but still sent by ArduPilot GCSs): ``base_mode`` MAV_MODE
+    flags, ``custom_mode`` the autopilot's own mode number."""
+
+    target_system: int = 0
+    base_mode: int = 0
+    custom_mode: int = 0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RequestDataStream(MavlinkEvent):
+    """REQUEST_DATA_STREAM (66, deprecated for SET_MESSAGE_INTERVAL; ArduPilot GCSs send it): a
+    MAV_DATA_STREAM group at ``req_message_rate`` Hz, ``start_stop`` 1 start, 0 stop."""
+
+    target_system: int = 0
+    target_component: int = 0
+    req_stream_id: int = 0
+    req_message_rate: int = 0
+    start_stop: int = 0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class BatteryStatus(MavlinkEvent):
+    """BATTERY_STATUS (147), forwarded from the vehicle as it came: cell ``voltages`` mV (10, UINT16_MAX =
+    none), ``current_battery`` cA (−1 unknown), ``battery_remaining`` % (−1 unknown), ``temperature`` cdegC."""
+
+    id: int = 0
+    battery_function: int = 0
+    type: int = 0
+    temperature: int = 0x7FFF
+    voltages: tuple[int, ...] = (0xFFFF,) * 10   #: exactly 10
+    current_battery: int = -1
+    current_consumed: int = -1
+    energy_consumed: int = -1
+    battery_remaining: int = -1
+    time_remaining: int = 0
+    charge_state: int = 0
+    voltages_ext: tuple[int, ...] = (0,) * 4     #: exactly 4
+    mode: int = 0
+    fault_bitmask: int = 0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Timesync(MavlinkEvent):
     """TIMESYNC (111). A request has ``tc1_ns`` = 0; the reply sets ``tc1_ns`` and echoes ``ts1_ns``."""
 
