@@ -104,14 +104,18 @@ def cmd_run(args: argparse.Namespace) -> int:
     gcs = [parse_link(_text("gcs", text)) for text in gcs_texts]
     vehicle_link = parse_link(_text("vehicle_link", pick("vehicle_link", "udpin:127.0.0.1:14560")))
     floor_rate = _number("floor_rate", pick("floor_rate", 50.0))
-    sp_timeout = _number("setpoint_timeout", pick("setpoint_timeout", 1.0))
+    sp_timeout_given = pick("setpoint_timeout", None)
+    sp_timeout = _number("setpoint_timeout", sp_timeout_given) if sp_timeout_given is not None else None
     tlm_timeout = _number("telemetry_timeout", pick("telemetry_timeout", 0.3))
     system_id = _integer("system_id", pick("system_id", 1))
     for name, value, low, high in (("--floor-rate", floor_rate, 1.0, 2000.0),
                                    ("--setpoint-timeout", sp_timeout, 0.05, 10.0),
                                    ("--telemetry-timeout", tlm_timeout, 0.02, 5.0), ("--system-id", system_id, 1, 255)):
-        if not low <= value <= high:
+        if value is not None and not low <= value <= high:
             raise UsageError(f"{name} must be between {low:g} and {high:g}, got {value:g}")
+    personality = _text("personality", pick("personality", "px4"))
+    if personality not in ("px4", "ardusub"):
+        raise UsageError(f"--personality must be px4 or ardusub, got {personality!r}")
     output = _text("output", pick("output", "hil"))
     if output not in ("hil", "do_set_actuator", "dronecan"):
         raise UsageError(f"--output must be hil, do_set_actuator or dronecan, got {output!r}")
@@ -126,7 +130,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     allowed = _allow_list(args.gcs_allow)
     origin = _origin(_text("origin", pick("origin", ",".join(map(str, PX4_SITL_ORIGIN)))))
     bridge = BridgeConfig(system_id=system_id, output=output, floor_rate_hz=floor_rate, origin=origin,
-                          setpoint_timeout_s=sp_timeout, telemetry_timeout_s=tlm_timeout, gcs_allowed_systems=allowed)
+                          setpoint_timeout_s=sp_timeout, telemetry_timeout_s=tlm_timeout, gcs_allowed_systems=allowed,
+                          personality=personality)
     config = ServiceConfig(gcs_links=tuple(gcs), vehicle_link=vehicle_link, bridge=bridge,
                            duration_s=args.duration, log_path=Path(args.log) if args.log else None, can=can,
                            zenoh=_zenoh_options(args, params), signing=_signing_options(args))
@@ -240,7 +245,7 @@ def _zenoh_options(args: argparse.Namespace, params: VehicleParams) -> ZenohOpti
     return ZenohOptions(vehicle_name=name, settings=settings, publish_rate_hz=args.zenoh_rate)
 
 
-PROFILE_KEYS = {"vehicle", "gcs", "vehicle_link", "output", "origin", "floor_rate", "setpoint_timeout",
+PROFILE_KEYS = {"vehicle", "gcs", "vehicle_link", "output", "personality", "origin", "floor_rate", "setpoint_timeout",
                 "telemetry_timeout", "system_id", "can_interface", "can_channel", "can_bitrate", "can_node_id",
                 "can_rate", "can_esc_timeout", "can_esc_nodes", "can_esc_periods"}
 
@@ -363,7 +368,11 @@ def build_parser() -> argparse.ArgumentParser:
                      "esc_node_id); esc.Status from any other node is ignored. Unbound slots learn their node "
                      "from the first esc.Status")
     run.add_argument("--floor-rate", type=float, help="re-send actuator commands at least this often, Hz (50)")
-    run.add_argument("--setpoint-timeout", type=float, help="setpoint stream timeout, s (1.0)")
+    run.add_argument("--personality", help="the autopilot the bridge presents itself as to ground stations: px4 "
+                     "(default; PX4 modes, OFFBOARD) or ardusub (ArduPilot modes by vehicle kind: ArduSub GUIDED "
+                     "for an ROV, Rover for boats and hovercraft, Blimp for airships)")
+    run.add_argument("--setpoint-timeout", type=float,
+                     help="setpoint stream timeout, s (px4 1.0, ardusub 3.0 as ArduSub's GUIDED)")
     run.add_argument("--telemetry-timeout", type=float, help="vehicle telemetry timeout, s (0.3)")
     run.add_argument("--system-id", type=int, help="MAVLink system id (1)")
     run.add_argument("--origin", metavar="LAT,LON,ALT", help="geodetic origin of the vehicle's local frame: "

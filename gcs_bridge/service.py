@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs_bridge.core import ActuatorCommand, BridgeConfig, BridgeCore, Outputs
+from gcs_bridge.core import vehicle_state as vs
 from gcs_bridge.core.publish_schedule import PublishSchedule
 from gcs_bridge.model import VehicleParams
 from gcs_bridge.transports.udp import LinkSpec, UdpLink
@@ -121,6 +122,10 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
     loop = asyncio.get_running_loop()
     core = BridgeCore(params, config.bridge)
     bridge_cfg = config.bridge
+    persona = core.personality
+    if vs.Mode.OFFBOARD not in persona.modes:
+        print(f"gcs-bridge: personality {persona.name} ({persona.family}): no setpoint mode for a {params.kind}; "
+              "setpoint streams (MAVLink and zenoh) are ignored (use --personality px4 for OFFBOARD)", file=sys.stderr)
     signing = _signing(config.signing)
     state_path = config.signing.state_path if config.signing is not None else None
     gcs_codec = MavlinkCodec(bridge_cfg.system_id, bridge_cfg.component_id, signing=signing)

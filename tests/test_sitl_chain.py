@@ -162,24 +162,21 @@ def test_mavsdk_drives_the_vehicle_in_offboard(ports, tmp_path):
     assert armed["landed_state"] == "2", armed        # MAVSDK's LandedState.IN_AIR: under way while armed
 
 
-@REAL_TIME
-def test_the_readme_mavproxy_recipe_flies_the_vehicle(ports, tmp_path):
-    """MAVProxy 1.8.75, unchanged and headless, typed at as the README says: a setpoint stream, OFFBOARD,
-    arm, then 0.3 m/s forward — the bridge accepts each step and the vehicle reaches the velocity."""
+def mavproxy_session(recipe: list[str], bridge_extra: tuple[str, ...], gcs_port: int, vehicle_port: int,
+                     tmp_path) -> tuple[str, list[dict[str, str]]]:
+    """MAVProxy 1.8.75, unchanged and headless, typed at line by line (1 s apart) against a real bridge and
+    simulator (BlueROV2 Heavy); returns what MAVProxy printed and the bridge's armed log rows."""
     import os
     import shutil
     import sys
 
     pytest.importorskip("MAVProxy")
-    bin_dir = os.path.dirname(sys.executable)
-    mavproxy = shutil.which("mavproxy.py", path=bin_dir)
+    mavproxy = shutil.which("mavproxy.py", path=os.path.dirname(sys.executable))
     if mavproxy is None:
         pytest.skip("mavproxy.py is not installed next to this Python")
-    gcs_port, vehicle_port = ports
     log = tmp_path / "bridge.csv"
-    recipe = ["repeat add 0.2 velocity 0 0 0", "long DO_SET_MODE 1 6 0", "arm throttle", "repeat remove 0",
-              "repeat add 0.2 velocity 0.3 0 0"]
-    with processes(("bridge", bridge_args("bluerov2_heavy", gcs_port, vehicle_port, "--log", str(log))),
+    with processes(("bridge", bridge_args("bluerov2_heavy", gcs_port, vehicle_port, "--log", str(log),
+                                          *bridge_extra)),
                    ("sim", sim_args("bluerov2_heavy", vehicle_port)), tmp=tmp_path) as procs, \
             open(tmp_path / "mavproxy.out", "wb") as out:
         proc = subprocess.Popen([mavproxy, f"--master=udpin:127.0.0.1:{gcs_port}", "--no-state"], cwd=tmp_path,
@@ -191,7 +188,7 @@ def test_the_readme_mavproxy_recipe_flies_the_vehicle(ports, tmp_path):
                 proc.stdin.write((line + "\n").encode())
                 proc.stdin.flush()
                 time.sleep(1.0)
-            time.sleep(5.0)                                  # streaming 0.3 m/s
+            time.sleep(5.0)                                  # streaming the velocity
         finally:
             proc.stdin.close()                               # MAVProxy ends at the end of its input
             try:
@@ -201,9 +198,35 @@ def test_the_readme_mavproxy_recipe_flies_the_vehicle(ports, tmp_path):
                 proc.wait(10)
         said = (tmp_path / "mavproxy.out").read_text(errors="replace")
         procs[0].stop()
-    assert "DO_SET_MODE: ACCEPTED" in said and "COMPONENT_ARM_DISARM: ACCEPTED" in said, said[-800:]
     with open(log, newline="") as f:
         rows = [r for r in csv.DictReader(f) if r["armed"] == "1"]
-    late = [r for r in rows if float(r["nu_d_u"]) > 0.29][-100:]
+    return said, rows
+
+
+def settled_surge(rows: list[dict[str, str]], commanded: float) -> float:
+    late = [r for r in rows if float(r["nu_d_u"]) > commanded - 0.01][-100:]
     assert len(late) == 100, f"{len(rows)} armed rows"
-    assert np.mean([float(r["nu_u"]) for r in late]) == pytest.approx(0.3, abs=0.02)
+    return float(np.mean([float(r["nu_u"]) for r in late]))
+
+
+@REAL_TIME
+def test_the_readme_mavproxy_recipe_flies_the_vehicle(ports, tmp_path):
+    """The README's PX4 recipe: a setpoint stream, OFFBOARD, arm, then 0.3 m/s forward — the bridge
+    accepts each step and the vehicle reaches the velocity."""
+    recipe = ["repeat add 0.2 velocity 0 0 0", "long DO_SET_MODE 1 6 0", "arm throttle", "repeat remove 0",
+              "repeat add 0.2 velocity 0.3 0 0"]
+    said, rows = mavproxy_session(recipe, (), *ports, tmp_path)
+    assert "DO_SET_MODE: ACCEPTED" in said and "COMPONENT_ARM_DISARM: ACCEPTED" in said, said[-800:]
+    assert settled_surge(rows, 0.3) == pytest.approx(0.3, abs=0.02)
+
+
+@REAL_TIME
+def test_mavproxy_flies_the_ardusub_personality_with_its_own_commands(ports, tmp_path):
+    """--personality ardusub: MAVProxy's own `mode GUIDED` (its ArduSub mode table), `param set`, `arm
+    throttle` and `velocity`, unchanged. MAX_U set to 0.25 caps the 0.3 m/s asked, so the vehicle settling
+    at 0.25 m/s shows the parameter took effect."""
+    recipe = ["mode GUIDED", "param set MAX_U 0.25", "arm throttle", "repeat add 0.2 velocity 0.3 0 0"]
+    said, rows = mavproxy_session(recipe, ("--personality", "ardusub"), *ports, tmp_path)
+    assert "DO_SET_MODE: ACCEPTED" in said and "COMPONENT_ARM_DISARM: ACCEPTED" in said, said[-800:]
+    assert "GUIDED>" in said, said[-800:]                 # MAVProxy's prompt names the mode it decoded
+    assert settled_surge(rows, 0.25) == pytest.approx(0.25, abs=0.02)

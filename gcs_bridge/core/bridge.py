@@ -135,8 +135,8 @@ class BridgeCore:
         self.n_dof = model.n_dof
         self.dofs = params.dofs
         self.counters = Counters()
-        self.state = vs.VehicleState()            # a restarted bridge comes up disarmed
         self.personality: Personality = personality_for(self.config.personality, params.kind)
+        self.state = vs.VehicleState(mode=self.personality.initial_mode)   # a restarted bridge comes up disarmed
         self.parameters = ParameterService(
             params, model, self.personality, setpoint_timeout_s=self.config.setpoint_timeout_s,
             telemetry_timeout_s=self.config.telemetry_timeout_s or 0.3,

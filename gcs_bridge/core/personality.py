@@ -71,6 +71,7 @@ class Personality:
     loss_action: int                     # SP_LOSS_ACT default: PX4 hold; ArduPilot stop, staying in GUIDED
     throttle_centred_at_500: bool        # MANUAL_CONTROL.z: ArduSub and QGC's sub joystick send 0..1000
     flight_sw_version: int
+    initial_mode: Mode = Mode.POSITION   # PX4 boots in POSCTL here; ArduPilot's INITIAL_MODE default is MANUAL
 
     @property
     def ardupilot(self) -> bool:
@@ -137,7 +138,8 @@ def personality_for(name: str, kind: str) -> Personality:
         family, modes = "Rover", ARDUROVER_MODE
     return Personality(which, family, MavAutopilot.ARDUPILOTMEGA, mav_type, modes, offboard_needs_stream=False,
                        setpoint_timeout_s=3.0, loss_action=LOSS_ACTION_STOP,
-                       throttle_centred_at_500=mav_type is MavType.SUBMARINE, flight_sw_version=ARDUPILOT_VERSION)
+                       throttle_centred_at_500=mav_type is MavType.SUBMARINE, flight_sw_version=ARDUPILOT_VERSION,
+                       initial_mode=Mode.MANUAL)
 
 
 __all__ = ["ARDUPILOT_VERSION", "ARDUROVER_MODE", "ARDUSUB_MODE", "BLIMP_MODE", "LOSS_ACTION_DISARM",
