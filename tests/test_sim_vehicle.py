@@ -7,6 +7,7 @@ import csv
 import math
 import os
 import re
+import select
 import signal
 import socket
 import subprocess
@@ -350,12 +351,15 @@ class BridgeDouble:
         self._clock_offset_s = math.inf     # min over ODOMETRY of (arrival − time_usec): sim clock -> ours
 
     def serve(self, proc: subprocess.Popen, policy, *, answers: int | None = None, timeout_s: float = 15.0,
-              decoy=None) -> None:
+              decoy=None, return_after: int | None = None) -> None:
         """Answer each ODOMETRY with ``policy(odometry) -> controls`` until the process ends (or ``answers``
-        have been sent: then keep listening without answering). ``decoy`` controls go out first with a
-        stale and an early time_usec: a lockstep simulator must ignore them."""
+        have been sent: then keep listening without answering; or ``return_after`` have been sent: then
+        return). ``decoy`` controls go out first with a stale and an early time_usec: a lockstep simulator
+        must ignore them."""
         end = time.monotonic() + timeout_s
         while proc.poll() is None and time.monotonic() < end:
+            if return_after is not None and len(self.answered_usec) >= return_after:
+                return
             try:
                 data, addr = self.sock.recvfrom(65536)
             except TimeoutError:
@@ -460,10 +464,12 @@ def test_lockstep_waits_for_a_bridge_that_starts_later(tmp_path):
     log = tmp_path / "late.csv"
     proc, err = start_sim(sim_cmd("bluerov2_heavy", port, "--lockstep", "--duration", "0.3",
                                   "--truth-log", str(log)), tmp_path)
+    double = BridgeDouble(port)      # bound, but silent: the steps the simulator sends queue up unanswered
     try:
-        time.sleep(1.2)
-        assert proc.poll() is None                              # no bridge yet: waiting, not running
-        double = BridgeDouble(port)
+        readable, _, _ = select.select([double.sock], [], [], 30.0)   # the simulator is up (a loaded machine
+        assert readable, err.read_text()                              # may take seconds to start it)
+        time.sleep(1.0)
+        assert proc.poll() is None                              # no answer yet: waiting, not running
         double.serve(proc, one_thruster(4, 0.5))
         double.close()
         assert proc.wait(10) == 0
@@ -517,7 +523,7 @@ def test_sigterm_ends_a_real_time_run_cleanly(tmp_path):
     log = tmp_path / "sig.csv"
     proc, err = start_sim(sim_cmd("as500", double.port, "--truth-log", str(log)), tmp_path)
     try:
-        double.serve(proc, one_thruster(0, 0.2), timeout_s=1.5)
+        double.serve(proc, one_thruster(0, 0.2), return_after=50)   # running (not still starting up)
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(10) == 0, err.read_text()
     finally:
