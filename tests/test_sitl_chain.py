@@ -230,3 +230,24 @@ def test_mavproxy_flies_the_ardusub_personality_with_its_own_commands(ports, tmp
     assert "DO_SET_MODE: ACCEPTED" in said and "COMPONENT_ARM_DISARM: ACCEPTED" in said, said[-800:]
     assert "GUIDED>" in said, said[-800:]                 # MAVProxy's prompt names the mode it decoded
     assert settled_surge(rows, 0.25) == pytest.approx(0.25, abs=0.02)
+
+
+@REAL_TIME
+@pytest.mark.parametrize("personality,mode", [("px4", "OFFBOARD"), ("ardusub", "GUIDED")])
+def test_the_pymavlink_recipe_flies_either_personality(ports, tmp_path, personality, mode):
+    """tools/pymavlink_recipe.py, as docs/sitl.md gives it: pymavlink's own set_mode by name, arm, a body
+    velocity stream — under both personalities."""
+    gcs_port, vehicle_port = ports
+    with processes(("bridge", bridge_args("bluerov2_heavy", gcs_port, vehicle_port, "--personality", personality)),
+                   ("sim", sim_args("bluerov2_heavy", vehicle_port)), tmp=tmp_path) as procs:
+        client = subprocess.run([PY, str(ROOT / "tools" / "pymavlink_recipe.py"), "--link",
+                                 f"udpin:127.0.0.1:{gcs_port}", "--surge", "0.3", "--seconds", "7"], cwd=ROOT,
+                                capture_output=True, text=True, timeout=60)
+        lines = [line for line in client.stdout.splitlines() if line.startswith("{")]
+        assert lines, client.stdout + client.stderr + procs[0].stderr
+        report = json.loads(lines[-1])
+    print(f"pymavlink report: {report}")
+    assert report["mode_at_connect"] == ("POSCTL" if personality == "px4" else "MANUAL"), report
+    assert report["mode_after_switch"] == mode and report["armed"] is True, report
+    assert report["acks"] == {"176": 0, "400": 0}, report            # DO_SET_MODE, ARM_DISARM (both): ACCEPTED
+    assert report["forward_m_s_last_2s"] == pytest.approx(0.3, abs=0.04), report
