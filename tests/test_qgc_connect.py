@@ -6,6 +6,9 @@ list failed, maximum retries exceeded".)"""
 
 from __future__ import annotations
 
+import pytest
+
+from gcs_bridge.core import BridgeConfig
 from gcs_bridge.testing import SystemPair
 from protocols.mavlink import events as ev
 from protocols.mavlink.enums import MavCmd, MavMissionType, MavResult, MessageId
@@ -14,8 +17,10 @@ COMPONENT_INFORMATION = 395      # REQUEST_MESSAGE targets QGC asks for that the
 COMPONENT_METADATA = 397
 
 
-def test_every_initial_connect_request_is_answered_at_once():
-    pair = SystemPair("bluerov2_heavy")
+@pytest.mark.parametrize("personality", ["px4", "ardusub"])
+def test_every_initial_connect_request_is_answered_at_once(personality):
+    """The same sequence for QGC's PX4 and ArduPilot plugins (both run InitialConnectStateMachine)."""
+    pair = SystemPair("bluerov2_heavy", bridge=BridgeConfig(personality=personality))
     pair.run(1.05)                                           # QGC hears the vehicle's HEARTBEAT first
     assert pair.gcs.of_type(ev.Heartbeat)
     steps: list[tuple[str, float, type[ev.MavlinkEvent]]] = []
