@@ -180,10 +180,14 @@ def mavproxy_session(recipe: list[str], bridge_extra: tuple[str, ...], gcs_port:
                    ("sim", sim_args("bluerov2_heavy", vehicle_port)), tmp=tmp_path) as procs, \
             open(tmp_path / "mavproxy.out", "wb") as out:
         proc = subprocess.Popen([mavproxy, f"--master=udpin:127.0.0.1:{gcs_port}", "--no-state"], cwd=tmp_path,
-                                stdin=subprocess.PIPE, stdout=out, stderr=subprocess.STDOUT)
+                                stdin=subprocess.PIPE, stdout=out, stderr=subprocess.STDOUT,
+                                env={**os.environ, "PYTHONUNBUFFERED": "1"})    # its output read while it runs
         assert proc.stdin is not None
         try:
-            time.sleep(4.0)                                  # MAVProxy finds the vehicle and its parameters
+            deadline = time.monotonic() + 30.0               # MAVProxy finds the vehicle and its parameters
+            while "Received" not in (tmp_path / "mavproxy.out").read_text(errors="replace") and \
+                    time.monotonic() < deadline and proc.poll() is None:
+                time.sleep(0.2)
             for line in recipe:
                 proc.stdin.write((line + "\n").encode())
                 proc.stdin.flush()
