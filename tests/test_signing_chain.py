@@ -156,6 +156,15 @@ def _pump(gcs: TestGcs, vehicle: FakeVehicle, seconds: float) -> None:
         gcs.pump(0.02)
 
 
+def _wait_for_bridge(gcs: TestGcs, vehicle: FakeVehicle, timeout_s: float = 20.0) -> None:
+    """Pump until a just started bridge's signed HEARTBEAT verified at the GCS (a loaded machine may take
+    seconds to start Python), then a little more so that it has live vehicle telemetry."""
+    end = time.monotonic() + timeout_s
+    while gcs.peer is None and time.monotonic() < end:
+        _pump(gcs, vehicle, 0.1)
+    _pump(gcs, vehicle, 0.3)
+
+
 def _acks(gcs: TestGcs, since: float) -> list[tuple[int, int]]:
     return [(e.command, e.result) for t, e in gcs.events if isinstance(e, ev.CommandAck) and t >= since]
 
@@ -171,7 +180,7 @@ def test_signing_key_file_and_state_file_of_the_running_bridge(tmp_path):
     with TestGcs(gcs_port) as gcs, FakeVehicle(vehicle_port) as vehicle:
         gcs.codec = MavlinkCodec(255, 190, signing=SigningConfig(SignatureChecker(KEY), link_id=2))
         with processes(("bridge", bridge_args("bluerov2_heavy", gcs_port, vehicle_port, *flags)), tmp=tmp_path):
-            _pump(gcs, vehicle, 1.0)
+            _wait_for_bridge(gcs, vehicle)
             assert gcs.peer is not None, "the bridge's signed heartbeat verifies at the GCS (key file read)"
             t1 = time.monotonic()
             captured = gcs.codec.encode(ARM, time.time())
@@ -182,7 +191,7 @@ def test_signing_key_file_and_state_file_of_the_running_bridge(tmp_path):
         # a restarted bridge remembers the timestamps: the old capture is refused, a fresh command works
         with processes(("bridge2", bridge_args("bluerov2_heavy", gcs_port, vehicle_port, *flags)), tmp=tmp_path):
             gcs.peer = None
-            _pump(gcs, vehicle, 1.0)
+            _wait_for_bridge(gcs, vehicle)
             t3 = time.monotonic()
             gcs.sock.sendto(captured, gcs.peer)
             _pump(gcs, vehicle, 0.5)
@@ -204,7 +213,7 @@ def test_a_capture_is_refused_after_kill_9_and_a_restart_with_or_without_the_sta
         gcs.codec = MavlinkCodec(255, 190, signing=SigningConfig(SignatureChecker(KEY), link_id=2))
         with processes(("bridge", bridge_args("bluerov2_heavy", gcs_port, vehicle_port, *flags)),
                        tmp=tmp_path) as (bridge,):
-            _pump(gcs, vehicle, 0.8)
+            _wait_for_bridge(gcs, vehicle)
             assert gcs.peer is not None
             t1 = time.monotonic()
             captured = gcs.codec.encode(ARM, time.time())
@@ -216,7 +225,7 @@ def test_a_capture_is_refused_after_kill_9_and_a_restart_with_or_without_the_sta
         killed_at = time.monotonic()
         with processes(("bridge2", bridge_args("bluerov2_heavy", gcs_port, vehicle_port, *flags)), tmp=tmp_path):
             gcs.peer = None
-            _pump(gcs, vehicle, 0.8)
+            _wait_for_bridge(gcs, vehicle)
             assert gcs.peer is not None
             t2 = time.monotonic()
             gcs.sock.sendto(captured, gcs.peer)
@@ -234,7 +243,7 @@ def test_a_capture_is_refused_after_kill_9_and_a_restart_with_or_without_the_sta
         with processes(("bridge3", bridge_args("bluerov2_heavy", gcs_port, vehicle_port, *no_state)),
                        tmp=tmp_path) as (bridge3,):
             gcs.peer = None
-            _pump(gcs, vehicle, 0.8)
+            _wait_for_bridge(gcs, vehicle)
             t3 = time.monotonic()
             gcs.sock.sendto(old_capture, gcs.peer)
             _pump(gcs, vehicle, 0.3)
