@@ -158,7 +158,10 @@ def _pump(gcs: TestGcs, vehicle: FakeVehicle, seconds: float) -> None:
 
 def _wait_for_bridge(gcs: TestGcs, vehicle: FakeVehicle, timeout_s: float = 20.0) -> None:
     """Pump until a just started bridge's signed HEARTBEAT verified at the GCS (a loaded machine may take
-    seconds to start Python), then a little more so that it has live vehicle telemetry."""
+    seconds to start Python), then a little more so that it has live vehicle telemetry. What a bridge
+    stopped before left queued at the GCS is read first and forgotten: its port is not the new bridge's."""
+    gcs.pump(0.05)                       # no Python starts this fast: nothing here is the new bridge's
+    gcs.peer = None
     end = time.monotonic() + timeout_s
     while gcs.peer is None and time.monotonic() < end:
         _pump(gcs, vehicle, 0.1)
