@@ -18,6 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
+from protocols.mavlink import fast_path as _fast_path
 from protocols.mavlink.enums import HIL_CHANNELS, AttitudeTargetTypemask, PositionTargetTypemask
 from protocols.mavlink.events import (
     FTP_PAYLOAD_LEN,
@@ -116,10 +117,14 @@ class MavlinkCodec:
 
     Messages of the common dialect without an event class are counted in ``unsupported_type``; with
     ``emit_unknown=True`` they are also returned as :class:`UnknownMessage`.
+
+    Unsigned links take the ordinary control-loop frames past pymavlink (`fast_path`: same events, same
+    counters, same bytes); ``fast_path=False`` sends every frame through pymavlink (the reference the
+    fast path is checked against, and the "before" of the benchmarks).
     """
 
     def __init__(self, system_id: int, component_id: int, *, datagram: bool = True,
-                 emit_unknown: bool = False, signing: SigningConfig | None = None) -> None:
+                 emit_unknown: bool = False, signing: SigningConfig | None = None, fast_path: bool = True) -> None:
         for name, value in (("system_id", system_id), ("component_id", component_id)):
             if not isinstance(value, int) or not 1 <= value <= 255:
                 raise ValueError(f"{name} must be an int in 1..255, got {value!r}")
@@ -130,6 +135,7 @@ class MavlinkCodec:
         self._mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._mav.robust_parsing = True
         self._signing = signing
+        self._fast = fast_path and signing is None
         # outgoing frames are signed by a separate pymavlink object: the parser's object never holds the
         # key, so pymavlink's record-before-verify check never runs (SignatureChecker verifies instead)
         self._tx = self._mav
@@ -156,6 +162,13 @@ class MavlinkCodec:
         """Parse a datagram (or a chunk of a stream) into events, in wire order. Never raises on content."""
         events: list[MavlinkEvent] = []
         chunk = bytes(data)
+        if self._fast and self._mav.buf_len() == 0:
+            # the ordinary control-loop frames go past pymavlink; from the first frame that is not
+            # ordinary (signed, unknown, damaged, cut off, garbage) on, pymavlink parses as always
+            offset = self._feed_fast(chunk, now_s, events)
+            if offset == len(chunk):
+                return events
+            chunk = chunk[offset:]
         while True:
             try:
                 message = self._mav.parse_char(chunk)
@@ -183,6 +196,13 @@ class MavlinkCodec:
         """
         if not isinstance(event, MavlinkEvent):
             raise TypeError(f"not a MAVLink event: {type(event).__name__}")
+        if self._fast:
+            fast = _fast_path.ENCODERS.get(type(event))
+            fast_frame = fast(event, self._tx_seq, self.system_id, self.component_id) if fast is not None else None
+            if fast_frame is not None:
+                self._tx_seq = (self._tx_seq + 1) % 256
+                self._stats.frames_encoded += 1
+                return fast_frame
         encoder = _ENCODERS.get(type(event))
         if encoder is None:
             raise ValueError(f"{type(event).__name__} cannot be encoded")
@@ -201,6 +221,27 @@ class MavlinkCodec:
         return frame
 
     # --- internals -------------------------------------------------------------------------------
+
+    def _feed_fast(self, chunk: bytes, now_s: float, events: list[MavlinkEvent]) -> int:
+        """Decode ordinary frames from the start of ``chunk`` (`fast_path`), with the counters `_accept`
+        keeps; returns where the first frame it does not take begins."""
+        stats = self._stats
+        offset, end = 0, len(chunk)
+        decode_frame, surely_finite = _fast_path.decode_frame, _fast_path.surely_finite
+        while offset < end:
+            frame = decode_frame(chunk, offset)
+            if frame is None:
+                break
+            offset, seq, system, component, event = frame
+            stats.frames_ok += 1
+            self._track_sequence((system, component), seq)
+            if not surely_finite(event) and non_finite_fields(event):
+                stats.non_finite += 1
+                continue
+            stats.events += 1
+            stats.last_frame_ok_s = now_s
+            events.append(event)
+        return offset
 
     def _discard_partial_frame(self) -> None:
         # pymavlink 2.4.50 keeps its receive state in these three attributes (see MAVLink.__init__).
