@@ -17,10 +17,10 @@ from enum import Enum
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs_bridge.model.kinematics import rotation_from_quaternion, rotation_zyx
 from protocols.mavlink import events as ev
 from protocols.mavlink.codec import non_finite_fields
 from protocols.mavlink.enums import MavFrame
+from protocols.mavlink.fast_path import surely_finite
 
 Array = NDArray[np.float64]
 Reduce = Callable[[Array], Array]
@@ -41,6 +41,30 @@ class TelemetrySample:
     received_s: float       # arrival, on the shell's clock
     v_N: Array
     p_N: Array | None
+
+
+def rotation_from_unit_quaternion(n: float, e1: float, e2: float, e3: float) -> Array:
+    """`gcs_bridge.model.kinematics.rotation_from_quaternion` for one quaternion, in scalar arithmetic:
+    the same operations in the same order (equal to the last bit), without numpy's per-element cost."""
+    return np.array([[1 - 2 * (e2 * e2 + e3 * e3), 2 * (e1 * e2 - e3 * n), 2 * (e1 * e3 + e2 * n)],
+                     [2 * (e1 * e2 + e3 * n), 1 - 2 * (e1 * e1 + e3 * e3), 2 * (e2 * e3 - e1 * n)],
+                     [2 * (e1 * e3 - e2 * n), 2 * (e2 * e3 + e1 * n), 1 - 2 * (e1 * e1 + e2 * e2)]])
+
+
+def rotation_from_euler_zyx(phi: float, theta: float, psi: float) -> Array:
+    """`gcs_bridge.model.kinematics.rotation_zyx` for one attitude, in scalar arithmetic (the same
+    operations in the same order; ``math`` and numpy share the C library's sin and cos)."""
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    return np.array([[cpsi * cth, -spsi * cphi + cpsi * sth * sphi, spsi * sphi + cpsi * cphi * sth],
+                     [spsi * cth, cpsi * cphi + sphi * sth * spsi, -cpsi * sphi + sth * spsi * cphi],
+                     [-sth, cth * sphi, cth * cphi]])
+
+
+def _norm(q: Array) -> float:
+    """``np.linalg.norm`` of a vector, as it computes it (sqrt of the BLAS dot): the same bits, cheaper."""
+    return math.sqrt(q.dot(q))
 
 
 class Rejected(Enum):
@@ -65,7 +89,7 @@ class TelemetryReader:
         a LOCAL_POSITION_NED while ODOMETRY drives the loop)."""
         if isinstance(event, ev.Odometry):
             return self._odometry(event, now)
-        if non_finite_fields(event):
+        if not surely_finite(event) and non_finite_fields(event):
             return Rejected.INVALID
         if isinstance(event, ev.LocalPositionNed):
             if self._attitude is None or self._odometry_seen:
@@ -75,10 +99,12 @@ class TelemetryReader:
             return TelemetrySample(event.time_boot_ms * 1000, self._reduce(np.concatenate([R.T @ v_N, rates])), R,
                                    now, v_N, np.asarray(event.position_m, dtype=float))
         if isinstance(event, ev.Attitude):
-            R = rotation_zyx(event.roll_rad, event.pitch_rad, event.yaw_rad)
+            R = rotation_from_euler_zyx(float(event.roll_rad), float(event.pitch_rad), float(event.yaw_rad))
         else:
             q = np.asarray(event.q, dtype=float)
-            R = rotation_from_quaternion(q / max(float(np.linalg.norm(q)), 1e-9))
+            norm = max(_norm(q), 1e-9)
+            n, e1, e2, e3 = q.tolist()
+            R = rotation_from_unit_quaternion(n / norm, e1 / norm, e2 / norm, e3 / norm)
         self._attitude = (R, np.asarray(event.body_rates_rad_s, dtype=float))
         return None
 
@@ -88,17 +114,18 @@ class TelemetryReader:
                 and math.isfinite(sum(event.angular_velocity_rad_s))):
             return Rejected.INVALID
         q = np.asarray(event.q, dtype=float)
-        norm = float(np.linalg.norm(q))
+        norm = _norm(q)
         if not 0.5 < norm < 2.0:
             return Rejected.INVALID
-        R = rotation_from_quaternion(q / norm)
-        v = np.asarray(event.velocity_m_s, dtype=float)
+        n, e1, e2, e3 = q.tolist()
+        R = rotation_from_unit_quaternion(n / norm, e1 / norm, e2 / norm, e3 / norm)
         if event.child_frame_id in _BODY_FRAMES:
-            v_B, v_N = v, R @ v
+            nu_full = np.array((*event.velocity_m_s, *event.angular_velocity_rad_s), dtype=float)
+            v_N = R @ nu_full[:3]
         else:
-            v_B, v_N = R.T @ v, v
+            v_N = np.asarray(event.velocity_m_s, dtype=float)
+            nu_full = np.concatenate([R.T @ v_N, np.asarray(event.angular_velocity_rad_s, dtype=float)])
         self._odometry_seen = True
-        nu_full = np.concatenate([v_B, np.asarray(event.angular_velocity_rad_s, dtype=float)])
         p = event.position_m
         p_N = np.asarray(p, dtype=float) if event.frame_id == MavFrame.LOCAL_NED and math.isfinite(sum(p)) else None
         return TelemetrySample(event.time_usec, self._reduce(nu_full), R, now, v_N, p_N)

@@ -93,9 +93,15 @@ class ManualTwist:
     buttons: int  #: buttons | buttons2 << 16
 
 
+#: np.allclose(RᵀR, I, atol=1e-3) is |RᵀR − I| ≤ atol + rtol·|I| elementwise (rtol 1e-5): written out, a
+#: fifth of its cost on the setpoint path
+_EYE3 = np.eye(3)
+_ORTHONORMAL_TOL = 1e-3 + 1e-5 * _EYE3
+
+
 def _rotation(R_NB: np.ndarray) -> np.ndarray:
     R = np.asarray(R_NB, dtype=float)
-    if R.shape != (3, 3) or not np.all(np.isfinite(R)) or not np.allclose(R.T @ R, np.eye(3), atol=1e-3):
+    if R.shape != (3, 3) or not np.isfinite(R).all() or not (np.abs(R.T @ R - _EYE3) <= _ORTHONORMAL_TOL).all():
         raise ValueError(f"R_NB must be a finite 3x3 rotation matrix, got {R_NB!r}")
     return R
 
@@ -149,13 +155,15 @@ def body_twist_from_position_target(msg: SetPositionTargetLocalNed,
     yaw_used = not mask & _P.YAW_IGNORE
     yaw_rate_used = not mask & _P.YAW_RATE_IGNORE
 
-    checks = [(f"position_m[{i}]", msg.position_m[i], pos_used[i]) for i in range(3)]
-    checks += [(f"velocity_m_s[{i}]", msg.velocity_m_s[i], vel_used[i]) for i in range(3)]
-    checks += [(f"acceleration_m_s2[{i}]", msg.acceleration_m_s2[i], acc_used[i]) for i in range(3)]
-    checks += [("yaw_rad", msg.yaw_rad, yaw_used), ("yaw_rate_rad_s", msg.yaw_rate_rad_s, yaw_rate_used)]
-    for name, value, used in checks:
-        if used and not math.isfinite(value):
-            return SetpointRejected(reason=f"{name} is {value} but not ignored by type_mask {mask}")
+    values = (*msg.position_m, *msg.velocity_m_s, *msg.acceleration_m_s2, msg.yaw_rad, msg.yaw_rate_rad_s)
+    if not math.isfinite(sum(values)):   # the rare case pays for the names (finite sum: every value finite)
+        checks = [(f"position_m[{i}]", msg.position_m[i], pos_used[i]) for i in range(3)]
+        checks += [(f"velocity_m_s[{i}]", msg.velocity_m_s[i], vel_used[i]) for i in range(3)]
+        checks += [(f"acceleration_m_s2[{i}]", msg.acceleration_m_s2[i], acc_used[i]) for i in range(3)]
+        checks += [("yaw_rad", msg.yaw_rad, yaw_used), ("yaw_rate_rad_s", msg.yaw_rate_rad_s, yaw_rate_used)]
+        for name, value, used in checks:
+            if used and not math.isfinite(value):
+                return SetpointRejected(reason=f"{name} is {value} but not ignored by type_mask {mask}")
     if not any(vel_used) and not yaw_rate_used:
         return SetpointRejected(reason=f"not a velocity setpoint: type_mask {mask} ignores velocity and yaw rate")
 

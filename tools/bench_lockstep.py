@@ -1,0 +1,140 @@
+"""Lockstep SITL at the wire's limit: `sim-vehicle --lockstep` + `gcs-bridge run` (BlueROV2 Heavy, 100 Hz),
+armed in OFFBOARD with a scripted GCS streaming a velocity setpoint (the law is in the loop), against a bare
+two-process asyncio UDP ping-pong measured beside it (the same datagram sizes, nothing done per datagram).
+
+    python tools/bench_lockstep.py [--sim-seconds 60] [--pingpong-seconds 3]
+
+Prints the ping-pong's round trips per second, the lockstep's closed-loop steps per second, their ratio
+(target ≥ 0.5, DESIGN.md says 0.65) and the absolute target (≥ 5,000 steps/s), plus the simulator's own
+share of each step and the bridge's control-step count (proof that the law ran, not the disarmed zero
+path). 127.0.0.1 only; every process started here is ended here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+VEHICLE = "configs/vehicles/bluerov2_heavy.toml"
+#: datagram sizes of one lockstep step: ODOMETRY (+ ATTITUDE + LOCAL_POSITION_NED every other step) out,
+#: HIL_ACTUATOR_CONTROLS back
+PING_BYTES, PONG_BYTES = 282, 93
+SIZES = (str(PING_BYTES), str(PONG_BYTES))
+
+PINGPONG = """
+import asyncio, sys, time
+role, port, seconds = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
+PING, PONG = bytes(int(sys.argv[4])), bytes(int(sys.argv[5]))
+class Pong(asyncio.DatagramProtocol):
+    def connection_made(self, t): self.t = t
+    def datagram_received(self, data, addr): self.t.sendto(PONG, addr)
+class Ping(asyncio.DatagramProtocol):
+    def __init__(self, done): self.done, self.n, self.t0 = done, 0, None
+    def connection_made(self, t):
+        self.t = t
+        t.sendto(PING)
+    def datagram_received(self, data, addr):
+        self.n += 1
+        if self.n == 200:
+            self.t0 = time.perf_counter()
+        elif self.t0 is not None and time.perf_counter() - self.t0 >= seconds:
+            print((self.n - 200) / (time.perf_counter() - self.t0), flush=True)
+            self.done.set()
+            return
+        self.t.sendto(PING)
+async def main():
+    loop = asyncio.get_running_loop()
+    if role == "pong":
+        await loop.create_datagram_endpoint(Pong, local_addr=("127.0.0.1", port))
+        print("ready", flush=True)
+        await asyncio.sleep(3600)
+    done = asyncio.Event()
+    await loop.create_datagram_endpoint(lambda: Ping(done), remote_addr=("127.0.0.1", port))
+    await done.wait()
+asyncio.run(main())
+"""
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def pingpong_rate(seconds: float) -> float:
+    """Round trips per second of a bare asyncio UDP ping-pong between two processes."""
+    port = free_port()
+    pong = subprocess.Popen([sys.executable, "-c", PINGPONG, "pong", str(port), "0", *SIZES], stdout=subprocess.PIPE,
+                            text=True)
+    try:
+        assert pong.stdout is not None
+        pong.stdout.readline()
+        ping = subprocess.run([sys.executable, "-c", PINGPONG, "ping", str(port), str(seconds), *SIZES],
+                              capture_output=True, text=True, timeout=60 + seconds)
+        return float(ping.stdout.strip() or "nan")
+    finally:
+        pong.terminate()
+        pong.wait(10)
+
+
+def lockstep(sim_seconds: float, root: Path = ROOT) -> dict[str, object]:
+    """One armed, tracking lockstep run of the checkout at ``root``; the simulator's summary line and the
+    bridge's control steps."""
+    env_python = sys.executable
+    gcs, veh = free_port(), free_port()
+    bridge = subprocess.Popen([env_python, "-m", "gcs_bridge.cli", "run", "--vehicle", VEHICLE,
+                               "--gcs", f"udpout:127.0.0.1:{gcs}", "--vehicle-link", f"udpin:127.0.0.1:{veh}"],
+                              cwd=root, stderr=subprocess.PIPE, text=True)
+    scripted = subprocess.Popen([env_python, str(ROOT / "tools" / "scripted_gcs.py"), "--link",
+                                 f"udpin:127.0.0.1:{gcs}", "--profile", "constant", "--twist", "0.3", "0", "0.1", "0",
+                                 "0", "0.1", "--rate", "20", "--duration", "600"],
+                                cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(1.0)
+        sim = subprocess.run([env_python, "-m", "sim_vehicle.cli", "--vehicle", VEHICLE,
+                              "--link", f"udpout:127.0.0.1:{veh}", "--lockstep", "--start-when-armed",
+                              "--duration", str(sim_seconds)], cwd=root, capture_output=True, text=True, timeout=900)
+    finally:
+        scripted.terminate()
+        scripted.wait(10)
+        bridge.terminate()
+        _, bridge_err = bridge.communicate(timeout=10)
+    line = next((x for x in sim.stderr.splitlines() if "steps/s" in x), sim.stderr.strip()[-300:])
+    rate = re.search(r"([\d.]+) steps/s \((\d+) us/step", line)
+    control = re.search(r"control_steps=(\d+)", bridge_err)
+    return {"steps_per_s": float(rate.group(1)) if rate else float("nan"),
+            "sim_us_per_step": float(rate.group(2)) if rate else float("nan"),
+            "control_steps": int(control.group(1)) if control else -1, "line": line}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sim-seconds", type=float, default=60.0)
+    parser.add_argument("--pingpong-seconds", type=float, default=3.0)
+    parser.add_argument("--root", type=Path, default=ROOT,
+                        help="the checkout whose bridge and simulator run (another one gives a 'before')")
+    args = parser.parse_args()
+    floor = pingpong_rate(args.pingpong_seconds)
+    run = lockstep(args.sim_seconds, args.root.resolve())
+    rate = float(run["steps_per_s"])  # type: ignore[arg-type]
+    floor_after = pingpong_rate(args.pingpong_seconds)   # the machine is shared: the floor before and after
+    floor_mid = (floor + floor_after) / 2
+    print("| path | per second | µs per round trip |\n|---|---|---|")
+    print(f"| bare asyncio UDP ping-pong, two processes ({PING_BYTES} B / {PONG_BYTES} B), before / after | "
+          f"{floor:.0f} / {floor_after:.0f} | {1e6 / floor:.0f} / {1e6 / floor_after:.0f} |")
+    print(f"| lockstep, armed, GCS streaming, BlueROV2 Heavy at 100 Hz ({args.sim_seconds:g} s simulated) | "
+          f"{rate:.0f} steps/s | {1e6 / rate:.0f} |")
+    print(f"\nratio to the ping-pong: {rate / floor_mid:.2f} (target ≥ 0.5); {rate:.0f} steps/s (target ≥ 5000); "
+          f"simulator's own work {run['sim_us_per_step']:.0f} µs/step; bridge control steps (law ran): "
+          f"{run['control_steps']}\n  ({run['line']})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
