@@ -28,11 +28,12 @@ sys.path.insert(0, str(ROOT))
 from gcs_bridge.core.actuation import HilEncoder  # noqa: E402
 from gcs_bridge.core.assembly import build_vehicle  # noqa: E402
 from gcs_bridge.core.telemetry import TelemetryReader  # noqa: E402
-from gcs_bridge.testing import armed_offboard_core  # noqa: E402
+from gcs_bridge.core.bridge import BridgeCore  # noqa: E402
+from gcs_bridge.testing import vehicle_params  # noqa: E402
 from protocols.mavlink import events as ev  # noqa: E402
 from protocols.mavlink import fast_path  # noqa: E402
 from protocols.mavlink.codec import MavlinkCodec, _d_odometry, mavlink2, non_finite_fields  # noqa: E402
-from protocols.mavlink.enums import MavFrame  # noqa: E402
+from protocols.mavlink.enums import MavCmd, MavFrame  # noqa: E402
 
 
 def median_us(fn: Callable[[], object], n: int, rounds: int = 3) -> float:
@@ -50,9 +51,32 @@ def median_us(fn: Callable[[], object], n: int, rounds: int = 3) -> float:
 
 
 def odometry(k: int) -> ev.Odometry:
+    """A vehicle tracking the benched setpoint (errors of either sign: the integral does not wind up and
+    the allocation stays in bounds, the case the control loop spends its life in)."""
+    wobble = 0.01 * (k % 7 - 3)
     return ev.Odometry(time_usec=(k + 1) * 10_000, frame_id=MavFrame.LOCAL_NED, child_frame_id=MavFrame.BODY_FRD,
-                       position_m=(1.0, 2.0, 3.0), q=(0.99, 0.05, 0.02, 0.1), velocity_m_s=(0.1, 0.02, 0.0),
-                       angular_velocity_rad_s=(0.0, 0.01, 0.05))
+                       position_m=(1.0, 2.0, 3.0), q=(0.99, 0.05, 0.02, 0.1), velocity_m_s=(0.3 + wobble, 0.1, 0.0),
+                       angular_velocity_rad_s=(0.0, 0.0, 0.1 - wobble))
+
+
+def armed_core() -> tuple[BridgeCore, MavlinkCodec, ev.SetPositionTargetLocalNed]:
+    """A core armed in OFFBOARD by a GCS (system 255) whose velocity setpoint is live: the law runs."""
+    core = BridgeCore(vehicle_params("bluerov2_heavy"))
+    gcs, wire = MavlinkCodec(255, 190), MavlinkCodec(1, 1)
+    setpoint = ev.SetPositionTargetLocalNed(time_boot_ms=0, coordinate_frame=MavFrame.BODY_NED, type_mask=1479,
+                                            velocity_m_s=(0.3, 0.1, 0.0), yaw_rate_rad_s=0.1,
+                                            target_system=1, target_component=1)
+    core.on_vehicle(odometry(-1), 0.0)
+    for event in (setpoint,
+                  ev.CommandLong(command=MavCmd.DO_SET_MODE, params=(1.0, 6.0, 0, 0, 0, 0, 0), target_system=1,
+                                 target_component=1),
+                  ev.CommandLong(command=MavCmd.COMPONENT_ARM_DISARM, params=(1.0, 0, 0, 0, 0, 0, 0),
+                                 target_system=1, target_component=1),
+                  setpoint):
+        for received in wire.feed(gcs.encode(event), 0.0):
+            core.on_gcs(received, 0.0)
+    assert core.armed and core.view().state.setpoint.value == "live", core.view().state
+    return core, gcs, setpoint
 
 
 def floor_datagram(datagram: bytes) -> Callable[[], object]:
@@ -82,19 +106,22 @@ def main() -> None:
     n = args.n
     sim = MavlinkCodec(1, 1)
     datagrams = [sim.encode(odometry(k)) for k in range(n * 4)]
-    core = armed_offboard_core("bluerov2_heavy", odometry(-1))
-    gcs = MavlinkCodec(255, 190)
-    setpoint = ev.SetPositionTargetLocalNed(time_boot_ms=0, coordinate_frame=MavFrame.BODY_NED, type_mask=1479,
-                                            velocity_m_s=(0.3, 0.1, 0.0), yaw_rate_rad_s=0.1,
-                                            target_system=1, target_component=1)
-    [sp_event] = MavlinkCodec(1, 1).feed(gcs.encode(setpoint), 0.0)
-    core.on_gcs(sp_event, 0.0)
+    core, gcs, setpoint = armed_core()
     bridge_codec = MavlinkCodec(1, 1)
     state = {"k": 0, "now": 0.0}
+
+    sp_frame = gcs.encode(setpoint)
+
+    def keep_streaming() -> None:
+        """The GCS's 20 Hz stream, on the benched clock (a lost stream would ramp the law to zero)."""
+        if state["k"] % 5 == 0:
+            for received in MavlinkCodec(1, 1).feed(sp_frame, state["now"]):
+                core.on_gcs(received, state["now"])
 
     def next_datagram() -> bytes:
         state["k"] += 1
         state["now"] += 0.01
+        keep_streaming()
         return datagrams[state["k"] % len(datagrams)]
 
     parse_only = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -120,6 +147,7 @@ def main() -> None:
     def on_vehicle() -> object:
         state["now"] += 0.01
         state["k"] += 1
+        keep_streaming()
         return core.on_vehicle(odometry(state["k"]), state["now"])
 
     rows.append(("on_vehicle (whole, armed, law in the loop)", median_us(on_vehicle, n)))
