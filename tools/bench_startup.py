@@ -1,0 +1,100 @@
+"""`gcs-bridge run` start → first HEARTBEAT on the GCS link, against `python -c pass`, and where the
+start-up goes (``-X importtime``: the top-level imports by cumulative time).
+
+    python tools/bench_startup.py [--runs 5]
+
+The bridge starts with the BlueROV2 Heavy vehicle file and a udpout GCS link to a socket this script
+listens on; the clock runs from just before the process is spawned to the first datagram that holds a
+HEARTBEAT. Medians of ``--runs``. Target (issue 12): ≤ 1 s. 127.0.0.1 only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import socket
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from protocols.mavlink import events as ev  # noqa: E402
+from protocols.mavlink.codec import MavlinkCodec  # noqa: E402
+
+VEHICLE = "configs/vehicles/bluerov2_heavy.toml"
+
+
+def bridge_command(gcs_port: int, vehicle_port: int, *python_flags: str) -> list[str]:
+    return [sys.executable, *python_flags, "-m", "gcs_bridge.cli", "run", "--vehicle", VEHICLE,
+            "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--vehicle-link", f"udpin:127.0.0.1:{vehicle_port}"]
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def first_heartbeat_s() -> float:
+    """Seconds from spawning `gcs-bridge run` to its first HEARTBEAT on the GCS link."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(10.0)
+    codec = MavlinkCodec(255, 190)
+    t0 = time.perf_counter()
+    bridge = subprocess.Popen(bridge_command(sock.getsockname()[1], free_port()), cwd=ROOT,
+                              stderr=subprocess.DEVNULL)
+    try:
+        while True:
+            data = sock.recv(65536)
+            if any(isinstance(e, ev.Heartbeat) for e in codec.feed(data, 0.0)):
+                return time.perf_counter() - t0
+    finally:
+        bridge.terminate()
+        bridge.wait(10)
+        sock.close()
+
+
+def python_pass_s() -> float:
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "pass"], check=True)
+    return time.perf_counter() - t0
+
+
+def import_times(top: int = 8) -> list[tuple[str, float]]:
+    """The top-level imports of a bridge start (``-X importtime``), cumulative ms, largest first."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    bridge = subprocess.Popen([*bridge_command(sock.getsockname()[1], free_port(), "-X", "importtime"),
+                               "--duration", "0.5"], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    _, err = bridge.communicate(timeout=60)
+    sock.close()
+    rows: dict[str, float] = {}
+    for line in err.splitlines():
+        m = re.match(r"import time:\s+\d+ \|\s+(\d+) \| (\S.*)$", line)   # no indent: imported at top level
+        if m:
+            rows[m.group(2)] = rows.get(m.group(2), 0.0) + int(m.group(1)) / 1e3
+    return sorted(rows.items(), key=lambda kv: -kv[1])[:top]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=5)
+    args = parser.parse_args()
+    floor = statistics.median(python_pass_s() for _ in range(args.runs))
+    start = statistics.median(first_heartbeat_s() for _ in range(args.runs))
+    print("| what | median s |\n|---|---|")
+    print(f"| `python -c pass` (floor) | {floor:.3f} |")
+    print(f"| `gcs-bridge run` start → first HEARTBEAT | {start:.3f} |")
+    print(f"\n{start / floor:.1f}x the floor; target ≤ 1 s\n\n| top-level import | cumulative ms |\n|---|---|")
+    for name, ms in import_times():
+        print(f"| {name} | {ms:.0f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
