@@ -2,18 +2,31 @@
 grows from 1 to 100 (a benchmark, not a test).
 
     python tools/bench_fleet.py [--counts 1,10,25,50,100] [--seconds 4]
+    python tools/bench_fleet.py --processes [--counts 10,25,50,100] [--rate 50] [--seconds 20]
 
 In one process: N bridges (a BridgeCore fed ODOMETRY + a ZenohLink client session each, as
 `gcs-bridge run --zenoh` does per telemetry sample) stepped every 20 ms; a subscriber session counts the
 state messages that come back through the router. Reports per N: work per vehicle per cycle (median, µs),
 the cycle's share of its 20 ms budget, cycles that overran, and the fraction of states delivered.
 One process is a lower bound on cost (no per-process interpreter); N real bridges also pay N processes.
+
+``--processes``: N separate `gcs-bridge run --zenoh` processes, each with its own `sim-vehicle` in real time
+at ``--rate`` Hz, all through one router, armed in OFFBOARD and streaming a velocity setpoint at 20 Hz (one
+GCS process holds the N MAVLink links). Over ``--seconds`` after every vehicle is armed: CPU (% of one core,
+from /proc utime + stime) and RSS per bridge and per simulator, zenoh states delivered of those the bridges
+publish at their 50 Hz, actuator commands received per simulator step, and the simulators' real-time
+overruns and actuator timeouts. 127.0.0.1 only; every process started here is ended here, by its PID.
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
+import contextlib
+import io
 import json
+import os
+import re
 import socket
 import subprocess
 import sys
@@ -96,11 +109,147 @@ def run(n: int, seconds: float, endpoint: str, params) -> dict[str, float]:  # t
             "overruns": overruns, "cycles": cycles, "delivered": delivered}
 
 
+def _cpu_s(pid: int) -> float:
+    """utime + stime of a process, s."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _rss_mb(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+async def _arm_and_stream(gcs_ports: list[int], seconds: float) -> int:
+    """One GCS for every bridge: arm each in OFFBOARD, then stream (0.3, 0, 0.1, 0, 0, 0.1) at 20 Hz."""
+    sys.path.insert(0, str(ROOT / "tools"))
+    from scripted_gcs import ScriptedGcs
+
+    gcss = [ScriptedGcs(lambda t: [0.3, 0.0, 0.1, 0.0, 0.0, 0.1], seconds, 20.0) for _ in gcs_ports]
+    with contextlib.redirect_stderr(io.StringIO()):     # N progress reports a second: not for this table
+        results = await asyncio.gather(*(g.run(f"udpin:127.0.0.1:{port}") for g, port in zip(gcss, gcs_ports,
+                                                                                              strict=True)))
+    return sum(1 for r in results if r == 0)
+
+
+def processes(n: int, rate_hz: float, seconds: float, endpoint: str) -> dict[str, float]:
+    """N bridge + simulator process pairs through the router; see the module docstring."""
+    vehicle = "configs/vehicles/bluerov2_heavy.toml"
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    session = zenoh.open(conf)
+    counts: dict[str, int] = {}
+    lock = threading.Lock()
+    counting = threading.Event()
+
+    def on_state(sample) -> None:  # type: ignore[no-untyped-def]
+        if counting.is_set():
+            name = str(sample.key_expr).split("/")[1]
+            with lock:
+                counts[name] = counts.get(name, 0) + 1
+
+    sub = session.declare_subscriber("gcs_bridge/*/state", on_state)
+    bridges: list[subprocess.Popen[str]] = []
+    sims: list[subprocess.Popen[str]] = []
+    gcs_ports = []
+    # the GCS streams through arming (≤ 30 s each), the settling and the window
+    stream_s = 30.0 + 5.0 + seconds
+    sim_s = stream_s + 30.0 + n * 0.2
+    try:
+        for i in range(n):
+            gcs, veh = _free_udp_port(), _free_udp_port()
+            gcs_ports.append(gcs)
+            bridges.append(subprocess.Popen(
+                [sys.executable, "-m", "gcs_bridge.cli", "run", "--vehicle", vehicle, "--gcs",
+                 f"udpout:127.0.0.1:{gcs}", "--vehicle-link", f"udpin:127.0.0.1:{veh}", "--zenoh", "--zenoh-mode",
+                 "client", "--zenoh-connect", endpoint, "--zenoh-name", f"p{i}"],
+                cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+            sims.append(subprocess.Popen(
+                [sys.executable, "-m", "sim_vehicle.cli", "--vehicle", vehicle, "--link", f"udpout:127.0.0.1:{veh}",
+                 "--rate", f"{rate_hz:g}", "--duration", f"{sim_s:g}"],
+                cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+        gcs_thread_result: list[int] = []
+        gcs_thread = threading.Thread(target=lambda: gcs_thread_result.append(
+            asyncio.run(_arm_and_stream(gcs_ports, stream_s))))
+        gcs_thread.start()
+        time.sleep(5.0)
+        deadline = time.monotonic() + 30.0 + n * 0.3
+        while time.monotonic() < deadline:     # every bridge publishing (started, telemetry in)
+            time.sleep(1.0)
+            counting.set()
+            time.sleep(0.5)
+            counting.clear()
+            with lock:
+                seen = len(counts)
+                counts.clear()
+            if seen >= n:
+                break
+        time.sleep(2.0)
+        cpu0 = [_cpu_s(p.pid) for p in (*bridges, *sims)]
+        t0 = time.monotonic()
+        counting.set()
+        time.sleep(seconds)
+        counting.clear()
+        window = time.monotonic() - t0
+        cpu1 = [_cpu_s(p.pid) for p in (*bridges, *sims)]
+        rss = [_rss_mb(p.pid) for p in (*bridges, *sims)]
+        with lock:
+            delivered = sum(counts.get(f"p{i}", 0) for i in range(n)) / (n * min(rate_hz, 50.0) * window)
+            armed_publishing = sum(1 for i in range(n) if counts.get(f"p{i}", 0) > 0)
+    finally:
+        for p in sims:
+            p.terminate()
+        sim_lines = []
+        for p in sims:
+            _, err = p.communicate(timeout=60)
+            sim_lines.append(next((x for x in err.splitlines() if "steps" in x), ""))
+        for p in bridges:
+            p.terminate()
+        for p in bridges:
+            p.communicate(timeout=60)
+        if "gcs_thread" in locals():
+            gcs_thread.join(timeout=stream_s + 60)
+        del sub
+        session.close()
+    cpu = [(b - a) / window * 100 for a, b in zip(cpu0, cpu1, strict=True)]
+    steps = commands = timeouts = overruns = 0
+    for line in sim_lines:
+        m = re.search(r"(\d+) steps .*?(\d+) commands \(\d+ channels clamped, \d+ non-finite, (\d+) timeouts", line)
+        if m:
+            steps, commands, timeouts = steps + int(m.group(1)), commands + int(m.group(2)), timeouts + int(m.group(3))
+        o = re.search(r"(\d+) real-time overruns", line)
+        overruns += int(o.group(1)) if o else 0
+    return {"n": n, "bridge_cpu_pct": float(np.median(cpu[:n])), "sim_cpu_pct": float(np.median(cpu[n:])),
+            "bridge_rss_mb": float(np.median(rss[:n])), "sim_rss_mb": float(np.median(rss[n:])),
+            "delivered": delivered, "publishing": armed_publishing,
+            "armed": gcs_thread_result[0] if gcs_thread_result else -1,
+            "commands_per_step": commands / steps if steps else float("nan"), "timeouts": timeouts,
+            "overruns": overruns, "total_cpu_pct": sum(cpu)}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--counts", default="1,10,25,50,100")
-    parser.add_argument("--seconds", type=float, default=4.0)
+    parser.add_argument("--counts", default=None, help="vehicle counts (1,10,25,50,100; --processes 10,25,50,100)")
+    parser.add_argument("--seconds", type=float, default=None, help="measured window (4; --processes 20)")
+    parser.add_argument("--processes", action="store_true", help="separate gcs-bridge run + sim-vehicle processes")
+    parser.add_argument("--rate", type=float, default=50.0, help="--processes: the simulators' rate, Hz")
     args = parser.parse_args()
+    if args.processes:
+        return main_processes(args.counts or "10,25,50,100", args.seconds or 20.0, args.rate)
+    args.counts = args.counts or "1,10,25,50,100"
+    args.seconds = args.seconds or 4.0
     port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     router = subprocess.Popen([sys.executable, str(ROOT / "tools" / "zenoh_router.py"), "--listen", endpoint],
@@ -114,6 +263,28 @@ def main() -> int:
             r = run(n, args.seconds, endpoint, params)
             print(f"| {n} | {r['per_vehicle_us']:.0f} | {100 * r['budget_share']:.0f} % | {r['overruns']}/"
                   f"{r['cycles']} | {100 * r['delivered']:.1f} % |", flush=True)
+    finally:
+        router.terminate()
+        router.wait(10)
+    return 0
+
+
+def main_processes(counts: str, seconds: float, rate_hz: float) -> int:
+    port = free_tcp_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    router = subprocess.Popen([sys.executable, str(ROOT / "tools" / "zenoh_router.py"), "--listen", endpoint],
+                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        router.stdout.readline()  # type: ignore[union-attr]
+        print(f"| processes (bridge + simulator at {rate_hz:g} Hz) | armed | bridge CPU % of a core | simulator CPU % "
+              "| all, % of a core | bridge RSS MB | simulator RSS MB | zenoh states received, % of 50 Hz "
+              "| commands per sim step | sim overruns / actuator timeouts |\n|---|---|---|---|---|---|---|---|---|---|")
+        for n in (int(x) for x in counts.split(",")):
+            r = processes(n, rate_hz, seconds, endpoint)
+            print(f"| {n} | {r['armed']}/{n} | {r['bridge_cpu_pct']:.1f} | {r['sim_cpu_pct']:.1f} | "
+                  f"{r['total_cpu_pct']:.0f} | {r['bridge_rss_mb']:.0f} | {r['sim_rss_mb']:.0f} | "
+                  f"{100 * r['delivered']:.1f} % ({r['publishing']}/{n} publishing) | {r['commands_per_step']:.2f} | "
+                  f"{r['overruns']} / {r['timeouts']} |", flush=True)
     finally:
         router.terminate()
         router.wait(10)
