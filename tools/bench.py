@@ -26,6 +26,14 @@ from gcs_bridge.model import load_vehicle  # noqa: E402
 from gcs_bridge.model.kinematics import rotation_zyx  # noqa: E402
 
 VEHICLES = ROOT / "configs" / "vehicles"
+#: the wire side's benches (issue 12), each run as its own process: (section title, script, its arguments)
+WIRE_BENCHES = [
+    ("one telemetry datagram through the bridge, part by part", "bench_datagram.py", "--n", "5000"),
+    ("lockstep at the wire's limit (armed, GCS streaming)", "bench_lockstep.py", "--sim-seconds", "60"),
+    ("1 kHz deadline, garbage collector and scheduling", "bench_deadline.py", "--samples", "3000"),
+    ("start-up: gcs-bridge run to the first HEARTBEAT", "bench_startup.py", "--runs", "5"),
+    ("fleet of separate processes", "bench_fleet.py", "--processes", "--counts", "10,25", "--seconds", "20"),
+]
 
 
 def _median_us(fn, n: int, rounds: int = 5) -> tuple[float, float]:
@@ -233,6 +241,11 @@ def main() -> None:
     print(fleet.stdout.strip() or fleet.stderr.strip()[-500:])
     print("\n## lockstep\n")
     print(lockstep_rate(10.0 if args.quick else 30.0))
+    for title, script, *flags in WIRE_BENCHES:
+        print(f"\n## {title} (tools/{script})\n")
+        out = subprocess.run([sys.executable, str(ROOT / "tools" / script), *flags], cwd=ROOT, capture_output=True,
+                             text=True, timeout=1800)
+        print(out.stdout.strip() or out.stderr.strip()[-800:])
     if not args.skip_paper:
         wall = paper_wall_time()
         print(f"\n## paper reproduction\n\n8 runs x 60 s at 1 kHz (RK4, batched): {wall:.1f} s wall "

@@ -27,8 +27,8 @@ sys.path.insert(0, str(ROOT))
 
 from gcs_bridge.core.actuation import HilEncoder  # noqa: E402
 from gcs_bridge.core.assembly import build_vehicle  # noqa: E402
-from gcs_bridge.core.telemetry import TelemetryReader  # noqa: E402
 from gcs_bridge.core.bridge import BridgeCore  # noqa: E402
+from gcs_bridge.core.telemetry import TelemetryReader  # noqa: E402
 from gcs_bridge.testing import vehicle_params  # noqa: E402
 from protocols.mavlink import events as ev  # noqa: E402
 from protocols.mavlink import fast_path  # noqa: E402

@@ -30,9 +30,12 @@ import re
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -130,16 +133,30 @@ def _free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
-async def _arm_and_stream(gcs_ports: list[int], seconds: float) -> int:
-    """One GCS for every bridge: arm each in OFFBOARD, then stream (0.3, 0, 0.1, 0, 0, 0.1) at 20 Hz."""
+def _gcs_thread(gcs_ports: list[int]) -> tuple[list[Any], threading.Thread]:
+    """One GCS for every bridge, in a thread: arm each in OFFBOARD, then stream (0.3, 0, 0.1, 0, 0, 0.1) at
+    20 Hz until its ``duration_s`` is set to 0."""
     sys.path.insert(0, str(ROOT / "tools"))
     from scripted_gcs import ScriptedGcs
 
-    gcss = [ScriptedGcs(lambda t: [0.3, 0.0, 0.1, 0.0, 0.0, 0.1], seconds, 20.0) for _ in gcs_ports]
-    with contextlib.redirect_stderr(io.StringIO()):     # N progress reports a second: not for this table
-        results = await asyncio.gather(*(g.run(f"udpin:127.0.0.1:{port}") for g, port in zip(gcss, gcs_ports,
-                                                                                              strict=True)))
-    return sum(1 for r in results if r == 0)
+    gcss = [ScriptedGcs(lambda t: [0.3, 0.0, 0.1, 0.0, 0.0, 0.1], 3600.0, 20.0) for _ in gcs_ports]
+
+    async def run_all() -> None:
+        with contextlib.redirect_stderr(io.StringIO()):     # N progress reports a second: not for this table
+            await asyncio.gather(*(g.run(f"udpin:127.0.0.1:{port}") for g, port in zip(gcss, gcs_ports, strict=True)))
+
+    thread = threading.Thread(target=lambda: asyncio.run(run_all()))
+    thread.start()
+    return gcss, thread
+
+
+def _wait(condition: Callable[[], bool], timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.5)
+    return condition()
 
 
 def processes(n: int, rate_hz: float, seconds: float, endpoint: str) -> dict[str, float]:
@@ -151,51 +168,50 @@ def processes(n: int, rate_hz: float, seconds: float, endpoint: str) -> dict[str
     conf.insert_json5("scouting/multicast/enabled", "false")
     session = zenoh.open(conf)
     counts: dict[str, int] = {}
+    seen: set[str] = set()
     lock = threading.Lock()
     counting = threading.Event()
 
     def on_state(sample) -> None:  # type: ignore[no-untyped-def]
-        if counting.is_set():
-            name = str(sample.key_expr).split("/")[1]
-            with lock:
+        name = str(sample.key_expr).split("/")[1]
+        with lock:
+            seen.add(name)
+            if counting.is_set():
                 counts[name] = counts.get(name, 0) + 1
 
     sub = session.declare_subscriber("gcs_bridge/*/state", on_state)
-    bridges: list[subprocess.Popen[str]] = []
-    sims: list[subprocess.Popen[str]] = []
+    logs = tempfile.TemporaryDirectory(prefix="bench-fleet-")
+    bridges: list[subprocess.Popen[bytes]] = []
+    sims: list[subprocess.Popen[bytes]] = []
     gcs_ports = []
-    # the GCS streams through arming (≤ 30 s each), the settling and the window
-    stream_s = 30.0 + 5.0 + seconds
-    sim_s = stream_s + 30.0 + n * 0.2
+    gcss: list[Any] = []
+    gcs_thread: threading.Thread | None = None
     try:
         for i in range(n):
             gcs, veh = _free_udp_port(), _free_udp_port()
             gcs_ports.append(gcs)
-            bridges.append(subprocess.Popen(
-                [sys.executable, "-m", "gcs_bridge.cli", "run", "--vehicle", vehicle, "--gcs",
-                 f"udpout:127.0.0.1:{gcs}", "--vehicle-link", f"udpin:127.0.0.1:{veh}", "--zenoh", "--zenoh-mode",
-                 "client", "--zenoh-connect", endpoint, "--zenoh-name", f"p{i}"],
-                cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
-            sims.append(subprocess.Popen(
-                [sys.executable, "-m", "sim_vehicle.cli", "--vehicle", vehicle, "--link", f"udpout:127.0.0.1:{veh}",
-                 "--rate", f"{rate_hz:g}", "--duration", f"{sim_s:g}"],
-                cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
-        gcs_thread_result: list[int] = []
-        gcs_thread = threading.Thread(target=lambda: gcs_thread_result.append(
-            asyncio.run(_arm_and_stream(gcs_ports, stream_s))))
-        gcs_thread.start()
-        time.sleep(5.0)
-        deadline = time.monotonic() + 30.0 + n * 0.3
-        while time.monotonic() < deadline:     # every bridge publishing (started, telemetry in)
-            time.sleep(1.0)
-            counting.set()
-            time.sleep(0.5)
-            counting.clear()
+            with open(Path(logs.name) / f"bridge{i}.err", "wb") as err:
+                bridges.append(subprocess.Popen(
+                    [sys.executable, "-m", "gcs_bridge.cli", "run", "--vehicle", vehicle, "--gcs",
+                     f"udpout:127.0.0.1:{gcs}", "--vehicle-link", f"udpin:127.0.0.1:{veh}", "--zenoh",
+                     "--zenoh-mode", "client", "--zenoh-connect", endpoint, "--zenoh-name", f"p{i}"],
+                    cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err))
+            with open(Path(logs.name) / f"sim{i}.err", "wb") as err:
+                sims.append(subprocess.Popen(
+                    [sys.executable, "-m", "sim_vehicle.cli", "--vehicle", vehicle, "--link",
+                     f"udpout:127.0.0.1:{veh}", "--rate", f"{rate_hz:g}", "--duration", "3600"],
+                    cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err))
+        t_start = time.monotonic()
+
+        def all_publishing() -> bool:
             with lock:
-                seen = len(counts)
-                counts.clear()
-            if seen >= n:
-                break
+                return len(seen) >= n
+
+        publishing = _wait(all_publishing, 60.0 + 2.0 * n)
+        started_s = time.monotonic() - t_start
+        gcss, gcs_thread = _gcs_thread(gcs_ports)
+        armed = lambda: sum(1 for g in gcss if g.acks.get(400) == 0)  # noqa: E731 - COMMAND_ACK of ARM accepted
+        _wait(lambda: armed() >= n, 40.0)
         time.sleep(2.0)
         cpu0 = [_cpu_s(p.pid) for p in (*bridges, *sims)]
         t0 = time.monotonic()
@@ -205,22 +221,26 @@ def processes(n: int, rate_hz: float, seconds: float, endpoint: str) -> dict[str
         window = time.monotonic() - t0
         cpu1 = [_cpu_s(p.pid) for p in (*bridges, *sims)]
         rss = [_rss_mb(p.pid) for p in (*bridges, *sims)]
+        n_armed = armed()
         with lock:
             delivered = sum(counts.get(f"p{i}", 0) for i in range(n)) / (n * min(rate_hz, 50.0) * window)
-            armed_publishing = sum(1 for i in range(n) if counts.get(f"p{i}", 0) > 0)
+            publishing_in_window = sum(1 for i in range(n) if counts.get(f"p{i}", 0) > 0)
     finally:
+        for g in gcss:
+            g.duration_s = 0.0            # the streams end (and disarm) at their next period
+        if gcs_thread is not None:
+            gcs_thread.join(timeout=60)
         for p in sims:
             p.terminate()
-        sim_lines = []
         for p in sims:
-            _, err = p.communicate(timeout=60)
-            sim_lines.append(next((x for x in err.splitlines() if "steps" in x), ""))
+            p.wait(60)
         for p in bridges:
             p.terminate()
         for p in bridges:
-            p.communicate(timeout=60)
-        if "gcs_thread" in locals():
-            gcs_thread.join(timeout=stream_s + 60)
+            p.wait(60)
+        sim_lines = [next((x for x in (Path(logs.name) / f"sim{i}.err").read_text().splitlines() if "steps" in x), "")
+                     for i in range(len(sims))]
+        logs.cleanup()
         del sub
         session.close()
     cpu = [(b - a) / window * 100 for a, b in zip(cpu0, cpu1, strict=True)]
@@ -233,8 +253,8 @@ def processes(n: int, rate_hz: float, seconds: float, endpoint: str) -> dict[str
         overruns += int(o.group(1)) if o else 0
     return {"n": n, "bridge_cpu_pct": float(np.median(cpu[:n])), "sim_cpu_pct": float(np.median(cpu[n:])),
             "bridge_rss_mb": float(np.median(rss[:n])), "sim_rss_mb": float(np.median(rss[n:])),
-            "delivered": delivered, "publishing": armed_publishing,
-            "armed": gcs_thread_result[0] if gcs_thread_result else -1,
+            "delivered": delivered, "publishing": publishing_in_window, "armed": n_armed,
+            "started_s": started_s if publishing else float("nan"),
             "commands_per_step": commands / steps if steps else float("nan"), "timeouts": timeouts,
             "overruns": overruns, "total_cpu_pct": sum(cpu)}
 
@@ -276,12 +296,14 @@ def main_processes(counts: str, seconds: float, rate_hz: float) -> int:
                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         router.stdout.readline()  # type: ignore[union-attr]
-        print(f"| processes (bridge + simulator at {rate_hz:g} Hz) | armed | bridge CPU % of a core | simulator CPU % "
+        print(f"| processes (bridge + simulator at {rate_hz:g} Hz) | all up after s | armed | bridge CPU % of a core "
+              "| simulator CPU % "
               "| all, % of a core | bridge RSS MB | simulator RSS MB | zenoh states received, % of 50 Hz "
-              "| commands per sim step | sim overruns / actuator timeouts |\n|---|---|---|---|---|---|---|---|---|---|")
+              "| commands per sim step | sim overruns / actuator timeouts |\n" + "|---" * 11 + "|")
         for n in (int(x) for x in counts.split(",")):
             r = processes(n, rate_hz, seconds, endpoint)
-            print(f"| {n} | {r['armed']}/{n} | {r['bridge_cpu_pct']:.1f} | {r['sim_cpu_pct']:.1f} | "
+            print(f"| {n} | {r['started_s']:.0f} | {r['armed']}/{n} | {r['bridge_cpu_pct']:.1f} | "
+                  f"{r['sim_cpu_pct']:.1f} | "
                   f"{r['total_cpu_pct']:.0f} | {r['bridge_rss_mb']:.0f} | {r['sim_rss_mb']:.0f} | "
                   f"{100 * r['delivered']:.1f} % ({r['publishing']}/{n} publishing) | {r['commands_per_step']:.2f} | "
                   f"{r['overruns']} / {r['timeouts']} |", flush=True)
