@@ -87,7 +87,7 @@ def main() -> int:
         time.sleep(1.0)
         for label, freeze in (("gc as it comes", False), ("gc.freeze() after start-up", True)):
             vehicle_port, gcs_port = free_port(), free_port()
-            duration = 4.0 + sum(n / r + 1.5 for r in rates)
+            duration = 10.0 + sum(4 * n / r + 4.0 for r in rates)     # warm-up, bridge and echo rounds
             bridge = subprocess.Popen([sys.executable, "-c", BRIDGE, str(vehicle_port), str(gcs_port),
                                        "1" if freeze else "0", str(duration)], cwd=ROOT, stdout=subprocess.PIPE,
                                       stderr=subprocess.DEVNULL, text=True)

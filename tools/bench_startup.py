@@ -11,6 +11,7 @@ HEARTBEAT. Medians of ``--runs``. Target (issue 12): ≤ 1 s. 127.0.0.1 only.
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import socket
 import statistics
@@ -39,8 +40,15 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def first_heartbeat_s() -> float:
-    """Seconds from spawning `gcs-bridge run` to its first HEARTBEAT on the GCS link."""
+def _cpu_s(pid: int) -> float:
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def first_heartbeat_s() -> tuple[float, float]:
+    """Seconds from spawning `gcs-bridge run` to its first HEARTBEAT on the GCS link, and the CPU seconds
+    the bridge used until then (what a machine to itself would take, about)."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     sock.settimeout(10.0)
@@ -52,17 +60,20 @@ def first_heartbeat_s() -> float:
         while True:
             data = sock.recv(65536)
             if any(isinstance(e, ev.Heartbeat) for e in codec.feed(data, 0.0)):
-                return time.perf_counter() - t0
+                return time.perf_counter() - t0, _cpu_s(bridge.pid)
     finally:
         bridge.terminate()
         bridge.wait(10)
         sock.close()
 
 
-def python_pass_s() -> float:
+def python_pass_s() -> tuple[float, float]:
+    """Wall and CPU seconds of `python -c pass`."""
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-c", "pass"], check=True)
-    return time.perf_counter() - t0
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    _, _, usage = os.wait4(proc.pid, 0)
+    proc.returncode = 0
+    return time.perf_counter() - t0, usage.ru_utime + usage.ru_stime
 
 
 def import_times(top: int = 8) -> list[tuple[str, float]]:
@@ -85,12 +96,15 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=5)
     args = parser.parse_args()
-    floor = statistics.median(python_pass_s() for _ in range(args.runs))
-    start = statistics.median(first_heartbeat_s() for _ in range(args.runs))
-    print("| what | median s |\n|---|---|")
-    print(f"| `python -c pass` (floor) | {floor:.3f} |")
-    print(f"| `gcs-bridge run` start → first HEARTBEAT | {start:.3f} |")
-    print(f"\n{start / floor:.1f}x the floor; target ≤ 1 s\n\n| top-level import | cumulative ms |\n|---|---|")
+    floors = [python_pass_s() for _ in range(args.runs)]
+    starts = [first_heartbeat_s() for _ in range(args.runs)]
+    floor, floor_cpu = (statistics.median(x) for x in zip(*floors, strict=True))
+    start, start_cpu = (statistics.median(x) for x in zip(*starts, strict=True))
+    print("| what | median wall s | median CPU s |\n|---|---|---|")
+    print(f"| `python -c pass` (floor) | {floor:.3f} | {floor_cpu:.3f} |")
+    print(f"| `gcs-bridge run` start → first HEARTBEAT | {start:.3f} | {start_cpu:.3f} |")
+    print(f"\n{start / floor:.1f}x the floor by wall clock, {start_cpu / floor_cpu:.1f}x by CPU; target ≤ 1 s"
+          "\n\n| top-level import | cumulative ms |\n|---|---|")
     for name, ms in import_times():
         print(f"| {name} | {ms:.0f} |")
     return 0
