@@ -98,6 +98,8 @@ class TelemetryReader:
             v_N = np.asarray(event.velocity_m_s, dtype=float)
             return TelemetrySample(event.time_boot_ms * 1000, self._reduce(np.concatenate([R.T @ v_N, rates])), R,
                                    now, v_N, np.asarray(event.position_m, dtype=float))
+        if self._odometry_seen:
+            return None     # the fallback never drives again once ODOMETRY has: nothing to keep
         if isinstance(event, ev.Attitude):
             R = rotation_from_euler_zyx(float(event.roll_rad), float(event.pitch_rad), float(event.yaw_rad))
         else:
