@@ -130,8 +130,9 @@ def lockstep(sim_seconds: float, root: Path = ROOT) -> dict[str, object]:
     sim_argv = [env_python, "-m", "sim_vehicle.cli", "--vehicle", VEHICLE, "--link", f"udpout:127.0.0.1:{veh}"]
     try:
         time.sleep(1.0)
-        # the simulator's start-up CPU, to take off its total (a real-time run of no steps)
-        startup_cpu, _ = _run_cpu_s([*sim_argv, "--duration", "0.01"], root)
+        # the simulator's start-up CPU, to take off its total (a real-time run of one step, to a port
+        # nobody listens on: the bridge must not see its telemetry)
+        startup_cpu, _ = _run_cpu_s([*sim_argv[:-1], f"udpout:127.0.0.1:{free_port()}", "--duration", "0.01"], root)
         bridge_cpu0 = _cpu_s(bridge.pid)
         sim_cpu, sim_err = _run_cpu_s([*sim_argv, "--lockstep", "--start-when-armed", "--duration", str(sim_seconds)],
                                       root)
