@@ -26,13 +26,15 @@ from gcs_bridge.model import load_vehicle  # noqa: E402
 from gcs_bridge.model.kinematics import rotation_zyx  # noqa: E402
 
 VEHICLES = ROOT / "configs" / "vehicles"
-#: the wire side's benches (issue 12), each run as its own process: (section title, script, its arguments)
-WIRE_BENCHES = [
-    ("one telemetry datagram through the bridge, part by part", "bench_datagram.py", "--n", "5000"),
-    ("lockstep at the wire's limit (armed, GCS streaming)", "bench_lockstep.py", "--sim-seconds", "60"),
-    ("1 kHz deadline, garbage collector and scheduling", "bench_deadline.py", "--samples", "3000"),
-    ("start-up: gcs-bridge run to the first HEARTBEAT", "bench_startup.py", "--runs", "5"),
-    ("fleet of separate processes", "bench_fleet.py", "--processes", "--counts", "10,25", "--seconds", "20"),
+#: the wire side's benches (issue 12), one line each: (section title, script in tools/, its arguments, its
+#: arguments with --quick); each prints its own markdown
+WIRE_BENCHES: list[tuple[str, str, list[str], list[str]]] = [
+    ("one telemetry datagram through the bridge", "bench_datagram.py", ["--n", "5000"], ["--n", "1000"]),
+    ("lockstep, armed, against a UDP ping-pong", "bench_lockstep.py", ["--sim-seconds", "60"], ["--sim-seconds", "10"]),
+    ("1 kHz deadline and the collector", "bench_deadline.py", ["--samples", "3000"], ["--samples", "1000"]),
+    ("start-up: gcs-bridge run to the first HEARTBEAT", "bench_startup.py", ["--runs", "5"], ["--runs", "3"]),
+    ("fleet of separate processes", "bench_fleet.py", ["--processes", "--counts", "10,25", "--seconds", "20"],
+     ["--processes", "--counts", "5", "--seconds", "10"]),
 ]
 
 
@@ -241,10 +243,10 @@ def main() -> None:
     print(fleet.stdout.strip() or fleet.stderr.strip()[-500:])
     print("\n## lockstep\n")
     print(lockstep_rate(10.0 if args.quick else 30.0))
-    for title, script, *flags in WIRE_BENCHES:
+    for title, script, full, quick in WIRE_BENCHES:
         print(f"\n## {title} (tools/{script})\n")
-        out = subprocess.run([sys.executable, str(ROOT / "tools" / script), *flags], cwd=ROOT, capture_output=True,
-                             text=True, timeout=1800)
+        out = subprocess.run([sys.executable, str(ROOT / "tools" / script), *(quick if args.quick else full)],
+                             cwd=ROOT, capture_output=True, text=True, timeout=1800)
         print(out.stdout.strip() or out.stderr.strip()[-800:])
     if not args.skip_paper:
         wall = paper_wall_time()
