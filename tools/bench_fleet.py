@@ -2,24 +2,40 @@
 grows from 1 to 100 (a benchmark, not a test).
 
     python tools/bench_fleet.py [--counts 1,10,25,50,100] [--seconds 4]
+    python tools/bench_fleet.py --processes [--counts 10,25,50,100] [--rate 50] [--seconds 20]
 
 In one process: N bridges (a BridgeCore fed ODOMETRY + a ZenohLink client session each, as
 `gcs-bridge run --zenoh` does per telemetry sample) stepped every 20 ms; a subscriber session counts the
 state messages that come back through the router. Reports per N: work per vehicle per cycle (median, µs),
 the cycle's share of its 20 ms budget, cycles that overran, and the fraction of states delivered.
 One process is a lower bound on cost (no per-process interpreter); N real bridges also pay N processes.
+
+``--processes``: N separate `gcs-bridge run --zenoh` processes, each with its own `sim-vehicle` in real time
+at ``--rate`` Hz, all through one router, armed in OFFBOARD and streaming a velocity setpoint at 20 Hz (one
+GCS process holds the N MAVLink links). Over ``--seconds`` after every vehicle is armed: CPU (% of one core,
+from /proc utime + stime) and RSS per bridge and per simulator, zenoh states delivered of those the bridges
+publish at their 50 Hz, actuator commands received per simulator step, and the simulators' real-time
+overruns and actuator timeouts. 127.0.0.1 only; every process started here is ended here, by its PID.
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
+import contextlib
+import io
 import json
+import os
+import re
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -96,11 +112,164 @@ def run(n: int, seconds: float, endpoint: str, params) -> dict[str, float]:  # t
             "overruns": overruns, "cycles": cycles, "delivered": delivered}
 
 
+def _cpu_s(pid: int) -> float:
+    """utime + stime of a process, s."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _rss_mb(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _gcs_thread(gcs_ports: list[int]) -> tuple[list[Any], threading.Thread]:
+    """One GCS for every bridge, in a thread: arm each in OFFBOARD, then stream (0.3, 0, 0.1, 0, 0, 0.1) at
+    20 Hz until its ``duration_s`` is set to 0."""
+    sys.path.insert(0, str(ROOT / "tools"))
+    from scripted_gcs import ScriptedGcs
+
+    gcss = [ScriptedGcs(lambda t: [0.3, 0.0, 0.1, 0.0, 0.0, 0.1], 3600.0, 20.0) for _ in gcs_ports]
+
+    async def run_all() -> None:
+        with contextlib.redirect_stderr(io.StringIO()):     # N progress reports a second: not for this table
+            await asyncio.gather(*(g.run(f"udpin:127.0.0.1:{port}") for g, port in zip(gcss, gcs_ports, strict=True)))
+
+    thread = threading.Thread(target=lambda: asyncio.run(run_all()))
+    thread.start()
+    return gcss, thread
+
+
+def _wait(condition: Callable[[], bool], timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.5)
+    return condition()
+
+
+def processes(n: int, rate_hz: float, seconds: float, endpoint: str) -> dict[str, float]:
+    """N bridge + simulator process pairs through the router; see the module docstring."""
+    vehicle = "configs/vehicles/bluerov2_heavy.toml"
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    session = zenoh.open(conf)
+    counts: dict[str, int] = {}
+    seen: set[str] = set()
+    lock = threading.Lock()
+    counting = threading.Event()
+
+    def on_state(sample) -> None:  # type: ignore[no-untyped-def]
+        name = str(sample.key_expr).split("/")[1]
+        with lock:
+            seen.add(name)
+            if counting.is_set():
+                counts[name] = counts.get(name, 0) + 1
+
+    sub = session.declare_subscriber("gcs_bridge/*/state", on_state)
+    logs = tempfile.TemporaryDirectory(prefix="bench-fleet-")
+    bridges: list[subprocess.Popen[bytes]] = []
+    sims: list[subprocess.Popen[bytes]] = []
+    gcs_ports = []
+    gcss: list[Any] = []
+    gcs_thread: threading.Thread | None = None
+    try:
+        for i in range(n):
+            gcs, veh = _free_udp_port(), _free_udp_port()
+            gcs_ports.append(gcs)
+            with open(Path(logs.name) / f"bridge{i}.err", "wb") as err:
+                bridges.append(subprocess.Popen(
+                    [sys.executable, "-m", "gcs_bridge.cli", "run", "--vehicle", vehicle, "--gcs",
+                     f"udpout:127.0.0.1:{gcs}", "--vehicle-link", f"udpin:127.0.0.1:{veh}", "--zenoh",
+                     "--zenoh-mode", "client", "--zenoh-connect", endpoint, "--zenoh-name", f"p{i}"],
+                    cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err))
+            with open(Path(logs.name) / f"sim{i}.err", "wb") as err:
+                sims.append(subprocess.Popen(
+                    [sys.executable, "-m", "sim_vehicle.cli", "--vehicle", vehicle, "--link",
+                     f"udpout:127.0.0.1:{veh}", "--rate", f"{rate_hz:g}", "--duration", "3600"],
+                    cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err))
+        t_start = time.monotonic()
+
+        def all_publishing() -> bool:
+            with lock:
+                return len(seen) >= n
+
+        publishing = _wait(all_publishing, 60.0 + 2.0 * n)
+        started_s = time.monotonic() - t_start
+        gcss, gcs_thread = _gcs_thread(gcs_ports)
+        armed = lambda: sum(1 for g in gcss if g.acks.get(400) == 0)  # noqa: E731 - COMMAND_ACK of ARM accepted
+        _wait(lambda: armed() >= n, 40.0)
+        time.sleep(2.0)
+        cpu0 = [_cpu_s(p.pid) for p in (*bridges, *sims)]
+        t0 = time.monotonic()
+        counting.set()
+        time.sleep(seconds)
+        counting.clear()
+        window = time.monotonic() - t0
+        cpu1 = [_cpu_s(p.pid) for p in (*bridges, *sims)]
+        rss = [_rss_mb(p.pid) for p in (*bridges, *sims)]
+        n_armed = armed()
+        with lock:
+            delivered = sum(counts.get(f"p{i}", 0) for i in range(n)) / (n * min(rate_hz, 50.0) * window)
+            publishing_in_window = sum(1 for i in range(n) if counts.get(f"p{i}", 0) > 0)
+    finally:
+        for g in gcss:
+            g.duration_s = 0.0            # the streams end (and disarm) at their next period
+        if gcs_thread is not None:
+            gcs_thread.join(timeout=60)
+        for p in sims:
+            p.terminate()
+        for p in sims:
+            p.wait(60)
+        for p in bridges:
+            p.terminate()
+        for p in bridges:
+            p.wait(60)
+        sim_lines = [next((x for x in (Path(logs.name) / f"sim{i}.err").read_text().splitlines() if "steps" in x), "")
+                     for i in range(len(sims))]
+        logs.cleanup()
+        del sub
+        session.close()
+    cpu = [(b - a) / window * 100 for a, b in zip(cpu0, cpu1, strict=True)]
+    steps = commands = timeouts = overruns = 0
+    for line in sim_lines:
+        m = re.search(r"(\d+) steps .*?(\d+) commands \(\d+ channels clamped, \d+ non-finite, (\d+) timeouts", line)
+        if m:
+            steps, commands, timeouts = steps + int(m.group(1)), commands + int(m.group(2)), timeouts + int(m.group(3))
+        o = re.search(r"(\d+) real-time overruns", line)
+        overruns += int(o.group(1)) if o else 0
+    return {"n": n, "bridge_cpu_pct": float(np.median(cpu[:n])), "sim_cpu_pct": float(np.median(cpu[n:])),
+            "bridge_rss_mb": float(np.median(rss[:n])), "sim_rss_mb": float(np.median(rss[n:])),
+            "delivered": delivered, "publishing": publishing_in_window, "armed": n_armed,
+            "started_s": started_s if publishing else float("nan"),
+            "commands_per_step": commands / steps if steps else float("nan"), "timeouts": timeouts,
+            "overruns": overruns, "total_cpu_pct": sum(cpu)}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--counts", default="1,10,25,50,100")
-    parser.add_argument("--seconds", type=float, default=4.0)
+    parser.add_argument("--counts", default=None, help="vehicle counts (1,10,25,50,100; --processes 10,25,50,100)")
+    parser.add_argument("--seconds", type=float, default=None, help="measured window (4; --processes 20)")
+    parser.add_argument("--processes", action="store_true", help="separate gcs-bridge run + sim-vehicle processes")
+    parser.add_argument("--rate", type=float, default=50.0, help="--processes: the simulators' rate, Hz")
     args = parser.parse_args()
+    if args.processes:
+        return main_processes(args.counts or "10,25,50,100", args.seconds or 20.0, args.rate)
+    args.counts = args.counts or "1,10,25,50,100"
+    args.seconds = args.seconds or 4.0
     port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     router = subprocess.Popen([sys.executable, str(ROOT / "tools" / "zenoh_router.py"), "--listen", endpoint],
@@ -114,6 +283,30 @@ def main() -> int:
             r = run(n, args.seconds, endpoint, params)
             print(f"| {n} | {r['per_vehicle_us']:.0f} | {100 * r['budget_share']:.0f} % | {r['overruns']}/"
                   f"{r['cycles']} | {100 * r['delivered']:.1f} % |", flush=True)
+    finally:
+        router.terminate()
+        router.wait(10)
+    return 0
+
+
+def main_processes(counts: str, seconds: float, rate_hz: float) -> int:
+    port = free_tcp_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    router = subprocess.Popen([sys.executable, str(ROOT / "tools" / "zenoh_router.py"), "--listen", endpoint],
+                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        router.stdout.readline()  # type: ignore[union-attr]
+        print(f"| processes (bridge + simulator at {rate_hz:g} Hz) | all up after s | armed | bridge CPU % of a core "
+              "| simulator CPU % "
+              "| all, % of a core | bridge RSS MB | simulator RSS MB | zenoh states received, % of 50 Hz "
+              "| commands per sim step | sim overruns / actuator timeouts |\n" + "|---" * 11 + "|")
+        for n in (int(x) for x in counts.split(",")):
+            r = processes(n, rate_hz, seconds, endpoint)
+            print(f"| {n} | {r['started_s']:.0f} | {r['armed']}/{n} | {r['bridge_cpu_pct']:.1f} | "
+                  f"{r['sim_cpu_pct']:.1f} | "
+                  f"{r['total_cpu_pct']:.0f} | {r['bridge_rss_mb']:.0f} | {r['sim_rss_mb']:.0f} | "
+                  f"{100 * r['delivered']:.1f} % ({r['publishing']}/{n} publishing) | {r['commands_per_step']:.2f} | "
+                  f"{r['overruns']} / {r['timeouts']} |", flush=True)
     finally:
         router.terminate()
         router.wait(10)
