@@ -98,6 +98,8 @@ class VelocityController:
                 nu_d_dot: Array | None, dt: float) -> ControlStep:
         """τ for this period. ``nu_d_dot`` None means: estimate it from the ν_d stream. dt (s) is the time
         since the previous call; dt <= 0 (a repeated or backward timestamp) holds the last estimate."""
+        if self.law._straight is not None and nu.ndim == 1 and np.ndim(nu_d) == 1 and state.z.ndim == 1:
+            return self._compute_one(state, nu, R_NB, nu_d, nu_d_dot, dt)
         filtered = state.setpoint_filtered
         if nu_d_dot is None:
             if filtered is None:
@@ -116,11 +118,38 @@ class VelocityController:
         law_out = self.law.wrench(nu, R_NB, nu_d, nu_d_dot, state.z, z_dot)
         return ControlStep(law=law_out, nu_d_dot=np.asarray(nu_d_dot, dtype=float), setpoint_filtered=filtered)
 
+    def _compute_one(self, state: ControllerState, nu: Array, R_NB: Array, nu_d: Array,
+                     nu_d_dot: Array | None, dt: float) -> ControlStep:
+        """`compute` for one vehicle in scalar code (the same operations in the same order), with one
+        conversion to numpy at the end."""
+        assert self.law._straight is not None
+        nu_l, nu_d_l = nu.tolist(), np.asarray(nu_d, dtype=float).tolist()
+        filtered = state.setpoint_filtered
+        if nu_d_dot is not None:
+            filtered_l, rate = nu_d_l, np.asarray(nu_d_dot, dtype=float).tolist()
+        elif filtered is None:
+            filtered_l, rate = nu_d_l, [0.0] * len(nu_d_l)
+        elif dt > 0:
+            alpha = first_order_gain(self.derivative_cutoff_hz, dt)
+            old = filtered.tolist()
+            filtered_l = [f + alpha * (x - f) for f, x in zip(old, nu_d_l, strict=True)]
+            rate = [(a - b) / dt for a, b in zip(filtered_l, old, strict=True)]
+        else:
+            filtered_l, rate = filtered.tolist(), state.setpoint_rate.tolist()
+        z_dot = [(x - y) * i for x, y, i in zip(nu_d_l, nu_l, state.integrating.tolist(), strict=True)]
+        flat = self.law._straight(nu_l, nu_d_l, rate, state.z.tolist(), z_dot, R_NB[2].tolist())
+        n = len(nu_l)
+        out = np.array(flat + rate + filtered_l).reshape(7, n)
+        law_out = LawOutput(tau=out[0], nu=nu, nu_error=out[1], s=out[2], nu_r=out[3], nu_r_dot=out[4])
+        return ControlStep(law=law_out, nu_d_dot=out[5], setpoint_filtered=out[6])
+
     def integration_mask(self, step: ControlStep, unallocated: Array | None) -> BoolArray:
         """Which DOFs integrate given the wrench the allocator could not deliver (see module docstring)."""
         nu_error = step.law.nu_error
         if self.anti_windup == "none" or unallocated is None:
             return self._all_true(nu_error.shape)
+        if self.law._straight_push is not None and nu_error.ndim == 1 and unallocated.ndim == 1:
+            return self._mask_one(step, unallocated)
         short = np.abs(unallocated) > self.unallocated_tolerance * (1.0 + np.abs(step.law.tau))
         if not short.any():
             return self._all_true(nu_error.shape)
@@ -128,11 +157,32 @@ class VelocityController:
         pushes_further: BoolArray = np.sign(unallocated) == np.sign(tau_push)
         return ~(short & pushes_further)
 
+    def _mask_one(self, step: ControlStep, unallocated: Array) -> BoolArray:
+        """`integration_mask` for one vehicle in scalar code (the same comparisons)."""
+        assert self.law._straight_push is not None
+        tol = self.unallocated_tolerance
+        short_l = unallocated.tolist()
+        short = [abs(u) > tol * (1.0 + abs(t)) for u, t in zip(short_l, step.law.tau.tolist(), strict=True)]
+        if not any(short):
+            return self._all_true(step.law.nu_error.shape)
+        push = self.law._straight_push(step.law.nu.tolist(), step.law.nu_error.tolist())
+        return np.array([not (sh and _same_sign(u, p)) for sh, u, p in zip(short, short_l, push, strict=True)])
+
     def advance(self, state: ControllerState, step: ControlStep, unallocated: Array | None,
                 dt: float) -> ControllerState:
         """Commit one period: integrate z over dt with the mask `compute` used (so z advances by exactly
         the ż that entered ν̇_r), then decide from this period's allocation which DOFs integrate next."""
-        z = state.z + max(dt, 0.0) * step.law.nu_error * state.integrating
+        h = max(dt, 0.0)
+        if state.z.ndim == 1:   # one vehicle: scalar code, the same operations in the same order
+            z = np.array([zi + h * e * i for zi, e, i in zip(state.z.tolist(), step.law.nu_error.tolist(),
+                                                              state.integrating.tolist(), strict=True)])
+        else:
+            z = state.z + h * step.law.nu_error * state.integrating
         integrating = self.integration_mask(step, unallocated)
         return ControllerState(z=z, integrating=integrating, setpoint_filtered=step.setpoint_filtered,
                                setpoint_rate=step.nu_d_dot)
+
+
+def _same_sign(a: float, b: float) -> bool:
+    """np.sign(a) == np.sign(b) for floats (NaN equals nothing)."""
+    return a == a and b == b and (a > 0) - (a < 0) == (b > 0) - (b < 0)

@@ -16,6 +16,7 @@ Eq. (15) as printed reads Φ(ν̃̇ + Λν̃̇); differentiating (13)–(14) giv
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,6 +29,7 @@ from gcs_bridge.control.decomposition import (
     transformed_velocity,
 )
 from gcs_bridge.model.dynamics import VehicleModel, matvec
+from gcs_bridge.model.straight_line import compile_function, linear_terms, sum_of_products, unpack
 
 Array = NDArray[np.float64]
 
@@ -76,6 +78,10 @@ class VelocityLaw:
     K_D: Array = field(init=False)
     name: str = field(init=False, default="velocity law")
     _linear: Array = field(init=False, repr=False)  # [M, K_D, k_I] acting on [ν̇_r; s; z]
+    # one vehicle: the whole of `wrench` as straight-line scalar code (None for a batch)
+    _straight: Callable[..., list[float]] | None = field(init=False, repr=False, default=None)
+    _straight_push: Callable[[list[float], list[float]], list[float]] | None = field(init=False, repr=False,
+                                                                                      default=None)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "K_D", self.gain_matrix())
@@ -83,6 +89,47 @@ class VelocityLaw:
         K_D = self.K_D
         M = np.broadcast_to(self.model.M, K_D.shape)
         object.__setattr__(self, "_linear", np.concatenate([M, K_D, _diag(self.gains.k_I)], axis=-1))
+        if K_D.ndim == 2 and self.model.M.ndim == 2 and self.gains.Lambda.ndim == 1:
+            object.__setattr__(self, "_straight", self._straight_line_wrench())
+            object.__setattr__(self, "_straight_push", self._straight_line_push())
+
+    def _straight_line_wrench(self) -> Callable[..., list[float]]:
+        """`wrench` for one vehicle as compiled scalar code: ``f(ν, ν_d, ν̇_d, z, ż or None, d)`` on lists
+        (d = R_NB[2, :]) returns [τ, ν̃, s, ν_r, ν̇_r] flattened. The elementwise steps are the numpy ones in
+        the same order; τ sums the same nonzero products as the matrix form."""
+        n = self.model.n_dof
+        u, d, dd, z, zd, r, e, s, rd = ([f"{p}{i}" for i in range(n)] for p in ("u", "d", "dd", "z", "zd", "r", "e",
+                                                                                  "s", "rd"))
+        down = ["g0", "g1", "g2"]
+        lam = self.gains.Lambda.tolist()
+        body = [unpack(u, "nu"), unpack(d, "nu_d"), unpack(dd, "nu_d_dot"), unpack(z, "z"), unpack(down, "down")]
+        body += [f"{e[i]} = {d[i]} - {u[i]}" for i in range(n)]
+        body += [f"lz{i} = {lam[i]!r} * {z[i]}" for i in range(n)]
+        body += [f"{r[i]} = {d[i]} + lz{i}" for i in range(n)]
+        body += [f"{s[i]} = {e[i]} + lz{i}" for i in range(n)]
+        body += ["if z_dot is None:", f"    {unpack(zd, ', '.join(e) + (',' if n == 1 else ''))}", "else:",
+                 f"    {unpack(zd, 'z_dot')}"]
+        body += [f"{rd[i]} = {dd[i]} + {lam[i]!r} * {zd[i]}" for i in range(n)]
+        lines, velocity = self.model.straight_line_terms(u, r, down)
+        body += lines
+        linear = linear_terms(self._linear, [*rd, *s, *z])
+        body += [f"t{i} = {sum_of_products(linear[i] + velocity[i])}" for i in range(n)]
+        body.append(f"return [{', '.join([*(f't{i}' for i in range(n)), *e, *s, *r, *rd])}]")
+        return compile_function("law_wrench", ["nu", "nu_d", "nu_d_dot", "z", "z_dot", "down"], body)
+
+    def _straight_line_push(self) -> Callable[[list[float], list[float]], list[float]]:
+        """`integral_push` for one vehicle as compiled scalar code on lists: ``f(ν, v)``."""
+        n = self.model.n_dof
+        u, v, lv = ([f"{p}{i}" for i in range(n)] for p in ("u", "v", "lv"))
+        lam, k_I = self.gains.Lambda.tolist(), self.gains.k_I.tolist()
+        body = [unpack(u, "nu"), unpack(v, "v")]
+        body += [f"{lv[i]} = {lam[i]!r} * {v[i]}" for i in range(n)]
+        lines, velocity = self.model.straight_line_terms(u, lv, None)
+        body += lines
+        gain = linear_terms(self.K_D, lv)
+        body += [f"p{i} = {sum_of_products([*velocity[i], *gain[i], (k_I[i], (v[i],))])}" for i in range(n)]
+        body.append(f"return [{', '.join(f'p{i}' for i in range(n))}]")
+        return compile_function("law_integral_push", ["nu", "v"], body)
 
     def gain_matrix(self) -> Array:
         raise NotImplementedError
@@ -92,6 +139,14 @@ class VelocityLaw:
         """τ for measured ν (..., n), attitude R_NB (..., 3, 3), setpoint ν_d and its rate ν̇_d (..., n),
         integral state z (..., n). ``z_dot`` is the integrator's actual rate (defaults to ν̃; anti-windup
         passes the frozen rate so that ν̇_r is the true derivative of ν_r)."""
+        straight = self._straight
+        if straight is not None and nu.ndim == 1 and nu_d.ndim == 1 and z.ndim == 1 and R_NB.ndim == 2 \
+                and np.ndim(nu_d_dot) == 1 and (z_dot is None or z_dot.ndim == 1):
+            n = nu.shape[0]
+            flat = straight(nu.tolist(), nu_d.tolist(), nu_d_dot.tolist(), z.tolist(),
+                            None if z_dot is None else z_dot.tolist(), R_NB[2].tolist())
+            out = np.array(flat).reshape(5, n)
+            return LawOutput(tau=out[0], nu=nu, nu_error=out[1], s=out[2], nu_r=out[3], nu_r_dot=out[4])
         m = self.model
         lam = self.gains.Lambda
         nu_error = nu_d - nu

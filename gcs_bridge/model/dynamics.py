@@ -10,12 +10,14 @@ rows and columns of the controlled DOFs selected, the other velocities held at z
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gcs_bridge.model.kinematics import cross, skew
+from gcs_bridge.model.straight_line import Term, linear_terms
 
 Array = NDArray[np.float64]
 
@@ -233,6 +235,32 @@ class VehicleModel:
         outer = basis[..., :, None] * v[..., None, :]
         out = matvec(self._velocity_tensor, outer.reshape(*outer.shape[:-2], -1))
         return out + matvec(self._D_L, v) if self._has_damping else out
+
+    def straight_line_terms(self, nu: Sequence[str], v: Sequence[str],
+                            down: Sequence[str] | None) -> tuple[list[str], list[list[Term]]]:
+        """For an unbatched model, (C(ν) + D(ν)) v + g written out for `gcs_bridge.model.straight_line`:
+        ν, v (n names each) and the body-frame down axis d = R_NB[2, :] (3 names; None leaves g out) are
+        named by the caller.
+        Returns the source lines that define the |ν_j| and ν_j² it uses (named ``abs_<ν_j>``,
+        ``sq_<ν_j>``) and, per DOF i, the terms of the same contraction `velocity_terms_times` and
+        `restoring` evaluate."""
+        if self.M.ndim != 2:
+            raise ValueError("straight-line terms are for one vehicle, not a batch")
+        n = self.n_dof
+        basis = [*nu, *(f"abs_{x}" for x in nu), *(f"sq_{x}" for x in nu)] if self._has_nonlinear_damping else [*nu]
+        W = self._velocity_tensor.reshape(n, len(basis), n)
+        terms = [[(float(W[i, b, j]), (basis[b], v[j])) for b in range(len(basis)) for j in range(n)]
+                 for i in range(n)]
+        if self._has_damping:
+            for row, extra in zip(terms, linear_terms(self._D_L, v), strict=True):
+                row += extra
+        if down is not None:
+            for row, extra in zip(terms, linear_terms(self._restoring_matrix, down), strict=True):
+                row += extra
+        used = {name for row in terms for c, names in row if c != 0.0 for name in names}
+        lines = [f"abs_{x} = abs({x})" for x in nu if f"abs_{x}" in used]
+        lines += [f"sq_{x} = {x} * {x}" for x in nu if f"sq_{x}" in used]
+        return lines, terms
 
     def damping_times(self, nu: ArrayLike, v: ArrayLike) -> Array:
         """D(ν) v (..., n)."""

@@ -1,0 +1,135 @@
+"""One control step of the bridge (law (11) + 6x8 saturation-aware allocation + thrust curves, BlueROV2
+Heavy), part by part, against a bare numpy floor measured in the same run.
+
+    python tools/bench_control.py [--calls 10000] [--rounds 5]
+
+Each row times single calls with time.perf_counter_ns and reports the median of the round with the
+lowest median (rounds are interleaved over all rows, so a busy moment of the shared machine hits every
+row alike) and that round's 90th percentile. The floor is a bare numpy P-controller step of the same
+shape: τ = M K_p e + C ν, f = B⁺τ, clamp, finite check. "in bounds" needs no thruster at a bound;
+"saturated" sends a request the thrusters cannot make (two priority groups, greedy redistribution).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from gcs_bridge.core.assembly import build_vehicle  # noqa: E402
+from gcs_bridge.model import load_vehicle  # noqa: E402
+from gcs_bridge.model.kinematics import rotation_zyx  # noqa: E402
+
+VEHICLES = ROOT / "configs" / "vehicles"
+DT_S = 0.01
+
+
+def _samples_us(fn: Callable[[], object], calls: int) -> np.ndarray:
+    clock = time.perf_counter_ns
+    out = np.empty(calls)
+    for i in range(calls):
+        t0 = clock()
+        fn()
+        out[i] = clock() - t0
+    return out / 1e3
+
+
+def best_medians(cases: dict[str, Callable[[], object]], calls: int, rounds: int) -> dict[str, tuple[float, float]]:
+    """name -> (median µs, p90 µs) of the round with the lowest median; rounds interleaved over the cases."""
+    best: dict[str, tuple[float, float]] = {}
+    for fn in cases.values():                     # warm-up (caches, lazily built tables)
+        _samples_us(fn, 50)
+    for _ in range(rounds):
+        for name, fn in cases.items():
+            t = _samples_us(fn, calls)
+            stats = (float(np.median(t)), float(np.percentile(t, 90)))
+            if name not in best or stats[0] < best[name][0]:
+                best[name] = stats
+    return best
+
+
+def cases() -> tuple[dict[str, Callable[[], object]], list[str]]:
+    """The timed calls (floor first) and the row order for the report."""
+    setup = build_vehicle(load_vehicle(VEHICLES / "bluerov2_heavy.toml"))
+    ctl, alloc, curves, model = setup.controller(), setup.actuation.allocator, setup.actuation.curves, setup.model
+    assert curves is not None and setup.actuation.B is not None
+    R_NB = rotation_zyx(0.05, 0.02, 0.3)
+    nu = np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.05])
+    setpoints = {"in bounds": np.array([0.3, 0.1, 0.0, 0.0, 0.0, 0.1]),
+                 "saturated": np.array([2.0, 1.5, 1.0, 0.0, 0.0, 1.0])}
+    M, P = model.M, np.linalg.pinv(setup.actuation.B)
+    K = np.full(6, 3.0)
+    C = model.coriolis(nu)
+    lo, hi = np.full(8, -40.0), np.full(8, 51.5)
+    e = setpoints["in bounds"] - nu
+
+    def floor() -> None:
+        tau = M @ (K * e) + C @ nu
+        u = np.minimum(np.maximum(P @ tau, lo), hi)
+        bool(np.isfinite(u).all())
+
+    timed: dict[str, Callable[[], object]] = {"floor: bare numpy P step + pinv + clamp": floor}
+    order = []
+    for label, nu_d in setpoints.items():
+        # a state one period into the run (setpoint filter primed), as the bridge steps it
+        state = ctl.initial_state()
+        first = ctl.compute(state, nu, R_NB, nu_d, None, DT_S)
+        state = ctl.advance(state, first, alloc.allocate(first.law.tau).wrench_unallocated, DT_S)
+        step = ctl.compute(state, nu, R_NB, nu_d, None, DT_S)
+        result = alloc.allocate(step.law.tau)
+        z_dot = (nu_d - nu) * state.integrating
+        assert bool(result.saturated.any()) == (label == "saturated"), label
+
+        def full(state=state, nu_d=nu_d) -> None:
+            s = ctl.compute(state, nu, R_NB, nu_d, None, DT_S)
+            r = alloc.allocate(s.law.tau)
+            ctl.advance(state, s, r.wrench_unallocated, DT_S)
+
+        def full_curves(state=state, nu_d=nu_d) -> None:
+            s = ctl.compute(state, nu, R_NB, nu_d, None, DT_S)
+            r = alloc.allocate(s.law.tau)
+            curves.command_from_force(r.forces_N)
+            ctl.advance(state, s, r.wrench_unallocated, DT_S)
+
+        parts: dict[str, Callable[[], object]] = {
+            f"control step, {label} (law + allocation)": full,
+            f"control step, {label}, + thrust curves": full_curves,
+            f"  {label}: controller.compute": lambda state=state, nu_d=nu_d: ctl.compute(state, nu, R_NB, nu_d, None,
+                                                                                        DT_S),
+            f"  {label}:   of which law.wrench": lambda state=state, nu_d=nu_d, st=step, z_dot=z_dot: ctl.law.wrench(
+                nu, R_NB, nu_d, st.nu_d_dot, state.z, z_dot),
+            f"  {label}: allocator.allocate": lambda tau=step.law.tau: alloc.allocate(tau),
+            f"  {label}: controller.advance": lambda state=state, st=step, r=result: ctl.advance(
+                state, st, r.wrench_unallocated, DT_S),
+            f"  {label}: thrust curves (8 thrusters)": lambda f=result.forces_N: curves.command_from_force(f),
+        }
+        timed.update(parts)
+        order += list(parts)
+    return timed, order
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--calls", type=int, default=10000, help="calls per row per round")
+    parser.add_argument("--rounds", type=int, default=5)
+    args = parser.parse_args()
+    timed, order = cases()
+    stats = best_medians(timed, args.calls, args.rounds)
+    floor_name = next(iter(timed))
+    floor = stats[floor_name][0]
+    print("| case | median µs | p90 µs | × floor |\n|---|---|---|---|")
+    for name in order:
+        med, p90 = stats[name]
+        print(f"| {name} | {med:.1f} | {p90:.1f} | {med / floor:.1f} |")
+    print(f"| {floor_name} | {floor:.1f} | {stats[floor_name][1]:.1f} | 1.0 |")
+
+
+if __name__ == "__main__":
+    main()
