@@ -92,6 +92,13 @@ class FirstOrderLag:
         self.value = target + self._decay * gap
         return mean
 
+    def step_list(self, target: list[float]) -> list[float]:
+        """`step` on a list (the same operations per element); ``value`` stays an array."""
+        decay, weight = self._decay, self._mean_weight
+        gaps = [v - t for v, t in zip(self.value.tolist(), target, strict=True)]
+        self.value = np.array([t + decay * g for t, g in zip(target, gaps, strict=True)])
+        return [t + weight * g for t, g in zip(target, gaps, strict=True)]
+
     def reset(self) -> None:
         self.value = np.zeros_like(self.value)
 
@@ -117,6 +124,7 @@ class ThrusterBank:
                                       dof_indices)
         self.esc_index = np.array([t.esc_index for t in thrusters])
         self.direction = np.array([float(t.direction) for t in thrusters])
+        self._channel_map = [(int(t.esc_index), float(t.direction)) for t in thrusters]
         self.curves = ThrustCurveSet([ThrustCurve.from_table(curves[t.curve].command, curves[t.curve].force_N)
                                       for t in thrusters])
         self._lag = FirstOrderLag(len(thrusters), time_constant_s, dt_s)
@@ -145,11 +153,15 @@ class ThrusterBank:
         if command is None or not command.armed:
             self._lag.reset()
             return ActuationOutput(np.zeros(self.B.shape[0]), np.zeros(self.n_thrusters), False)
-        target = self.curves.force_from_command(self.thruster_commands(command))
-        target = np.where(self.healthy, target, 0.0)
-        mean = self._lag.step(target)
-        self._lag.value[~self.healthy] = 0.0
-        mean[~self.healthy] = 0.0
+        # scalar code for one vehicle's N thrusters: the same operations as the array form, per element
+        controls = command.controls.tolist()
+        target = self.curves.force_from_command_list([controls[i] * d for i, d in self._channel_map])
+        healthy = self.healthy.tolist()
+        mean_l = self._lag.step_list([f if ok else 0.0 for f, ok in zip(target, healthy, strict=True)])
+        mean = np.array(mean_l)
+        if not all(healthy):
+            self._lag.value[~self.healthy] = 0.0
+            mean[~self.healthy] = 0.0
         return ActuationOutput(self.B @ mean, mean, True)
 
 

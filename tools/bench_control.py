@@ -1,13 +1,15 @@
 """One control step of the bridge (law (11) + 6x8 saturation-aware allocation + thrust curves, BlueROV2
 Heavy), part by part, against a bare numpy floor measured in the same run.
 
-    python tools/bench_control.py [--calls 10000] [--rounds 5]
+    python tools/bench_control.py [--calls 10000] [--rounds 5] [--instructions 2000]
 
 Each row times single calls with time.perf_counter_ns and reports the median of the round with the
 lowest median (rounds are interleaved over all rows, so a busy moment of the shared machine hits every
 row alike) and that round's 90th percentile. The floor is a bare numpy P-controller step of the same
 shape: τ = M K_p e + C ν, f = B⁺τ, clamp, finite check. "in bounds" needs no thruster at a bound;
 "saturated" sends a request the thrusters cannot make (two priority groups, greedy redistribution).
+``--instructions N`` adds instructions per call counted by callgrind over N calls
+(tools/callgrind_segments.py), which the load of a shared machine does not move.
 """
 
 from __future__ import annotations
@@ -22,6 +24,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tools"))
+
+import callgrind_segments  # noqa: E402
 
 from gcs_bridge.core.assembly import build_vehicle  # noqa: E402
 from gcs_bridge.model import load_vehicle  # noqa: E402
@@ -119,16 +124,33 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--calls", type=int, default=10000, help="calls per row per round")
     parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--instructions", type=int, default=0, metavar="CALLS",
+                        help="also count instructions per call under callgrind over CALLS calls")
     args = parser.parse_args()
     timed, order = cases()
-    stats = best_medians(timed, args.calls, args.rounds)
+    report(timed, order, args.calls, args.rounds, args.instructions)
+
+
+def report(timed: dict[str, Callable[[], object]], order: list[str], calls: int, rounds: int,
+           instruction_calls: int) -> None:
+    """Print the markdown table: medians, p90, ratio to the floor (the first case), and with
+    ``instruction_calls`` the callgrind counts and their ratio."""
+    counts = callgrind_segments.instructions_per_call(timed, instruction_calls) if instruction_calls else None
+    stats = best_medians(timed, calls, rounds)
     floor_name = next(iter(timed))
     floor = stats[floor_name][0]
-    print("| case | median µs | p90 µs | × floor |\n|---|---|---|---|")
-    for name in order:
+    head = "| case | median µs | p90 µs | × floor |"
+    if counts is not None:
+        head += " instructions | × floor |"
+    print(head + "\n|" + "---|" * head.count(" |"))
+    for name in [*order, floor_name]:
         med, p90 = stats[name]
-        print(f"| {name} | {med:.1f} | {p90:.1f} | {med / floor:.1f} |")
-    print(f"| {floor_name} | {floor:.1f} | {stats[floor_name][1]:.1f} | 1.0 |")
+        row = f"| {name} | {med:.1f} | {p90:.1f} | {med / floor:.1f} |"
+        if counts is not None:
+            row += f" {counts[name]:,.0f} | {counts[name] / counts[floor_name]:.1f} |"
+        print(row)
+    if instruction_calls and counts is None:
+        print("\n(valgrind is not installed: no instruction counts)")
 
 
 if __name__ == "__main__":

@@ -229,8 +229,24 @@ class ThrusterAllocator(_HealthMixin):
         healthy: (N,) bool, False = failed thruster (its column is removed, its force is exactly 0).
     """
 
-    __slots__ = ("_bits", "_cache", "_dirs", "_full", "_g", "_half", "_hi", "_hi_l", "_lo", "_lo_l", "_mid",
-                 "_n_free", "_ones")
+    __slots__ = (
+        "_bits",
+        "_cache",
+        "_dirs",
+        "_full",
+        "_g",
+        "_half",
+        "_half_l",
+        "_healthy_l",
+        "_hi",
+        "_hi_l",
+        "_lo",
+        "_lo_l",
+        "_mid",
+        "_mid_l",
+        "_n_free",
+        "_ones",
+    )
 
     def __init__(self, B: ArrayLike, force_min_N: ArrayLike, force_max_N: ArrayLike, *,
                  priority_groups: PriorityGroups | None = None, wrench_weights: ArrayLike | None = None,
@@ -255,6 +271,8 @@ class ThrusterAllocator(_HealthMixin):
         self._lo_l, self._hi_l = self._lo.tolist(), self._hi.tolist()
         self._mid = np.where(ok, (g.lo + g.hi) / 2, 0.0)
         self._half = np.where(ok, (g.hi - g.lo) / 2, np.inf)
+        self._mid_l, self._half_l = self._mid.tolist(), self._half.tolist()
+        self._healthy_l = ok.tolist()
         self._dirs = tuple(g.R * m for m in g.members)  # tau -> d_k = R tau_k
         self._ones = np.ones(len(g.groups))
         cache[self._bits] = (g.P, g.rank)
@@ -301,14 +319,19 @@ class ThrusterAllocator(_HealthMixin):
         if not isfinite(tau @ tau):
             raise ValueError(f"tau must be finite (and |tau| < 1e150); got {tau!r}.")
         f = g.P @ tau
-        if (np.abs(f - self._mid) < self._half).all():  # strictly inside: nothing saturates
+        # strictly inside, |f - mid| < half for every thruster: nothing saturates (scalar code: for N ~ 8
+        # one loop costs less than the four numpy calls of the array form)
+        for fi, mid, half in zip(f.tolist(), self._mid_l, self._half_l, strict=True):
+            if not abs(fi - mid) < half:
+                break
+        else:
             achieved = g.B @ f
             return AllocationResult(f, achieved, tau - achieved, np.zeros(f.shape, bool), self._ones.copy())
 
         # Saturated path. Scalar Python on lists: for N ~ 8 this is several times faster than
         # small-array numpy calls; only the matrix-vector products stay in numpy.
-        B, lo, hi, N = g.B, self._lo_l, self._hi_l, g.B.shape[1]
-        fl = [0.0] * N
+        B, lo, hi = g.B, self._lo_l, self._hi_l
+        fl = [0.0] * B.shape[1]
         alphas = [1.0] * len(self._dirs)
         for k, dir_map in enumerate(self._dirs):
             d = dir_map @ tau
@@ -328,12 +351,11 @@ class ThrusterAllocator(_HealthMixin):
                 step = step_arr.tolist()
                 # Ratio test: largest du with lo <= f + du*step <= hi.
                 du, j = 1.0 - done, -1
-                for i in range(N):
-                    s = step[i]
+                for i, (s, fi, hi_i, lo_i) in enumerate(zip(step, fl, hi, lo, strict=True)):
                     if s > 0.0:
-                        r_i = (hi[i] - fl[i]) / s
+                        r_i = (hi_i - fi) / s
                     elif s < 0.0:
-                        r_i = (lo[i] - fl[i]) / s
+                        r_i = (lo_i - fi) / s
                     else:
                         continue
                     if r_i < du:
@@ -348,10 +370,14 @@ class ThrusterAllocator(_HealthMixin):
                 free &= ~(1 << j)
             alphas[k] = min(done, 1.0)
 
-        f = np.minimum(np.maximum(np.array(fl), self._lo), self._hi)  # rounding overshoot, exact 0 if failed
+        # clamp (rounding overshoot; exact 0 for a failed thruster, whose bounds are 0) and flag the
+        # healthy thrusters at a bound: the array form's comparisons, element by element
+        clamped = [min(max(fi, lo_i), hi_i) for fi, lo_i, hi_i in zip(fl, lo, hi, strict=True)]
+        saturated = [(fi >= hi_i or fi <= lo_i) and ok
+                     for fi, lo_i, hi_i, ok in zip(clamped, lo, hi, self._healthy_l, strict=True)]
+        f = np.array(clamped)
         achieved = B @ f
-        saturated = ((f >= self._hi) | (f <= self._lo)) & g.healthy
-        return AllocationResult(f, achieved, tau - achieved, saturated, np.array(alphas))
+        return AllocationResult(f, achieved, tau - achieved, np.array(saturated), np.array(alphas))
 
 
 class PseudoInverseAllocator(_HealthMixin):

@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from gcs_bridge.control.law import LawOutput, VelocityLaw
 from gcs_bridge.control.rate_filter import first_order_gain
+from gcs_bridge.model.straight_line import array_of
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -45,6 +46,15 @@ class ControllerState:
     setpoint_filtered: Array | None  # low-pass state of ν_d for its derivative; None before the first sample
     setpoint_rate: Array           # last ν̇_d estimate (held when dt <= 0)
 
+    @classmethod
+    def of(cls, z: Array, integrating: BoolArray, setpoint_filtered: Array | None,
+           setpoint_rate: Array) -> ControllerState:
+        """The constructor's object without a frozen __init__'s per-field object.__setattr__ (hot path)."""
+        out = object.__new__(cls)
+        out.__dict__.update(z=z, integrating=integrating, setpoint_filtered=setpoint_filtered,
+                            setpoint_rate=setpoint_rate)
+        return out
+
 
 @dataclass(frozen=True, eq=False)
 class ControlStep:
@@ -53,6 +63,13 @@ class ControlStep:
     law: LawOutput
     nu_d_dot: Array
     setpoint_filtered: Array
+
+    @classmethod
+    def of(cls, law: LawOutput, nu_d_dot: Array, setpoint_filtered: Array) -> ControlStep:
+        """The constructor's object without a frozen __init__'s per-field object.__setattr__ (hot path)."""
+        out = object.__new__(cls)
+        out.__dict__.update(law=law, nu_d_dot=nu_d_dot, setpoint_filtered=setpoint_filtered)
+        return out
 
 
 class VelocityController:
@@ -98,7 +115,7 @@ class VelocityController:
                 nu_d_dot: Array | None, dt: float) -> ControlStep:
         """τ for this period. ``nu_d_dot`` None means: estimate it from the ν_d stream. dt (s) is the time
         since the previous call; dt <= 0 (a repeated or backward timestamp) holds the last estimate."""
-        if self.law._straight is not None and nu.ndim == 1 and np.ndim(nu_d) == 1 and state.z.ndim == 1:
+        if self.law.scalar_wrench is not None and nu.ndim == 1 and np.ndim(nu_d) == 1 and state.z.ndim == 1:
             return self._compute_one(state, nu, R_NB, nu_d, nu_d_dot, dt)
         filtered = state.setpoint_filtered
         if nu_d_dot is None:
@@ -122,7 +139,7 @@ class VelocityController:
                      nu_d_dot: Array | None, dt: float) -> ControlStep:
         """`compute` for one vehicle in scalar code (the same operations in the same order), with one
         conversion to numpy at the end."""
-        assert self.law._straight is not None
+        assert self.law.scalar_wrench is not None
         nu_l, nu_d_l = nu.tolist(), np.asarray(nu_d, dtype=float).tolist()
         filtered = state.setpoint_filtered
         if nu_d_dot is not None:
@@ -137,18 +154,18 @@ class VelocityController:
         else:
             filtered_l, rate = filtered.tolist(), state.setpoint_rate.tolist()
         z_dot = [(x - y) * i for x, y, i in zip(nu_d_l, nu_l, state.integrating.tolist(), strict=True)]
-        flat = self.law._straight(nu_l, nu_d_l, rate, state.z.tolist(), z_dot, R_NB[2].tolist())
+        flat = self.law.scalar_wrench(nu_l, nu_d_l, rate, state.z.tolist(), z_dot, R_NB[2].tolist())
         n = len(nu_l)
-        out = np.array(flat + rate + filtered_l).reshape(7, n)
-        law_out = LawOutput(tau=out[0], nu=nu, nu_error=out[1], s=out[2], nu_r=out[3], nu_r_dot=out[4])
-        return ControlStep(law=law_out, nu_d_dot=out[5], setpoint_filtered=out[6])
+        out = array_of(flat + rate + filtered_l)
+        law_out = LawOutput.of(out[:n], nu, out[n:2 * n], out[2 * n:3 * n], out[3 * n:4 * n], out[4 * n:5 * n])
+        return ControlStep.of(law_out, out[5 * n:6 * n], out[6 * n:])
 
     def integration_mask(self, step: ControlStep, unallocated: Array | None) -> BoolArray:
         """Which DOFs integrate given the wrench the allocator could not deliver (see module docstring)."""
         nu_error = step.law.nu_error
         if self.anti_windup == "none" or unallocated is None:
             return self._all_true(nu_error.shape)
-        if self.law._straight_push is not None and nu_error.ndim == 1 and unallocated.ndim == 1:
+        if self.law.scalar_integral_push is not None and nu_error.ndim == 1 and unallocated.ndim == 1:
             return self._mask_one(step, unallocated)
         short = np.abs(unallocated) > self.unallocated_tolerance * (1.0 + np.abs(step.law.tau))
         if not short.any():
@@ -159,13 +176,13 @@ class VelocityController:
 
     def _mask_one(self, step: ControlStep, unallocated: Array) -> BoolArray:
         """`integration_mask` for one vehicle in scalar code (the same comparisons)."""
-        assert self.law._straight_push is not None
+        assert self.law.scalar_integral_push is not None
         tol = self.unallocated_tolerance
         short_l = unallocated.tolist()
         short = [abs(u) > tol * (1.0 + abs(t)) for u, t in zip(short_l, step.law.tau.tolist(), strict=True)]
         if not any(short):
             return self._all_true(step.law.nu_error.shape)
-        push = self.law._straight_push(step.law.nu.tolist(), step.law.nu_error.tolist())
+        push = self.law.scalar_integral_push(step.law.nu.tolist(), step.law.nu_error.tolist())
         return np.array([not (sh and _same_sign(u, p)) for sh, u, p in zip(short, short_l, push, strict=True)])
 
     def advance(self, state: ControllerState, step: ControlStep, unallocated: Array | None,
@@ -179,8 +196,7 @@ class VelocityController:
         else:
             z = state.z + h * step.law.nu_error * state.integrating
         integrating = self.integration_mask(step, unallocated)
-        return ControllerState(z=z, integrating=integrating, setpoint_filtered=step.setpoint_filtered,
-                               setpoint_rate=step.nu_d_dot)
+        return ControllerState.of(z, integrating, step.setpoint_filtered, step.nu_d_dot)
 
 
 def _same_sign(a: float, b: float) -> bool:

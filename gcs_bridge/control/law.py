@@ -29,7 +29,7 @@ from gcs_bridge.control.decomposition import (
     transformed_velocity,
 )
 from gcs_bridge.model.dynamics import VehicleModel, matvec
-from gcs_bridge.model.straight_line import compile_function, linear_terms, sum_of_products, unpack
+from gcs_bridge.model.straight_line import array_of, compile_function, linear_terms, sum_of_products, unpack
 
 Array = NDArray[np.float64]
 
@@ -65,6 +65,14 @@ class LawOutput:
     nu_r: Array         # ν_r = ν_d + Λz
     nu_r_dot: Array     # ν̇_r = ν̇_d + Λż
 
+    @classmethod
+    def of(cls, tau: Array, nu: Array, nu_error: Array, s: Array, nu_r: Array, nu_r_dot: Array) -> LawOutput:
+        """The same object as the constructor builds, for the hot path (a frozen dataclass's __init__
+        sets each field through object.__setattr__, which costs more than the law's arithmetic)."""
+        out = object.__new__(cls)
+        out.__dict__.update(tau=tau, nu=nu, nu_error=nu_error, s=s, nu_r=nu_r, nu_r_dot=nu_r_dot)
+        return out
+
 
 @dataclass(frozen=True, eq=False)
 class VelocityLaw:
@@ -78,9 +86,9 @@ class VelocityLaw:
     K_D: Array = field(init=False)
     name: str = field(init=False, default="velocity law")
     _linear: Array = field(init=False, repr=False)  # [M, K_D, k_I] acting on [ν̇_r; s; z]
-    # one vehicle: the whole of `wrench` as straight-line scalar code (None for a batch)
-    _straight: Callable[..., list[float]] | None = field(init=False, repr=False, default=None)
-    _straight_push: Callable[[list[float], list[float]], list[float]] | None = field(init=False, repr=False,
+    # one vehicle: `wrench` and `integral_push` as straight-line scalar code on lists (None for a batch)
+    scalar_wrench: Callable[..., list[float]] | None = field(init=False, repr=False, default=None)
+    scalar_integral_push: Callable[[list[float], list[float]], list[float]] | None = field(init=False, repr=False,
                                                                                       default=None)
 
     def __post_init__(self) -> None:
@@ -90,8 +98,8 @@ class VelocityLaw:
         M = np.broadcast_to(self.model.M, K_D.shape)
         object.__setattr__(self, "_linear", np.concatenate([M, K_D, _diag(self.gains.k_I)], axis=-1))
         if K_D.ndim == 2 and self.model.M.ndim == 2 and self.gains.Lambda.ndim == 1:
-            object.__setattr__(self, "_straight", self._straight_line_wrench())
-            object.__setattr__(self, "_straight_push", self._straight_line_push())
+            object.__setattr__(self, "scalar_wrench", self._straight_line_wrench())
+            object.__setattr__(self, "scalar_integral_push", self._straight_line_push())
 
     def _straight_line_wrench(self) -> Callable[..., list[float]]:
         """`wrench` for one vehicle as compiled scalar code: ``f(ν, ν_d, ν̇_d, z, ż or None, d)`` on lists
@@ -139,14 +147,13 @@ class VelocityLaw:
         """τ for measured ν (..., n), attitude R_NB (..., 3, 3), setpoint ν_d and its rate ν̇_d (..., n),
         integral state z (..., n). ``z_dot`` is the integrator's actual rate (defaults to ν̃; anti-windup
         passes the frozen rate so that ν̇_r is the true derivative of ν_r)."""
-        straight = self._straight
+        straight = self.scalar_wrench
         if straight is not None and nu.ndim == 1 and nu_d.ndim == 1 and z.ndim == 1 and R_NB.ndim == 2 \
                 and np.ndim(nu_d_dot) == 1 and (z_dot is None or z_dot.ndim == 1):
             n = nu.shape[0]
-            flat = straight(nu.tolist(), nu_d.tolist(), nu_d_dot.tolist(), z.tolist(),
-                            None if z_dot is None else z_dot.tolist(), R_NB[2].tolist())
-            out = np.array(flat).reshape(5, n)
-            return LawOutput(tau=out[0], nu=nu, nu_error=out[1], s=out[2], nu_r=out[3], nu_r_dot=out[4])
+            out = array_of(straight(nu.tolist(), nu_d.tolist(), nu_d_dot.tolist(), z.tolist(),
+                                    None if z_dot is None else z_dot.tolist(), R_NB[2].tolist()))
+            return LawOutput.of(out[:n], nu, out[n:2 * n], out[2 * n:3 * n], out[3 * n:4 * n], out[4 * n:])
         m = self.model
         lam = self.gains.Lambda
         nu_error = nu_d - nu

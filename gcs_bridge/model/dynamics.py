@@ -249,8 +249,8 @@ class VehicleModel:
         n = self.n_dof
         basis = [*nu, *(f"abs_{x}" for x in nu), *(f"sq_{x}" for x in nu)] if self._has_nonlinear_damping else [*nu]
         W = self._velocity_tensor.reshape(n, len(basis), n)
-        terms = [[(float(W[i, b, j]), (basis[b], v[j])) for b in range(len(basis)) for j in range(n)]
-                 for i in range(n)]
+        terms: list[list[Term]] = [[(float(W[i, b, j]), (basis[b], v[j])) for b in range(len(basis))
+                                    for j in range(n)] for i in range(n)]
         if self._has_damping:
             for row, extra in zip(terms, linear_terms(self._D_L, v), strict=True):
                 row += extra

@@ -8,13 +8,16 @@ hold, as a digital controller applies it).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
+from weakref import WeakKeyDictionary
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gcs_bridge.model.dynamics import VehicleModel, matvec
 from gcs_bridge.model.kinematics import quaternion_from_euler, quaternion_rate
+from gcs_bridge.model.straight_line import compile_function, linear_terms, sum_of_products, unpack
 
 Array = NDArray[np.float64]
 
@@ -93,6 +96,63 @@ def rk4_step(f: Callable[[Array], Array], x: Array, dt: float) -> Array:
 
 def step_plant(model: VehicleModel, x: Array, tau: Array, dt: float) -> Array:
     """Advance the plant by dt under a held τ; the quaternion is renormalised after the step."""
+    if x.ndim == 1 and model.M.ndim == 2 and np.ndim(tau) == 1:
+        return np.array(_step_one(_scalar_derivative(model), x.tolist(), np.asarray(tau, dtype=float).tolist(), dt))
     x_next = rk4_step(lambda s: plant_derivative(model, s, tau), x, dt)
     x_next[..., Q_NB] /= np.linalg.norm(x_next[..., Q_NB], axis=-1, keepdims=True)
     return x_next
+
+
+ScalarDerivative = Callable[[list[float], list[float]], list[float]]
+_SCALAR_DERIVATIVES: WeakKeyDictionary[VehicleModel, ScalarDerivative] = WeakKeyDictionary()
+
+
+def _step_one(f: ScalarDerivative, x: list[float], tau: list[float], dt: float) -> list[float]:
+    """`step_plant` for one vehicle on lists: the same RK4 combinations in the same order."""
+    h = 0.5 * dt
+    k1 = f(x, tau)
+    k2 = f([a + h * b for a, b in zip(x, k1, strict=True)], tau)
+    k3 = f([a + h * b for a, b in zip(x, k2, strict=True)], tau)
+    k4 = f([a + dt * b for a, b in zip(x, k3, strict=True)], tau)
+    c = dt / 6.0
+    out = [a + c * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)]
+    q0, q1, q2, q3 = out[3:7]
+    norm = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    out[3:7] = q0 / norm, q1 / norm, q2 / norm, q3 / norm
+    return out
+
+
+def _scalar_derivative(model: VehicleModel) -> ScalarDerivative:
+    """`plant_derivative` of one (unbatched) model as compiled scalar code on lists, built on first use."""
+    f = _SCALAR_DERIVATIVES.get(model)
+    if f is None:
+        f = _SCALAR_DERIVATIVES[model] = _compile_derivative(model)
+    return f
+
+
+def _compile_derivative(model: VehicleModel) -> ScalarDerivative:
+    """ẋ = [R_NB v_B; T_q(q) ω_B; ν̇] with R_NB the homogeneous quadratic of `_rotation_homogeneous`, T_q of
+    `quaternion_rate` and ν̇ = M⁻¹(τ − (C(ν) + D(ν))ν − g) over the model's DOFs (zero in the others)."""
+    sel = list(model.dof_indices)
+    n = len(sel)
+    nu_full = [f"v{i}" for i in range(6)]
+    nu, tau, rhs = [nu_full[k] for k in sel], [f"t{i}" for i in range(n)], [f"rhs{i}" for i in range(n)]
+    body = [unpack(["p0", "p1", "p2", "qn", "q1", "q2", "q3", *nu_full], "x"), unpack(tau, "tau")]
+    body += [
+        "R00 = qn * qn + q1 * q1 - q2 * q2 - q3 * q3", "R01 = 2 * (q1 * q2 - q3 * qn)", "R02 = 2 * (q1 * q3 + q2 * qn)",
+        "R10 = 2 * (q1 * q2 + q3 * qn)", "R11 = qn * qn - q1 * q1 + q2 * q2 - q3 * q3", "R12 = 2 * (q2 * q3 - q1 * qn)",
+        "R20 = 2 * (q1 * q3 - q2 * qn)", "R21 = 2 * (q2 * q3 + q1 * qn)", "R22 = qn * qn - q1 * q1 - q2 * q2 + q3 * q3",
+    ]
+    lines, terms = model.straight_line_terms(nu, nu, ["R20", "R21", "R22"])
+    body += lines
+    body += [f"{rhs[i]} = {tau[i]} - ({sum_of_products(terms[i])})" for i in range(n)]
+    accel = linear_terms(model.M_inv, rhs)
+    dv = ["0.0"] * 6
+    for i, k in enumerate(sel):
+        dv[k] = f"({sum_of_products(accel[i])})"
+    body.append("return [" + ", ".join([
+        "R00 * v0 + R01 * v1 + R02 * v2", "R10 * v0 + R11 * v1 + R12 * v2", "R20 * v0 + R21 * v1 + R22 * v2",
+        "-0.5 * (q1 * v3 + q2 * v4 + q3 * v5)", "0.5 * (qn * v3 - q3 * v4 + q2 * v5)",
+        "0.5 * (q3 * v3 + qn * v4 - q1 * v5)", "0.5 * (-q2 * v3 + q1 * v4 + qn * v5)", *dv]) + "]")
+    derivative: ScalarDerivative = compile_function("plant_derivative", ["x", "tau"], body)
+    return derivative

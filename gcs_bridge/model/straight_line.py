@@ -11,6 +11,7 @@ differ (the results agree to rounding, ~1e-16 relative).
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
@@ -49,7 +50,7 @@ def compile_function(name: str, args: Sequence[str], body: Sequence[str]) -> Cal
     ``abs`` available; returns the function."""
     source = f"def {name}({', '.join(args)}):\n" + "".join(f"    {line}\n" for line in body)
     namespace: dict[str, Any] = {"__builtins__": {"abs": abs}}
-    exec(compile(source, f"<straight-line {name}>", "exec"), namespace)  # noqa: S102 - source built above from floats
+    exec(compile(source, f"<straight-line {name}>", "exec"), namespace)  # source: names and float literals
     function: Callable[..., Any] = namespace[name]
     function.source = source  # type: ignore[attr-defined]  # kept for inspection and tests
     return function
@@ -58,3 +59,15 @@ def compile_function(name: str, args: Sequence[str], body: Sequence[str]) -> Cal
 def unpack(names: Sequence[str], source: str) -> str:
     """``a0, a1, a2 = source`` (a trailing comma for one name)."""
     return f"{', '.join(names)}{',' if len(names) == 1 else ''} = {source}"
+
+
+_PACKERS: dict[int, Callable[..., bytes]] = {}
+
+
+def array_of(values: list[float]) -> Array:
+    """A new (writable) float64 array of a list of floats: for a few dozen values packing them into bytes
+    and viewing those is about half the work of np.array's per-element type discovery."""
+    pack = _PACKERS.get(len(values))
+    if pack is None:
+        pack = _PACKERS[len(values)] = struct.Struct(f"{len(values)}d").pack
+    return np.frombuffer(bytearray(pack(*values)))

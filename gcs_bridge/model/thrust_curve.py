@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from bisect import bisect_right
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from math import isfinite
 from typing import Any, overload
 
 import numpy as np
@@ -24,6 +26,28 @@ def _finite_input(x: ArrayLike, name: str) -> Array:
 
 def _out(x: Array) -> float | Array:
     return float(x) if x.ndim == 0 else x
+
+
+_Table = tuple[list[float], list[float], list[float]]  # xp, fp, slopes of one piecewise-linear branch
+
+
+def _table(xp: Array, fp: Array) -> _Table:
+    x, f = xp.tolist(), fp.tolist()
+    return x, f, [(f[j + 1] - f[j]) / (x[j + 1] - x[j]) for j in range(len(x) - 1)]
+
+
+def _interp(x: float, table: _Table) -> float:
+    """np.interp(x, xp, fp) for one float, case by case as numpy's arr_interp computes it (so the result
+    is the same double): clamped at the ends, exact at the table points, else slope·(x − xp_j) + fp_j."""
+    xp, fp, slopes = table
+    if x <= xp[0]:
+        return fp[0]
+    if x >= xp[-1]:
+        return fp[-1]
+    j = bisect_right(xp, x) - 1
+    if xp[j] == x:
+        return fp[j]
+    return slopes[j] * (x - xp[j]) + fp[j]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -113,6 +137,12 @@ class ThrustCurve:
         out = np.where(fo > 0, np.interp(fo, *self._pos), np.interp(fo, *self._neg))
         return _out(np.where(fo == 0, self._zero_command, out))
 
+    def scalar_tables(self) -> tuple[_Table, tuple[float, float, float, _Table, _Table]]:
+        """The curve as lists for scalar evaluation: the forward table (command -> force), and for the
+        inverse the force bounds, the command for 0 N and the two branch tables (force -> command)."""
+        return (_table(self.command, self.force_N),
+                (self.force_min_N, self.force_max_N, self._zero_command, _table(*self._pos), _table(*self._neg)))
+
     def _key(self) -> tuple[bytes, bytes]:
         return self.command.tobytes(), self.force_N.tobytes()
 
@@ -126,46 +156,50 @@ class ThrustCurve:
 class ThrustCurveSet:
     """One curve per thruster, applied to (N,) vectors.
 
-    Thrusters sharing a curve (equal tables) are evaluated together in one vectorised call, so a vehicle
-    with identical thrusters costs one curve evaluation, not N.
+    One vehicle's N thrusters are evaluated in scalar code, thruster by thruster: for N ~ 8 that is
+    several times faster than the ~10 small numpy calls of the array form, and gives the same doubles.
     """
 
-    __slots__ = ("_groups", "curves", "force_max_N", "force_min_N")
-    _groups: tuple[tuple[ThrustCurve, NDArray[np.intp] | None], ...]  # (curve, its thrusters or None for all)
+    __slots__ = ("_forward", "_inverse", "curves", "force_max_N", "force_min_N")
 
     def __init__(self, curves: Sequence[ThrustCurve]) -> None:
         self.curves = tuple(curves)
         if not self.curves or not all(isinstance(c, ThrustCurve) for c in self.curves):
             raise ValueError("ThrustCurveSet needs a non-empty sequence of ThrustCurve.")
-        index: dict[ThrustCurve, list[int]] = {}
-        for i, c in enumerate(self.curves):
-            index.setdefault(c, []).append(i)
-        n = len(self.curves)
-        # A single shared curve needs no gather/scatter.
-        self._groups = tuple((c, None if len(ix) == n else np.array(ix)) for c, ix in index.items())
         self.force_min_N = np.array([c.force_min_N for c in self.curves])
         self.force_max_N = np.array([c.force_max_N for c in self.curves])
         self.force_min_N.setflags(write=False)
         self.force_max_N.setflags(write=False)
+        # scalar tables per thruster for the one-vector hot path (see `_interp`)
+        self._forward = [c.scalar_tables()[0] for c in self.curves]
+        self._inverse = [c.scalar_tables()[1] for c in self.curves]
 
     def __len__(self) -> int:
         return len(self.curves)
 
-    def _apply(self, x: ArrayLike, method: Callable[[ThrustCurve, Array], Array]) -> Array:
-        x = np.asarray(x, dtype=float)
-        if x.shape != (len(self.curves),):
-            raise ValueError(f"expected shape ({len(self.curves)},); got {x.shape}.")
-        if self._groups[0][1] is None:
-            return method(self._groups[0][0], x)
-        out = np.empty_like(x)
-        for curve, ix in self._groups:
-            out[ix] = method(curve, x[ix])
-        return out
+    def _scalars(self, x: ArrayLike, name: str) -> list[float]:
+        values = np.asarray(x, dtype=float)
+        if values.shape != (len(self.curves),):
+            raise ValueError(f"expected shape ({len(self.curves)},); got {values.shape}.")
+        listed: list[float] = values.tolist()
+        if not all(isfinite(v) for v in listed):
+            raise ValueError(f"{name} must be finite; got {x!r}.")
+        return listed
 
     def force_from_command(self, commands: ArrayLike) -> Array:
-        """(N,) thrust, N, for (N,) normalised commands."""
-        return self._apply(commands, ThrustCurve.force_from_command)
+        """(N,) thrust, N, for (N,) normalised commands (`ThrustCurve.force_from_command` per thruster,
+        in scalar code: the same doubles as np.interp, without its per-call overhead)."""
+        return np.array(self.force_from_command_list(self._scalars(commands, "command")))
+
+    def force_from_command_list(self, commands: list[float]) -> list[float]:
+        """`force_from_command` on a list of N finite floats (not checked), for scalar hot paths."""
+        return [_interp(c, table) for c, table in zip(commands, self._forward, strict=True)]
 
     def command_from_force(self, forces_N: ArrayLike) -> Array:
-        """(N,) normalised commands for (N,) thrusts, N."""
-        return self._apply(forces_N, ThrustCurve.command_from_force)
+        """(N,) normalised commands for (N,) thrusts, N (`ThrustCurve.command_from_force` per thruster,
+        in scalar code: the same doubles)."""
+        out = []
+        for f, (lo, hi, zero, pos, neg) in zip(self._scalars(forces_N, "force_N"), self._inverse, strict=True):
+            f = lo if f < lo else hi if f > hi else f
+            out.append(_interp(f, pos) if f > 0 else _interp(f, neg) if f < 0 else zero)
+        return np.array(out)
