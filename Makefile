@@ -41,7 +41,7 @@ fuzz: bytecode
 	$(PY) tools/fuzz_mavlink.py --frames 1000000
 
 bench: bytecode
-	MPLBACKEND=Agg $(PY) tools/bench.py
+	MPLBACKEND=Agg $(PY) tools/bench.py $(if $(INSTRUCTIONS),--instructions)
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

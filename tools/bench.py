@@ -1,11 +1,14 @@
 """`make bench`: speed of the control path, reported as medians and as ratios to a floor measured in
 the same run (the machine is shared and noisy; ratios travel better than absolute numbers).
 
-    python tools/bench.py [--quick] [--skip-paper]
+    python tools/bench.py [--quick] [--skip-paper] [--instructions]
 
-Sections: one control step (law + 6x8 saturation-aware allocation, BlueROV2 Heavy) against a bare numpy
-step; allocation cases (tools/bench_allocation.py); the wall time of the paper reproduction
-(8 runs x 60 s at 1 kHz). Targets: DESIGN.md §6.
+Sections: the bench scripts of `BENCH_SCRIPTS` (each prints its own markdown: one control step part by
+part, one simulator step, the in-process closed loop, loopback latency, the fleet), then allocation
+cases (tools/bench_allocation.py), DroneCAN encoding, lockstep over UDP and the wall time of the paper
+reproduction (8 runs x 60 s at 1 kHz). ``--instructions`` adds callgrind instruction counts where a
+script offers them (minutes under valgrind; a measure the load of a shared machine does not move).
+Targets: DESIGN.md §6 and issue 12.
 """
 
 from __future__ import annotations
@@ -21,11 +24,31 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
-from gcs_bridge.core.assembly import build_vehicle  # noqa: E402
 from gcs_bridge.model import load_vehicle  # noqa: E402
-from gcs_bridge.model.kinematics import rotation_zyx  # noqa: E402
 
 VEHICLES = ROOT / "configs" / "vehicles"
+
+
+# One line per bench script: (section title, script in tools/, its arguments, its arguments with --quick).
+# A script prints markdown to stdout; the scripts that take --instructions CALLS also count instructions.
+BENCH_SCRIPTS: list[tuple[str, str, list[str], list[str]]] = [
+    ("control step (BlueROV2 Heavy, 6 DOF x 8 thrusters)", "bench_control.py", [], ["--calls", "2000"]),
+    ("one simulator step (BlueROV2 Heavy, 100 Hz)", "bench_simulator.py", [], ["--calls", "1000"]),
+    ("in-process closed loop (gcs_bridge.testing.SystemPair)", "bench_pair.py", [], ["--seconds", "5"]),
+    ("loopback latency (tools/bench_latency.py)", "bench_latency.py", ["--samples", "3000"], ["--samples", "1000"]),
+    ("fleet through one zenoh router (tools/bench_fleet.py)", "bench_fleet.py",
+     ["--counts", "1,10,25,50,100", "--seconds", "4"], ["--counts", "1,10,50", "--seconds", "2"]),
+]
+INSTRUCTION_CALLS = {"bench_control.py": "300", "bench_simulator.py": "300", "bench_pair.py": "20"}
+
+
+def run_script(title: str, script: str, args: list[str]) -> None:
+    import subprocess
+
+    print(f"\n## {title}\n")
+    out = subprocess.run([sys.executable, str(ROOT / "tools" / script), *args], cwd=ROOT, capture_output=True,
+                         text=True, timeout=3600)
+    print(out.stdout.strip() or out.stderr.strip()[-800:])
 
 
 def _median_us(fn, n: int, rounds: int = 5) -> tuple[float, float]:
@@ -41,51 +64,6 @@ def _median_us(fn, n: int, rounds: int = 5) -> tuple[float, float]:
         if med < best[0]:
             best = (med, float(np.percentile(samples, 90)) / 1e3)
     return best
-
-
-def control_step(n: int) -> list[tuple[str, float, float, float]]:
-    setup = build_vehicle(load_vehicle(VEHICLES / "bluerov2_heavy.toml"))
-    ctl, alloc, curves = setup.controller(), setup.actuation.allocator, setup.actuation.curves
-    model = setup.model
-    R = rotation_zyx(0.05, 0.02, 0.3)
-    nu = np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.05])
-    cases = {"in bounds": np.array([0.3, 0.1, 0.0, 0.0, 0.0, 0.1]), "saturated": np.array([2.0, 1.5, 1.0, 0, 0, 1.0])}
-    # the floor: a bare numpy P-controller step of the same shape (M K e + C v, pinv allocation, clamp, finite check)
-    M, P = model.M, np.linalg.pinv(setup.actuation.B)
-    K = np.full(6, 3.0)
-    C = model.coriolis(nu)
-    lo, hi = np.full(8, -40.0), np.full(8, 51.5)
-
-    def floor_step() -> None:
-        tau = M @ (K * (cases["in bounds"] - nu)) + C @ nu
-        u = np.minimum(np.maximum(P @ tau, lo), hi)
-        bool(np.isfinite(u).all())
-
-    floor, _ = _median_us(floor_step, n)
-
-    def steps_for(state, nu_d):  # the two timed steps of one case, bound to that case's state and setpoint
-        def step() -> None:
-            s = ctl.compute(state, nu, R, nu_d, None, 0.01)
-            result = alloc.allocate(s.law.tau)
-            ctl.advance(state, s, result.wrench_unallocated, 0.01)
-
-        def step_with_curves() -> None:
-            s = ctl.compute(state, nu, R, nu_d, None, 0.01)
-            result = alloc.allocate(s.law.tau)
-            curves.command_from_force(result.forces_N)
-            ctl.advance(state, s, result.wrench_unallocated, 0.01)
-
-        return step, step_with_curves
-
-    rows = []
-    for label, nu_d in cases.items():
-        step, step_with_curves = steps_for(ctl.initial_state(), nu_d)
-        med, p90 = _median_us(step, n)
-        rows.append((f"control step, {label} (law + allocation)", med, p90, floor))
-        med, p90 = _median_us(step_with_curves, n)
-        rows.append((f"control step, {label}, + thrust curves", med, p90, floor))
-    rows.append(("floor: bare numpy P step + pinv + clamp", floor, floor, floor))
-    return rows
 
 
 def paper_wall_time() -> float:
@@ -204,33 +182,23 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
     parser.add_argument("--skip-paper", action="store_true")
+    parser.add_argument("--instructions", action="store_true", help="add callgrind instruction counts")
     args = parser.parse_args()
     n = 2000 if args.quick else 10000
-    print("## control step (BlueROV2 Heavy, 6 DOF x 8 thrusters)\n")
-    print("| case | median µs | p90 µs | × floor |\n|---|---|---|---|")
-    for name, med, p90, floor in control_step(n):
-        print(f"| {name} | {med:.1f} | {p90:.1f} | {med / floor:.1f} |")
+    for title, script, full, quick in BENCH_SCRIPTS:
+        extra = ["--instructions", INSTRUCTION_CALLS[script]] if args.instructions and script in INSTRUCTION_CALLS \
+            else []
+        run_script(title, script, (quick if args.quick else full) + extra)
     import bench_allocation
 
     print("\n## allocation (tools/bench_allocation.py)\n")
     print("| case | median µs | p90 µs | × floor |\n|---|---|---|---|")
     for row in bench_allocation.measure(repeats=n * 2 if not args.quick else n):
         print(f"| {row['name']} | {row['median_us']:.1f} | {row['p90_us']:.1f} | {row['ratio']:.1f} |")
-    import subprocess
-
-    print("\n## loopback latency (tools/bench_latency.py)\n")
-    latency = subprocess.run([sys.executable, str(ROOT / "tools" / "bench_latency.py"), "--samples",
-                              "1000" if args.quick else "3000"], cwd=ROOT, capture_output=True, text=True, timeout=900)
-    print(latency.stdout.strip() or latency.stderr.strip())
     print("\n## DroneCAN RawCommand, 8 ESCs (3 frames)\n")
     print("| case | median µs | p90 µs | × floor |\n|---|---|---|---|")
     for name, med, p90, floor in dronecan_rawcommand(n):
         print(f"| {name} | {med:.1f} | {p90:.1f} | {med / floor:.1f} |")
-    print("\n## fleet through one zenoh router (tools/bench_fleet.py)\n")
-    fleet = subprocess.run([sys.executable, str(ROOT / "tools" / "bench_fleet.py"), "--counts",
-                            "1,10,50" if args.quick else "1,10,25,50,100", "--seconds", "2" if args.quick else "4"],
-                           cwd=ROOT, capture_output=True, text=True, timeout=900)
-    print(fleet.stdout.strip() or fleet.stderr.strip()[-500:])
     print("\n## lockstep\n")
     print(lockstep_rate(10.0 if args.quick else 30.0))
     if not args.skip_paper:

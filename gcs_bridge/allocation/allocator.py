@@ -237,7 +237,6 @@ class ThrusterAllocator(_HealthMixin):
         "_g",
         "_half",
         "_half_l",
-        "_healthy_l",
         "_hi",
         "_hi_l",
         "_lo",
@@ -272,7 +271,6 @@ class ThrusterAllocator(_HealthMixin):
         self._mid = np.where(ok, (g.lo + g.hi) / 2, 0.0)
         self._half = np.where(ok, (g.hi - g.lo) / 2, np.inf)
         self._mid_l, self._half_l = self._mid.tolist(), self._half.tolist()
-        self._healthy_l = ok.tolist()
         self._dirs = tuple(g.R * m for m in g.members)  # tau -> d_k = R tau_k
         self._ones = np.ones(len(g.groups))
         cache[self._bits] = (g.P, g.rank)
@@ -330,8 +328,8 @@ class ThrusterAllocator(_HealthMixin):
 
         # Saturated path. Scalar Python on lists: for N ~ 8 this is several times faster than
         # small-array numpy calls; only the matrix-vector products stay in numpy.
-        B, lo, hi = g.B, self._lo_l, self._hi_l
-        fl = [0.0] * B.shape[1]
+        B, lo, hi, N = g.B, self._lo_l, self._hi_l, g.B.shape[1]
+        fl = [0.0] * N
         alphas = [1.0] * len(self._dirs)
         for k, dir_map in enumerate(self._dirs):
             d = dir_map @ tau
@@ -351,11 +349,12 @@ class ThrusterAllocator(_HealthMixin):
                 step = step_arr.tolist()
                 # Ratio test: largest du with lo <= f + du*step <= hi.
                 du, j = 1.0 - done, -1
-                for i, (s, fi, hi_i, lo_i) in enumerate(zip(step, fl, hi, lo, strict=True)):
+                for i in range(N):
+                    s = step[i]
                     if s > 0.0:
-                        r_i = (hi_i - fi) / s
+                        r_i = (hi[i] - fl[i]) / s
                     elif s < 0.0:
-                        r_i = (lo_i - fi) / s
+                        r_i = (lo[i] - fl[i]) / s
                     else:
                         continue
                     if r_i < du:
@@ -370,14 +369,10 @@ class ThrusterAllocator(_HealthMixin):
                 free &= ~(1 << j)
             alphas[k] = min(done, 1.0)
 
-        # clamp (rounding overshoot; exact 0 for a failed thruster, whose bounds are 0) and flag the
-        # healthy thrusters at a bound: the array form's comparisons, element by element
-        clamped = [min(max(fi, lo_i), hi_i) for fi, lo_i, hi_i in zip(fl, lo, hi, strict=True)]
-        saturated = [(fi >= hi_i or fi <= lo_i) and ok
-                     for fi, lo_i, hi_i, ok in zip(clamped, lo, hi, self._healthy_l, strict=True)]
-        f = np.array(clamped)
+        f = np.minimum(np.maximum(np.array(fl), self._lo), self._hi)  # rounding overshoot, exact 0 if failed
         achieved = B @ f
-        return AllocationResult(f, achieved, tau - achieved, np.array(saturated), np.array(alphas))
+        saturated = ((f >= self._hi) | (f <= self._lo)) & g.healthy
+        return AllocationResult(f, achieved, tau - achieved, saturated, np.array(alphas))
 
 
 class PseudoInverseAllocator(_HealthMixin):
