@@ -86,10 +86,9 @@ class VelocityLaw:
     K_D: Array = field(init=False)
     name: str = field(init=False, default="velocity law")
     _linear: Array = field(init=False, repr=False)  # [M, K_D, k_I] acting on [ν̇_r; s; z]
-    # one vehicle: `wrench` and `integral_push` as straight-line scalar code on lists (None for a batch)
-    scalar_wrench: Callable[..., list[float]] | None = field(init=False, repr=False, default=None)
-    scalar_integral_push: Callable[[list[float], list[float]], list[float]] | None = field(init=False, repr=False,
-                                                                                      default=None)
+    # one vehicle: `wrench` and `integral_push` as straight-line scalar code, compiled on first use
+    _one_vehicle: bool = field(init=False, repr=False, default=False)
+    _scalar: dict[str, Callable[..., list[float]]] = field(init=False, repr=False, default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "K_D", self.gain_matrix())
@@ -97,9 +96,33 @@ class VelocityLaw:
         K_D = self.K_D
         M = np.broadcast_to(self.model.M, K_D.shape)
         object.__setattr__(self, "_linear", np.concatenate([M, K_D, _diag(self.gains.k_I)], axis=-1))
-        if K_D.ndim == 2 and self.model.M.ndim == 2 and self.gains.Lambda.ndim == 1:
-            object.__setattr__(self, "scalar_wrench", self._straight_line_wrench())
-            object.__setattr__(self, "scalar_integral_push", self._straight_line_push())
+        object.__setattr__(self, "_one_vehicle",
+                           K_D.ndim == 2 and self.model.M.ndim == 2 and self.gains.Lambda.ndim == 1)
+
+    @property
+    def scalar_wrench(self) -> Callable[..., list[float]] | None:
+        """`wrench` for one vehicle on lists, ``f(ν, ν_d, ν̇_d, z, ż or None, d)`` with d = R_NB[2, :],
+        returning [τ, ν̃, s, ν_r, ν̇_r] flattened (None for a batch)."""
+        if not self._one_vehicle:
+            return None
+        f = self._scalar.get("wrench")
+        if f is None:
+            f = self._scalar["wrench"] = _cached(self._scalar_key("wrench"), self._straight_line_wrench)
+        return f
+
+    @property
+    def scalar_integral_push(self) -> Callable[[list[float], list[float]], list[float]] | None:
+        """`integral_push` for one vehicle on lists, ``f(ν, v)`` (None for a batch)."""
+        if not self._one_vehicle:
+            return None
+        f = self._scalar.get("push")
+        if f is None:
+            f = self._scalar["push"] = _cached(self._scalar_key("push"), self._straight_line_push)
+        return f
+
+    def _scalar_key(self, what: str) -> bytes:
+        return b"|".join([what.encode(), self.model.straight_line_key(), self._linear.tobytes(), self.K_D.tobytes(),
+                          self.gains.Lambda.tobytes(), self.gains.k_I.tobytes()])
 
     def _straight_line_wrench(self) -> Callable[..., list[float]]:
         """`wrench` for one vehicle as compiled scalar code: ``f(ν, ν_d, ν̇_d, z, ż or None, d)`` on lists
@@ -178,6 +201,20 @@ class VelocityLaw:
         """∂τ/∂z = (C(ν) + D(ν) + K_D)Λ + k_I, (..., n, n): how the integral state moves τ (anti-windup)."""
         m = self.model
         return (m.coriolis(nu) + m.damping(nu) + self.K_D) * self.gains.Lambda[..., None, :] + _diag(self.gains.k_I)
+
+
+_SCALAR_CODE: dict[bytes, Callable[..., list[float]]] = {}
+
+
+def _cached(key: bytes, build: Callable[[], Callable[..., list[float]]]) -> Callable[..., list[float]]:
+    """The compiled code for ``key``, written once (laws are rebuilt with the same numbers often: every
+    controller swap and PARAM change, every test example)."""
+    f = _SCALAR_CODE.get(key)
+    if f is None:
+        if len(_SCALAR_CODE) > 256:
+            _SCALAR_CODE.clear()
+        f = _SCALAR_CODE[key] = build()
+    return f
 
 
 def _diag(v: Array) -> Array:

@@ -236,6 +236,13 @@ class VehicleModel:
         out = matvec(self._velocity_tensor, outer.reshape(*outer.shape[:-2], -1))
         return out + matvec(self._D_L, v) if self._has_damping else out
 
+    def straight_line_key(self) -> bytes:
+        """Everything `straight_line_terms` and M⁻¹ depend on, as bytes: equal keys give equal code (a cache
+        key, so that rebuilding a model with the same numbers does not write its code again)."""
+        return b"|".join([repr((self.dof_indices, self._has_damping, self._has_nonlinear_damping)).encode(),
+                          self._velocity_tensor.tobytes(), self._D_L.tobytes(), self._restoring_matrix.tobytes(),
+                          self.M_inv.tobytes()])
+
     def straight_line_terms(self, nu: Sequence[str], v: Sequence[str],
                             down: Sequence[str] | None) -> tuple[list[str], list[list[Term]]]:
         """For an unbatched model, (C(ν) + D(ν)) v + g written out for `gcs_bridge.model.straight_line`:

@@ -105,6 +105,7 @@ def step_plant(model: VehicleModel, x: Array, tau: Array, dt: float) -> Array:
 
 ScalarDerivative = Callable[[list[float], list[float]], list[float]]
 _SCALAR_DERIVATIVES: WeakKeyDictionary[VehicleModel, ScalarDerivative] = WeakKeyDictionary()
+_BY_NUMBERS: dict[bytes, ScalarDerivative] = {}   # models rebuilt with the same numbers share their code
 
 
 def _step_one(f: ScalarDerivative, x: list[float], tau: list[float], dt: float) -> list[float]:
@@ -126,7 +127,13 @@ def _scalar_derivative(model: VehicleModel) -> ScalarDerivative:
     """`plant_derivative` of one (unbatched) model as compiled scalar code on lists, built on first use."""
     f = _SCALAR_DERIVATIVES.get(model)
     if f is None:
-        f = _SCALAR_DERIVATIVES[model] = _compile_derivative(model)
+        key = model.straight_line_key()
+        f = _BY_NUMBERS.get(key)
+        if f is None:
+            if len(_BY_NUMBERS) > 256:
+                _BY_NUMBERS.clear()
+            f = _BY_NUMBERS[key] = _compile_derivative(model)
+        _SCALAR_DERIVATIVES[model] = f
     return f
 
 

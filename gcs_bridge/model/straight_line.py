@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Callable, Iterable, Sequence
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -47,8 +48,13 @@ def linear_terms(matrix: Array, names: Sequence[str]) -> list[list[Term]]:
 
 def compile_function(name: str, args: Sequence[str], body: Sequence[str]) -> Callable[..., Any]:
     """Compile ``def name(*args): body`` (body lines without indentation) in an empty namespace with only
-    ``abs`` available; returns the function."""
-    source = f"def {name}({', '.join(args)}):\n" + "".join(f"    {line}\n" for line in body)
+    ``abs`` available; returns the function. The same source gives the same function object (compiled
+    once: models and laws are rebuilt often, e.g. on every gain change, with the same coefficients)."""
+    return _compiled(name, f"def {name}({', '.join(args)}):\n" + "".join(f"    {line}\n" for line in body))
+
+
+@lru_cache(maxsize=256)
+def _compiled(name: str, source: str) -> Callable[..., Any]:
     namespace: dict[str, Any] = {"__builtins__": {"abs": abs}}
     exec(compile(source, f"<straight-line {name}>", "exec"), namespace)  # source: names and float literals
     function: Callable[..., Any] = namespace[name]
