@@ -229,8 +229,23 @@ class ThrusterAllocator(_HealthMixin):
         healthy: (N,) bool, False = failed thruster (its column is removed, its force is exactly 0).
     """
 
-    __slots__ = ("_bits", "_cache", "_dirs", "_full", "_g", "_half", "_hi", "_hi_l", "_lo", "_lo_l", "_mid",
-                 "_n_free", "_ones")
+    __slots__ = (
+        "_bits",
+        "_cache",
+        "_dirs",
+        "_full",
+        "_g",
+        "_half",
+        "_half_l",
+        "_hi",
+        "_hi_l",
+        "_lo",
+        "_lo_l",
+        "_mid",
+        "_mid_l",
+        "_n_free",
+        "_ones",
+    )
 
     def __init__(self, B: ArrayLike, force_min_N: ArrayLike, force_max_N: ArrayLike, *,
                  priority_groups: PriorityGroups | None = None, wrench_weights: ArrayLike | None = None,
@@ -255,6 +270,7 @@ class ThrusterAllocator(_HealthMixin):
         self._lo_l, self._hi_l = self._lo.tolist(), self._hi.tolist()
         self._mid = np.where(ok, (g.lo + g.hi) / 2, 0.0)
         self._half = np.where(ok, (g.hi - g.lo) / 2, np.inf)
+        self._mid_l, self._half_l = self._mid.tolist(), self._half.tolist()
         self._dirs = tuple(g.R * m for m in g.members)  # tau -> d_k = R tau_k
         self._ones = np.ones(len(g.groups))
         cache[self._bits] = (g.P, g.rank)
@@ -301,7 +317,12 @@ class ThrusterAllocator(_HealthMixin):
         if not isfinite(tau @ tau):
             raise ValueError(f"tau must be finite (and |tau| < 1e150); got {tau!r}.")
         f = g.P @ tau
-        if (np.abs(f - self._mid) < self._half).all():  # strictly inside: nothing saturates
+        # strictly inside, |f - mid| < half for every thruster: nothing saturates (scalar code: for N ~ 8
+        # one loop costs less than the four numpy calls of the array form)
+        for fi, mid, half in zip(f.tolist(), self._mid_l, self._half_l, strict=True):
+            if not abs(fi - mid) < half:
+                break
+        else:
             achieved = g.B @ f
             return AllocationResult(f, achieved, tau - achieved, np.zeros(f.shape, bool), self._ones.copy())
 
