@@ -386,6 +386,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_zenoh_arguments(run)
     run.set_defaults(func=cmd_run, as_printed=False)
+
+    from gcs_bridge.excite import add_excite_parser
+    from gcs_bridge.identify import add_identify_parser
+
+    add_excite_parser(sub)
+    add_identify_parser(sub)
     return parser
 
 

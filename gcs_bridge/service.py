@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from gcs_bridge.core import ActuatorCommand, BridgeConfig, BridgeCore, Outputs
 from gcs_bridge.core.publish_schedule import PublishSchedule
+from gcs_bridge.identification.flight_log import DeliveredWrench, identification_columns, quaternion_from_rotation
 from gcs_bridge.model import VehicleParams
 from gcs_bridge.transports.udp import LinkSpec, UdpLink
 from protocols.mavlink import events as ev
@@ -92,15 +93,18 @@ class ServiceConfig:
 
 
 class _StepLog:
-    """CSV of the control: bridge time, telemetry time, ν, ν_d, τ delivered, actuator commands."""
+    """CSV of the control: bridge time, telemetry time, ν, ν_d, τ allocated, actuator commands, then what
+    identification reads (docs/identification.md): τ delivered by the channels sent, attitude."""
 
-    def __init__(self, path: Path, core: BridgeCore) -> None:
+    def __init__(self, path: Path, core: BridgeCore, params: VehicleParams) -> None:
         self._file: TextIO = open(path, "w", newline="", buffering=1)  # noqa: SIM115 - line-buffered: readable live
         self._writer = csv.writer(self._file)
         d = core.dofs
         self._zero_tau = [0.0] * len(d)
+        self._delivered = DeliveredWrench(params)
         self._writer.writerow(["t_s", "time_usec", "armed", *[f"nu_{x}" for x in d], *[f"nu_d_{x}" for x in d],
-                               *[f"tau_{x}" for x in d], *[f"cmd_{i}" for i in range(HIL_CHANNELS)]])
+                               *[f"tau_{x}" for x in d], *[f"cmd_{i}" for i in range(HIL_CHANNELS)],
+                               *identification_columns(d)])
 
     def write(self, now: float, core: BridgeCore, command: ActuatorCommand) -> None:
         view = core.view()
@@ -108,9 +112,15 @@ class _StepLog:
         if tel is None:
             return
         tau = view.tau_achieved if view.tau_achieved is not None else self._zero_tau
+        delivered = self._delivered.of(command.channels, command.armed, view.healthy)
+        q = quaternion_from_rotation(tel.R_NB)
+        euler = (math.atan2(tel.R_NB[2, 1], tel.R_NB[2, 2]), math.asin(max(-1.0, min(1.0, -tel.R_NB[2, 0]))),
+                 math.atan2(tel.R_NB[1, 0], tel.R_NB[0, 0]))
         self._writer.writerow([f"{now:.6f}", command.time_usec, int(view.armed),
                                *(f"{v:.6g}" for v in tel.nu), *(f"{v:.6g}" for v in view.nu_d),
-                               *(f"{v:.6g}" for v in tau), *(f"{c:.5f}" for c in command.channels)])
+                               *(f"{v:.6g}" for v in tau), *(f"{c:.5f}" for c in command.channels),
+                               *(f"{v:.7g}" for v in delivered), *(f"{v:.9f}" for v in q),
+                               *(f"{v:.7f}" for v in euler)])
 
     def close(self) -> None:
         self._file.close()
@@ -125,7 +135,7 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
     state_path = config.signing.state_path if config.signing is not None else None
     gcs_codec = MavlinkCodec(bridge_cfg.system_id, bridge_cfg.component_id, signing=signing)
     vehicle_codec = MavlinkCodec(bridge_cfg.system_id, bridge_cfg.component_id)
-    log = _StepLog(config.log_path, core) if config.log_path else None
+    log = _StepLog(config.log_path, core, params) if config.log_path else None
     gcs_links: list[UdpLink] = []
     vehicle_links: list[UdpLink] = []
     can_link: CanLink | None = None

@@ -1,0 +1,295 @@
+"""`gcs-bridge excite`: fly the identification manoeuvres as a ground station on a MAVLink UDP link.
+
+The sequence is the one every GCS follows with a PX4-like vehicle (tools/scripted_gcs.py, tests/sitl.py):
+HEARTBEAT at 1 Hz, a zero setpoint stream, OFFBOARD, ARM; then the programme of
+`gcs_bridge.identification.manoeuvres`, its clock the vehicle's telemetry time (ODOMETRY time_usec
+forwarded by the bridge, asked for at the vehicle's rate), so the programme is flown in simulated time
+under ``sim-vehicle --lockstep`` and in real time on a real vehicle. It stops — zero setpoint, DISARM,
+exit status 1 — on any STATUSTEXT of severity WARNING or worse (setpoint loss, telemetry loss, a
+failsafe, a refused setpoint), on a HEARTBEAT that shows the vehicle disarmed or out of the mode it
+was flying in, on telemetry silence, and on SIGINT/SIGTERM. The step log that identification reads is
+the bridge's own (``gcs-bridge run --log``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import math
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs_bridge.identification.manoeuvres import ExcitationPlan, Programme, ProgrammeError, build_programme
+from gcs_bridge.model import VehicleFileError, load_vehicle
+from gcs_bridge.transports.udp import LinkError, UdpLink, parse_link
+from protocols.mavlink import events as ev
+from protocols.mavlink.codec import MavlinkCodec
+from protocols.mavlink.enums import MavCmd, MavModeFlag, MavSeverity, MessageId
+
+Array = NDArray[np.float64]
+GCS_SYSTEM, GCS_COMPONENT = 255, 190
+MASK_VELOCITY_YAW_RATE = 1479          # velocities and yaw rate used (MAVSDK's set_velocity_body)
+MASK_ROLL_PITCH_RATES = 128 | 64 | 4   # attitude, thrust and yaw rate ignored: body roll and pitch rates
+FRAME_BODY_FRD = 12
+PX4_OFFBOARD = (1.0, 6.0)              # DO_SET_MODE params: custom mode, PX4 main mode OFFBOARD
+TELEMETRY_SILENCE_S = 2.0
+ARMING_TIMEOUT_S = 30.0
+
+
+@dataclass
+class FlightMonitor:
+    """What the GCS knows of the vehicle, and whether the flight must stop (pure: events in, verdict out).
+
+    ``vehicle_time_s``: the latest telemetry time; ``stop_reason``: set once, by the first event that
+    ends the flight.
+    """
+
+    target_system: int = 1
+    armed_ack: bool = False
+    heartbeat: ev.Heartbeat | None = None
+    flying_mode: tuple[int, int] | None = None      # (base_mode armed bit, custom_mode) while flying
+    vehicle_time_s: float | None = None
+    telemetry_at_s: float | None = None             # wall clock of the latest telemetry
+    stop_reason: str | None = None
+    interval_acked: bool = False
+    texts: list[str] = field(default_factory=list)
+
+    def observe(self, event: ev.MavlinkEvent, wall_s: float) -> None:
+        if isinstance(event, ev.Heartbeat) and event.source_component == 1 and event.source_system == self.target_system:
+            self.heartbeat = event
+            if self.flying_mode is not None:
+                armed = bool(event.base_mode & MavModeFlag.SAFETY_ARMED)
+                if not armed:
+                    self.stop("the vehicle disarmed")
+                elif event.custom_mode != self.flying_mode[1]:
+                    self.stop(f"the vehicle changed mode (custom_mode {self.flying_mode[1]} -> {event.custom_mode})")
+        elif isinstance(event, ev.CommandAck):
+            if event.command == MavCmd.COMPONENT_ARM_DISARM and event.result == 0:
+                self.armed_ack = True
+            elif event.command == MavCmd.SET_MESSAGE_INTERVAL and event.result == 0:
+                self.interval_acked = True
+        elif isinstance(event, ev.StatusText):
+            self.texts.append(event.text)
+            if self.flying_mode is not None and event.severity <= MavSeverity.WARNING:
+                self.stop(f"the bridge reported: {event.text}")
+        elif isinstance(event, ev.Odometry):
+            self._clock(event.time_usec * 1e-6, wall_s)
+        elif isinstance(event, ev.Attitude):
+            self._clock(event.time_boot_ms * 1e-3, wall_s)
+
+    def _clock(self, t_s: float, wall_s: float) -> None:
+        if self.vehicle_time_s is None or t_s > self.vehicle_time_s:
+            self.vehicle_time_s = t_s
+            self.telemetry_at_s = wall_s
+
+    @property
+    def armed(self) -> bool:
+        return self.heartbeat is not None and bool(self.heartbeat.base_mode & MavModeFlag.SAFETY_ARMED)
+
+    def start_flying(self) -> None:
+        """Remember the mode the flight runs in; from now on any change of it stops the flight."""
+        assert self.heartbeat is not None
+        self.flying_mode = (MavModeFlag.SAFETY_ARMED, self.heartbeat.custom_mode)
+
+    def check_silence(self, wall_s: float) -> None:
+        if self.flying_mode is not None and self.telemetry_at_s is not None and \
+                wall_s - self.telemetry_at_s > TELEMETRY_SILENCE_S:
+            self.stop(f"no telemetry from the bridge for {TELEMETRY_SILENCE_S:g} s")
+
+    def stop(self, reason: str) -> None:
+        if self.stop_reason is None:
+            self.stop_reason = reason
+
+
+class ExcitationGcs:
+    """The GCS end: a codec and a UDP link; sends, and feeds what arrives to the monitor."""
+
+    def __init__(self, programme: Programme, target_system: int, setpoint_rate_hz: float) -> None:
+        self.programme = programme
+        self.codec = MavlinkCodec(GCS_SYSTEM, GCS_COMPONENT)
+        self.monitor = FlightMonitor(target_system=target_system)
+        self.target = target_system
+        self.setpoint_period_s = 1.0 / setpoint_rate_hz
+        self.link: UdpLink | None = None
+
+    def on_datagram(self, data: bytes) -> None:
+        now = time.monotonic()
+        for event in self.codec.feed(data, now):
+            self.monitor.observe(event, now)
+
+    def send(self, event: ev.MavlinkEvent) -> None:
+        assert self.link is not None
+        self.link.send(self.codec.encode(event))
+
+    def command(self, cmd: int, *params: float) -> None:
+        p = (*params, *(0.0,) * (7 - len(params)))
+        self.send(ev.CommandLong(command=cmd, params=(p[0], p[1], p[2], p[3], p[4], p[5], p[6]),
+                                 target_system=self.target, target_component=1))
+
+    def heartbeat(self) -> None:
+        self.send(ev.Heartbeat(type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4))  # a GCS
+
+    def twist(self, nu: Array, t_ms: int) -> None:
+        self.send(ev.SetPositionTargetLocalNed(time_boot_ms=t_ms % 2**32, coordinate_frame=FRAME_BODY_FRD,
+                                               type_mask=MASK_VELOCITY_YAW_RATE,
+                                               velocity_m_s=(float(nu[0]), float(nu[1]), float(nu[2])),
+                                               yaw_rate_rad_s=float(nu[5]), target_system=self.target,
+                                               target_component=1))
+        self.send(ev.SetAttitudeTarget(time_boot_ms=t_ms % 2**32, type_mask=MASK_ROLL_PITCH_RATES,
+                                       q=(0.0, 0.0, 0.0, 0.0), body_rates_rad_s=(float(nu[3]), float(nu[4]), 0.0),
+                                       thrust=0.0, target_system=self.target, target_component=1))
+
+    async def run(self, link_text: str, stop: asyncio.Event) -> int:
+        self.link = await UdpLink.open(parse_link(link_text), self.on_datagram)
+        try:
+            return await self._fly(stop)
+        finally:
+            self.link.close()
+
+    async def _arm(self, stop: asyncio.Event) -> bool:
+        mon = self.monitor
+        deadline = time.monotonic() + ARMING_TIMEOUT_S
+        while not (mon.armed_ack and mon.armed and mon.vehicle_time_s is not None):
+            if stop.is_set() or time.monotonic() > deadline:
+                return False
+            self.heartbeat()
+            if mon.heartbeat is not None:
+                if not mon.interval_acked:   # the vehicle's clock at the vehicle's rate
+                    self.command(MavCmd.SET_MESSAGE_INTERVAL, float(MessageId.ODOMETRY), 1000.0)
+                self.twist(np.zeros(6), 0)   # the stream PX4 wants alive before OFFBOARD
+                self.command(MavCmd.DO_SET_MODE, *PX4_OFFBOARD)
+                self.command(MavCmd.COMPONENT_ARM_DISARM, 1.0)
+            await _wait(stop, 0.2)
+        return True
+
+    async def _fly(self, stop: asyncio.Event) -> int:
+        mon = self.monitor
+        if not await self._arm(stop):
+            reason = "interrupted" if stop.is_set() else f"the bridge did not arm within {ARMING_TIMEOUT_S:g} s"
+            print(f"gcs-bridge excite: {reason}" + (f" (it said: {mon.texts[-1]})" if mon.texts else ""),
+                  file=sys.stderr)
+            self._disarm()
+            return 1
+        mon.start_flying()
+        assert mon.vehicle_time_s is not None
+        t0 = mon.vehicle_time_s
+        duration = self.programme.duration_s
+        print(f"gcs-bridge excite: armed; flying {len(self.programme.segments)} segments, {duration:g} s of "
+              "vehicle time", file=sys.stderr)
+        last_sent_vehicle = -math.inf
+        last_sent_wall = last_heartbeat = time.monotonic()
+        segment_shown = None
+        while True:
+            now = time.monotonic()
+            mon.check_silence(now)
+            if stop.is_set():
+                mon.stop("interrupted")
+            if mon.stop_reason is not None:
+                break
+            t = (mon.vehicle_time_s or t0) - t0
+            if t >= duration:
+                break
+            if now - last_heartbeat >= 1.0:
+                last_heartbeat = now
+                self.heartbeat()
+            if t - last_sent_vehicle >= self.setpoint_period_s or now - last_sent_wall >= 0.1:
+                self.twist(self.programme.twist(t), int(1000 * t))
+                last_sent_vehicle, last_sent_wall = t, now
+                segment = next((s.label for s in self.programme.segments if s.start_s <= t < s.end_s), None)
+                if segment != segment_shown and segment is not None:
+                    segment_shown = segment
+                    print(f"gcs-bridge excite: t = {t:6.1f} s  {segment}", file=sys.stderr)
+            await _wait(stop, 0.002)
+        for _ in range(5):
+            self.twist(np.zeros(6), 0)
+            await asyncio.sleep(0.02)
+        self._disarm()
+        await asyncio.sleep(0.05)
+        if mon.stop_reason is not None:
+            print(f"gcs-bridge excite: stopped: {mon.stop_reason}; disarmed", file=sys.stderr)
+            return 1
+        print("gcs-bridge excite: programme complete; disarmed", file=sys.stderr)
+        return 0
+
+    def _disarm(self) -> None:
+        if self.link is not None and self.monitor.heartbeat is not None:
+            self.command(MavCmd.COMPONENT_ARM_DISARM, 0.0)
+
+
+async def _wait(stop: asyncio.Event, seconds: float) -> None:
+    try:
+        await asyncio.wait_for(stop.wait(), seconds)
+    except TimeoutError:
+        pass
+
+
+def add_excite_parser(sub: Any) -> None:
+    p = sub.add_parser("excite", help="fly identification manoeuvres as a GCS (docs/identification.md)")
+    p.add_argument("--vehicle", required=True, metavar="FILE", help="vehicle file: its DOFs and max_twist size "
+                   "the manoeuvres")
+    p.add_argument("--link", default="udpin:127.0.0.1:14550", help="MAVLink link to the bridge (default "
+                   "udpin:127.0.0.1:14550, where the bridge's default --gcs sends)")
+    p.add_argument("--target-system", type=int, default=1, help="the vehicle's MAVLink system id (1)")
+    p.add_argument("--dofs", help="comma-separated DOFs to excite (default: all the vehicle controls)")
+    p.add_argument("--amplitude", type=float, default=0.8, help="highest step level as a fraction of max_twist (0.8)")
+    p.add_argument("--levels", default="0.35,0.7,1.0", help="step levels as fractions of the amplitude")
+    p.add_argument("--hold", type=float, default=2.5, help="seconds each step level is held (2.5)")
+    p.add_argument("--chirp", type=float, default=8.0, help="seconds of chirp per DOF (8)")
+    p.add_argument("--validation", type=float, default=30.0, help="seconds of the all-DOF validation "
+                   "manoeuvre flown last (30; 0 = none)")
+    p.add_argument("--seed", type=int, default=0, help="phases of the validation multisine (0)")
+    p.add_argument("--setpoint-rate", type=float, default=25.0, help="setpoints per second of vehicle time (25)")
+    p.set_defaults(func=cmd_excite)
+
+
+def _plan(args: argparse.Namespace) -> ExcitationPlan:
+    try:
+        levels = tuple(float(x) for x in args.levels.split(","))
+    except ValueError:
+        raise ProgrammeError(f"--levels must be comma-separated fractions, got {args.levels!r}") from None
+    dofs = tuple(d.strip() for d in args.dofs.split(",")) if args.dofs else None
+    return ExcitationPlan(amplitude=args.amplitude, levels=levels, hold_s=args.hold, chirp_s=args.chirp,
+                          validation_s=args.validation, seed=args.seed, dofs=dofs)
+
+
+def cmd_excite(args: argparse.Namespace) -> int:
+    try:
+        params = load_vehicle(args.vehicle)
+        programme = build_programme(params, _plan(args))
+        parse_link(args.link)
+        if not 1 <= args.setpoint_rate <= 1000:
+            raise ProgrammeError(f"--setpoint-rate must be 1..1000 per second, got {args.setpoint_rate:g}")
+    except (VehicleFileError, ProgrammeError, LinkError) as exc:
+        print(f"gcs-bridge: {exc}", file=sys.stderr)
+        return 2
+    if programme.validation_start_s is not None:
+        share = (programme.duration_s - programme.validation_start_s) / programme.duration_s
+        print(f"gcs-bridge excite: the validation manoeuvre is the last {100 * share:.0f} % of the programme "
+              f"(identify holds out the last 15 % of each log unless told otherwise)", file=sys.stderr)
+    gcs = ExcitationGcs(programme, args.target_system, args.setpoint_rate)
+
+    async def main() -> int:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        try:
+            return await gcs.run(args.link, stop)
+        finally:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.remove_signal_handler(sig)
+
+    try:
+        return asyncio.run(main())
+    except OSError as exc:
+        print(f"gcs-bridge: cannot open the link {args.link} ({exc.strerror or exc})", file=sys.stderr)
+        return 2
+
+
+__all__ = ["ExcitationGcs", "FlightMonitor", "add_excite_parser", "cmd_excite"]

@@ -1,0 +1,101 @@
+"""Validation on held-out data (pure): the model simulated under the logged wrench, against the measured ν.
+
+ν̇ = M⁻¹(τ − C(ν)ν − D(ν)ν − g) (`VehicleModel.acceleration`) is integrated by RK4 from the measured ν
+at the start of each held-out stretch, with τ the logged wrench through the identified actuator lag and
+delay and g at the measured attitude (velocity is simulated, attitude is not: an open-loop attitude
+would drift and carry the restoring terms away with it). Fit per DOF is 100 (1 − ‖ν − ν̂‖ / ‖ν − mean ν‖)
+(MATLAB ``compare``'s NRMSE fit); NRMSE is ‖ν − ν̂‖ / ‖ν − mean ν‖.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.signal import savgol_filter
+
+from gcs_bridge.identification.estimator import ActuatorModel, actuator_response, segments_of
+from gcs_bridge.identification.flight_log import FlightLog
+from gcs_bridge.model import VehicleModel
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class SimulatedStretch:
+    log: str
+    t_s: Array
+    measured: Array      # (T, n)
+    predicted: Array     # (T, n)
+
+    @property
+    def nrmse(self) -> Array:
+        err = np.linalg.norm(self.measured - self.predicted, axis=0)
+        spread = np.linalg.norm(self.measured - self.measured.mean(axis=0), axis=0)
+        out: Array = err / np.maximum(spread, 1e-12)
+        return out
+
+    @property
+    def fit_pct(self) -> Array:
+        out: Array = 100.0 * (1.0 - self.nrmse)
+        return out
+
+
+def simulate_velocity(model: VehicleModel, stretch_t: Array, nu_measured: Array, R_NB: Array, tau: Array) -> Array:
+    """ν̂ (T, n) from ν̂₀ = the smoothed measured ν at the start, τ (T, n) held over each sample."""
+    dt = float(np.median(np.diff(stretch_t)))
+    window = min(len(nu_measured) - (1 - len(nu_measured) % 2), 11)
+    start = savgol_filter(nu_measured[:window], window, 2, axis=0)[0] if window >= 5 else nu_measured[0]
+    out = np.empty_like(nu_measured)
+    nu = np.array(start, dtype=float)
+    for k in range(len(stretch_t)):
+        out[k] = nu
+        R, u = R_NB[k], tau[k]
+
+        def f(x: Array, R: Array = R, u: Array = u) -> Array:
+            return model.acceleration(x, R, u)
+
+        k1 = f(nu)
+        k2 = f(nu + 0.5 * dt * k1)
+        k3 = f(nu + 0.5 * dt * k2)
+        k4 = f(nu + dt * k3)
+        nu = nu + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        if not np.all(np.isfinite(nu)):
+            out[k + 1:] = np.nan
+            break
+    return out
+
+
+def validate(model: VehicleModel, logs: Sequence[FlightLog], actuator: ActuatorModel,
+             min_length_s: float = 4.0) -> list[SimulatedStretch]:
+    segments, dt = segments_of(logs, min_length_s)
+    out = []
+    for seg in segments:
+        tau = actuator_response(seg.tau, dt, actuator)
+        out.append(SimulatedStretch(seg.log, seg.t_s, seg.nu, simulate_velocity(model, seg.t_s, seg.nu, seg.R_NB,
+                                                                               tau)))
+    return out
+
+
+def fit_summary(stretches: Sequence[SimulatedStretch]) -> tuple[Array, Array]:
+    """(NRMSE, fit %) per DOF over all stretches together."""
+    measured = np.concatenate([s.measured for s in stretches])
+    predicted = np.concatenate([s.predicted for s in stretches])
+    err = np.linalg.norm(measured - predicted, axis=0)
+    spread = np.linalg.norm(measured - measured.mean(axis=0), axis=0)
+    nrmse = err / np.maximum(spread, 1e-12)
+    return nrmse, 100.0 * (1.0 - nrmse)
+
+
+def split_holdout(log: FlightLog, fraction: float) -> tuple[FlightLog, FlightLog | None]:
+    """(estimation part, held-out part): the last ``fraction`` of the log's duration is held out."""
+    if fraction <= 0:
+        return log, None
+    t_cut = log.t_s[0] + (1.0 - fraction) * (log.t_s[-1] - log.t_s[0])
+    k = int(np.searchsorted(log.t_s, t_cut))
+    return log.window(0, k), log.window(k, len(log), f"{log.name} (held out)")
+
+
+__all__ = ["SimulatedStretch", "fit_summary", "simulate_velocity", "split_holdout", "validate"]
