@@ -16,7 +16,9 @@ samples' correlation accounted for (one independent sample per 1/(2 f_c)). A ter
 when the data leave its share of the force uncertain by more than ``max_uncertainty`` (its 95 % interval
 times the RMS of its column, over the RMS of the filtered wrench of its DOF); such terms are fixed at
 their base values and the rest refitted. Damping diagonals and added-mass diagonals are bounded below
-by zero (scipy's bounded least squares).
+by zero (an active-set solution of the bounded problem). Terms of DOFs the flight did not move
+(velocity RMS below ``min_motion`` of max_twist), and the vertical moment arm without roll or pitch, are
+not excited and stay at their base values from the start.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ class IdentificationOptions:
     delay_grid_samples: tuple[float, ...] = (0.0, 0.5, 1.0, 1.5, 2.0)
     max_uncertainty: float = 0.05
     min_segment_s: float = 4.0
+    min_motion: float = 0.1        # a DOF is excited when its velocity RMS reaches this share of max_twist
 
 
 @dataclass(frozen=True)
@@ -269,7 +272,7 @@ def _solve(X: Array, y: Array, weights: Array, lower: Array, inflation: float, G
     resid = y - np.einsum("tnp,p->tn", X, beta)
     wr = resid * weights[None, :]
     rss = float(np.sum(wr * wr))
-    s2 = rss / max(1, T * n - p)
+    s2 = rss / max(1, T * int(np.count_nonzero(weights)) - p)
     cov = np.linalg.pinv(G) * s2 * inflation if p else np.zeros((0, 0))
     return _Fit(beta, cov, rss, np.sqrt(np.mean(resid ** 2, axis=0)))
 
@@ -284,6 +287,35 @@ def _condition(X: Array, weights: Array, idx: list[int]) -> float:
         return math.inf
     eig = np.linalg.eigvalsh(G / np.outer(d, d))
     return float(math.sqrt(eig[-1] / eig[0])) if eig[0] > 0 else math.inf
+
+
+def _reached_dofs(params: VehicleParams, segments: list[_Segment], flt: _Filter, min_motion: float) -> set[str]:
+    """DOFs whose filtered velocity RMS reached ``min_motion`` × their max_twist."""
+    nu = np.concatenate([flt(seg.nu) for seg in segments])
+    rms = np.sqrt(np.mean(nu ** 2, axis=0))
+    return {d for d, r, limit in zip(params.dofs, rms, params.max_twist, strict=True) if r >= min_motion * limit}
+
+
+#: roll or pitch RMS (rad) that makes the vertical moment arm visible in the K and M equations
+MIN_TILT_RAD = 0.1
+
+
+def _unreached(term: Term, reached: set[str], segments: list[_Segment], flt: _Filter) -> str:
+    """Why the flight cannot identify ``term`` ("" when it can): a DOF it involves did not move."""
+    name = term.key.split(".")[-1]
+    if term.dof not in reached:
+        return f"not excited: the flight did not move in {term.dof}"
+    if term.group == "restoring":
+        if term.key != "restoring.lever_z_Nm":
+            return ""       # W − B and the horizontal arms act as constant wrenches in the Z, K, M equations
+        down = np.concatenate([flt(seg.R_NB[:, 2, :2]) for seg in segments])   # tilt of the down axis
+        tilt = float(np.sqrt(np.mean(np.sum(down ** 2, axis=1))))
+        return "" if tilt >= MIN_TILT_RAD else f"not excited: roll/pitch RMS {tilt:.2g} rad < {MIN_TILT_RAD:g}"
+    involved = {DOF_NAMES[int(name[1]) - 1], DOF_NAMES[int(name[2]) - 1]}
+    if term.group.endswith("damping") and len(name) == 5:
+        involved.add(name[4])
+    missing = sorted(involved - reached, key=DOF_NAMES.index)
+    return f"not excited: the flight did not move in {' '.join(missing)}" if missing else ""
 
 
 def identify(params: VehicleParams, logs: Sequence[FlightLog],
@@ -304,14 +336,17 @@ def identify(params: VehicleParams, logs: Sequence[FlightLog],
     base = np.array([t.base for t in terms])
     lower_all = np.array([_lower_bound(t) for t in terms])
     dof_of_row = [DOF_NAMES[i] for i in params.dof_indices]
-    row_of_term = np.array([dof_of_row.index(t.dof) if t.dof in dof_of_row
-                            else int(np.argmax(np.sqrt(np.mean(X_all[:, :, j] ** 2, axis=0))))
-                            for j, t in enumerate(terms)])
 
-    # terms whose columns the excitation never reached (zero or negligible energy) are fixed at once
+    # terms the excitation did not reach are fixed at once: a DOF that did not move, no attitude excursion
     col_rms = np.sqrt(np.mean(X_all ** 2, axis=0))                       # (n, p)
-    free = np.array([bool(np.max(col_rms[:, j]) > 1e-9) for j in range(p)])
-    notes = ["" if free[j] else "not excited (its regressor column is zero)" for j in range(p)]
+    reached = _reached_dofs(params, segments, flt, options.min_motion)
+    notes = [_unreached(term, reached, segments, flt) for term in terms]
+    rows_used = np.array([d in reached for d in dof_of_row])   # the equations of DOFs that did not move say nothing
+    free = np.array([not notes[j] and bool(np.max(col_rms[rows_used, j], initial=0.0) > 1e-9) for j in range(p)])
+    notes = [notes[j] or ("" if free[j] else "not excited (its regressor column is zero)") for j in range(p)]
+    if not free.any():
+        raise IdentificationError("the logs excite no term: no DOF moved faster than "
+                                  f"{100 * options.min_motion:g} % of its max_twist (RMS)")
 
     gram: dict[tuple[bytes, bytes], Array] = {}
 
@@ -327,7 +362,7 @@ def identify(params: VehicleParams, logs: Sequence[FlightLog],
         return _solve(X, y_free, weights, lower_all[free_mask], inflation, gram[key]), y
 
     tau_f0 = _filtered_tau(reg, flt, ActuatorModel(0.0, 0))
-    weights = 1.0 / np.maximum(np.sqrt(np.mean(tau_f0 ** 2, axis=0)), 1e-9)
+    weights = rows_used / np.maximum(np.sqrt(np.mean(tau_f0 ** 2, axis=0)), 1e-9)
     # actuator model: grid over delay and lag, first pass weights
     lag_residuals: dict[tuple[float, float], float] = {}
     for d in options.delay_grid_samples:
@@ -338,21 +373,22 @@ def identify(params: VehicleParams, logs: Sequence[FlightLog],
 
     for _ in range(p + 1):
         first, _y = fit(actuator, free, weights)
-        weights = 1.0 / np.maximum(first.residual_rms, 1e-9)              # second pass: residual weighting
+        weights = rows_used / np.maximum(first.residual_rms, 1e-9)        # second pass: residual weighting
         result, y = fit(actuator, free, weights)
         free_idx = np.flatnonzero(free)
         sigma = np.sqrt(np.maximum(np.diag(result.cov), 0.0))
-        y_rms = np.sqrt(np.mean(y ** 2, axis=0))
-        worst, worst_u = -1, 0.0
+        y_rms = np.maximum(np.sqrt(np.mean(y ** 2, axis=0)), 1e-12)
+        worst, worst_u, worst_row = -1, 0.0, 0
         for k, j in enumerate(free_idx):
-            row = row_of_term[j]
-            u = 1.96 * sigma[k] * col_rms[row, j] / max(y_rms[row], 1e-12)
-            if u > options.max_uncertainty and u > worst_u:
-                worst, worst_u = j, u
+            # the share of the wrench left uncertain, in the equation where the term matters most
+            shares = np.where(rows_used, 1.96 * sigma[k] * col_rms[:, j] / y_rms, 0.0)
+            row = int(np.argmax(shares))
+            if shares[row] > options.max_uncertainty and shares[row] > worst_u:
+                worst, worst_u, worst_row = j, float(shares[row]), row
         if worst < 0:
             break
         free[worst] = False
-        notes[worst] = (f"not identifiable from these logs: ±{100 * worst_u:.0f} % of the {dof_of_row[row_of_term[worst]]} "
+        notes[worst] = (f"not identifiable from these logs: ±{100 * worst_u:.0f} % of the {dof_of_row[worst_row]} "
                         "wrench uncertain")
     free_idx = list(np.flatnonzero(free))
     sigma = np.sqrt(np.maximum(np.diag(result.cov), 0.0))

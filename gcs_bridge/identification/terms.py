@@ -76,8 +76,9 @@ def model_terms(params: VehicleParams) -> list[Term]:
     W, B = params.weight_N, params.buoyancy_N
     lever = W * params.r_G_m - B * params.r_B_m
     terms.append(Term("restoring.net_weight_N", "restoring", "w", W - B, "N"))
+    # the arm along x tilts into a pitch moment, along y into a roll moment, along z into both with the tilt
     for k, axis in enumerate(LEVER_AXES):
-        terms.append(Term(f"restoring.lever_{axis}_Nm", "restoring", ("p", "q", "r")[k], float(lever[k]), "N m"))
+        terms.append(Term(f"restoring.lever_{axis}_Nm", "restoring", ("q", "p", "p")[k], float(lever[k]), "N m"))
     return terms
 
 
