@@ -96,8 +96,8 @@ def fly(base: VehicleParams, truth: VehicleParams, plan: ExcitationPlan, rate_hz
                      np.array([r[2] for r in rows]), np.array([r[3] for r in rows]), np.array([r[4] for r in rows]))
 
 
-TEST_PLAN = ExcitationPlan(amplitude=0.9, levels=(0.4, 0.7, 1.0), hold_s=1.5, chirp_s=4.0, rest_s=0.5,
-                           validation_s=10.0, seed=1)
+TEST_PLAN = ExcitationPlan(amplitude=0.9, levels=(0.4, 0.7, 1.0), hold_s=1.2, chirp_s=3.0, rest_s=0.5,
+                           validation_s=8.0, seed=1)
 
 
 @pytest.fixture(scope="module")
@@ -117,7 +117,7 @@ def flight(base: VehicleParams, truth: VehicleParams) -> FlightLog:
 
 @pytest.fixture(scope="module")
 def held_out_split(flight: FlightLog) -> tuple[FlightLog, FlightLog]:
-    estimation, held = split_holdout(flight, 0.14)
+    estimation, held = split_holdout(flight, 0.11)
     assert held is not None
     return estimation, held
 
@@ -348,7 +348,7 @@ def test_identify_cli_writes_the_file_and_the_report(tmp_path: Path, flight, bas
     log.write_text(log_text(flight, len(flight)))
     out = tmp_path / "identified.toml"
     assert gcs_bridge_main(["identify", "--log", str(log), "--vehicle", str(BLUEROV), "--out", str(out),
-                            "--holdout", "0.14", "--no-figures"]) == 0
+                            "--holdout", "0.11", "--no-figures"]) == 0
     written = load_vehicle(out)
     assert written.M_A[2, 2] == pytest.approx(ADDED_MASS_SCALE * base.M_A[2, 2], rel=0.10)
     report = (tmp_path / "identified_identification" / "report.md").read_text()
