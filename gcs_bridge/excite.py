@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import math
 import signal
 import sys
@@ -61,7 +62,7 @@ class FlightMonitor:
     texts: list[str] = field(default_factory=list)
 
     def observe(self, event: ev.MavlinkEvent, wall_s: float) -> None:
-        if isinstance(event, ev.Heartbeat) and event.source_component == 1 and event.source_system == self.target_system:
+        if isinstance(event, ev.Heartbeat) and (event.source_system, event.source_component) == (self.target_system, 1):
             self.heartbeat = event
             if self.flying_mode is not None:
                 armed = bool(event.base_mode & MavModeFlag.SAFETY_ARMED)
@@ -223,10 +224,8 @@ class ExcitationGcs:
 
 
 async def _wait(stop: asyncio.Event, seconds: float) -> None:
-    try:
+    with contextlib.suppress(TimeoutError):
         await asyncio.wait_for(stop.wait(), seconds)
-    except TimeoutError:
-        pass
 
 
 def add_excite_parser(sub: Any) -> None:

@@ -31,7 +31,7 @@ IO_MODULES = {"socket", "asyncio", "time", "selectors", "threading", "subprocess
               "concurrent.futures", "can", "zenoh", "serial", "pymavlink.mavutil", "logging.handlers", "datetime"}
 # the I/O shell: the top of gcs_bridge/ (named files) and the shared transports
 SHELL = {"gcs_bridge.service", "gcs_bridge.cli", "gcs_bridge.can_link", "gcs_bridge.zenoh_link",
-         "gcs_bridge.transports", "gcs_bridge.testing"}
+         "gcs_bridge.transports", "gcs_bridge.testing", "gcs_bridge.excite", "gcs_bridge.identify"}
 DYNAMIC = "<dynamic import of a non-literal name>"
 
 
@@ -48,6 +48,8 @@ RULES = {
     "gcs_bridge/allocation": Rule(("gcs_bridge.allocation", "gcs_bridge.model"), frozenset(IO_MODULES)),
     "gcs_bridge/core": Rule(("gcs_bridge.core", "protocols", "gcs_bridge.model", "gcs_bridge.control",
                              "gcs_bridge.allocation"), frozenset(IO_MODULES | SHELL)),
+    # identification estimates from logs it is handed: the model and numpy/scipy, no links, no clocks
+    "gcs_bridge/identification": Rule(("gcs_bridge.identification", "gcs_bridge.model"), frozenset(IO_MODULES | SHELL)),
     # neutral: the bridge and the simulator both use it, so it knows neither (I/O is its job)
     "gcs_bridge/transports": Rule(("gcs_bridge.transports", "protocols")),
     "sim_vehicle": Rule(("sim_vehicle", "gcs_bridge.model", "gcs_bridge.transports", "protocols")),
@@ -57,8 +59,9 @@ RULES = {
 }
 PACKAGES = ("gcs_bridge", "sim_vehicle", "protocols")
 # the top of gcs_bridge/: the I/O shell and nothing else (pure modules belong in core/ and below)
-TOP_MODULES = {"__init__.py", "service.py", "can_link.py", "zenoh_link.py", "cli.py", "testing.py"}
-SUBPACKAGES = {"core", "model", "control", "allocation", "transports", "paper"}
+TOP_MODULES = {"__init__.py", "service.py", "can_link.py", "zenoh_link.py", "cli.py", "testing.py", "excite.py",
+               "identify.py"}
+SUBPACKAGES = {"core", "model", "control", "allocation", "transports", "paper", "identification"}
 
 
 def _module_name(path: Path, root: Path) -> str:

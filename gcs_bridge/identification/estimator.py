@@ -131,7 +131,7 @@ def segments_of(logs: Sequence[FlightLog], min_length_s: float) -> tuple[list[_S
 def actuator_response(tau: Array, dt: float, model: ActuatorModel) -> Array:
     """The mean wrench over each step of a first-order lag (time constant ``lag_s``, started at rest, as
     the simulator's thrusters are after arming) following ``tau`` delayed by ``delay_samples``."""
-    whole = int(math.floor(model.delay_samples))
+    whole = math.floor(model.delay_samples)
     fraction = model.delay_samples - whole
     shifted = np.zeros_like(tau)
     shifted[whole:] = tau[: len(tau) - whole] if whole else tau
@@ -264,7 +264,7 @@ def _bounded_solution(G: Array, h: Array, lower: Array) -> Array:
 def _solve(X: Array, y: Array, weights: Array, lower: Array, inflation: float, G: Array | None = None) -> _Fit:
     """Weighted bounded least squares over the stacked rows; covariance from the unconstrained normal
     equations with the residual variance, inflated for correlated samples. ``G``: AᵀA when known."""
-    T, n, p = X.shape
+    T, _n, p = X.shape
     if G is None:
         G = _normal_equations(X, y, weights)[0]
     h = np.einsum("tnp,tn->p", X * weights[None, :, None], y * weights[None, :])
@@ -331,7 +331,7 @@ def identify(params: VehicleParams, logs: Sequence[FlightLog],
     terms = model_terms(params)
     reg = _regression(params, segments, terms, flt)
     X_all, known = reg.X, reg.known
-    T, n, p = X_all.shape
+    T, _n, p = X_all.shape
     inflation = max(1.0, 1.0 / (2.0 * options.cutoff_hz * dt))
     base = np.array([t.base for t in terms])
     lower_all = np.array([_lower_bound(t) for t in terms])
@@ -350,7 +350,7 @@ def identify(params: VehicleParams, logs: Sequence[FlightLog],
 
     gram: dict[tuple[bytes, bytes], Array] = {}
 
-    def fit(model: ActuatorModel, free_mask: Array, weights: Array) -> tuple[_Fit, Array]:
+    def fit(model: ActuatorModel, free_mask: NDArray[np.bool_], weights: Array) -> tuple[_Fit, Array]:
         y = _filtered_tau(reg, flt, model) - known
         fixed = ~free_mask
         y_free = y - (np.einsum("tnp,p->tn", X_all[:, :, fixed], base[fixed]) if fixed.any() else 0.0)
@@ -375,7 +375,7 @@ def identify(params: VehicleParams, logs: Sequence[FlightLog],
         first, _y = fit(actuator, free, weights)
         weights = rows_used / np.maximum(first.residual_rms, 1e-9)        # second pass: residual weighting
         result, y = fit(actuator, free, weights)
-        free_idx = np.flatnonzero(free)
+        free_idx = [int(j) for j in np.flatnonzero(free)]
         sigma = np.sqrt(np.maximum(np.diag(result.cov), 0.0))
         y_rms = np.maximum(np.sqrt(np.mean(y ** 2, axis=0)), 1e-12)
         worst, worst_u, worst_row = -1, 0.0, 0
@@ -390,7 +390,7 @@ def identify(params: VehicleParams, logs: Sequence[FlightLog],
         free[worst] = False
         notes[worst] = (f"not identifiable from these logs: ±{100 * worst_u:.0f} % of the {dof_of_row[worst_row]} "
                         "wrench uncertain")
-    free_idx = list(np.flatnonzero(free))
+    free_idx = [int(j) for j in np.flatnonzero(free)]
     sigma = np.sqrt(np.maximum(np.diag(result.cov), 0.0))
     estimates = []
     for j, term in enumerate(terms):

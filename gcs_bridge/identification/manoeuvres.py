@@ -128,8 +128,11 @@ def build_programme(params: VehicleParams, plan: ExcitationPlan | None = None) -
         v = plan.amplitude * float(params.max_twist[params.dofs.index(dof)])
         values = [sign * level * v for level in plan.levels for sign in (1.0, -1.0)]
         hold = plan.hold_s
-        add(f"{dof} steps", dof, hold * len(values),
-            lambda s, i=i, values=values, hold=hold: _axis(i, values[min(int(s // hold), len(values) - 1)]))
+
+        def steps(s: float, i: int = i, values: list[float] = values, hold: float = hold) -> Array:
+            return _axis(i, values[min(int(s // hold), len(values) - 1)])
+
+        add(f"{dof} steps", dof, hold * len(values), steps)
         f0, f1 = plan.chirp_hz
         half = plan.chirp_s / 2
         offset, amp = plan.chirp_offset * v, plan.chirp_amplitude * v
@@ -156,7 +159,8 @@ def build_programme(params: VehicleParams, plan: ExcitationPlan | None = None) -
         def multisine(s: float, length: float = plan.validation_s) -> Array:
             window = min(1.0, s / ramp, (length - s) / ramp)
             raw = np.sin(2 * math.pi * freqs * s + phases).sum(axis=1) / len(freqs) * 2.0
-            return peaks * window * np.clip(raw, -1.0, 1.0)
+            out: Array = peaks * window * np.clip(raw, -1.0, 1.0)
+            return out
 
         add("validation", None, plan.validation_s, multisine)
     add("rest", None, plan.rest_s, lambda s: np.zeros(6))

@@ -4,7 +4,7 @@ estimate itself is computed elsewhere, purely)."""
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -29,8 +29,9 @@ def estimate_table(result: Identification) -> list[str]:
     return lines
 
 
-def fit_table(dofs: Sequence[str], fits: dict[str, Sequence[SimulatedStretch]]) -> list[str]:
-    lines = ["| model | " + " | ".join(f"fit {d} %" for d in dofs) + " | " + " | ".join(f"NRMSE {d}" for d in dofs) + " |",
+def fit_table(dofs: Sequence[str], fits: Mapping[str, Sequence[SimulatedStretch]]) -> list[str]:
+    lines = ["| model | " + " | ".join(f"fit {d} %" for d in dofs) + " | "
+             + " | ".join(f"NRMSE {d}" for d in dofs) + " |",
              "|---|" + "---:|" * (2 * len(dofs))]
     for name, stretches in fits.items():
         nrmse, fit = fit_summary(stretches)
@@ -39,7 +40,7 @@ def fit_table(dofs: Sequence[str], fits: dict[str, Sequence[SimulatedStretch]]) 
     return lines
 
 
-def plot_validation(path: Path, dofs: Sequence[str], fits: dict[str, Sequence[SimulatedStretch]]) -> None:
+def plot_validation(path: Path, dofs: Sequence[str], fits: Mapping[str, Sequence[SimulatedStretch]]) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -87,7 +88,7 @@ def plot_lag(path: Path, result: Identification) -> None:
     plt.close(fig)
 
 
-def write_report(out_dir: Path, result: Identification, fits: dict[str, Sequence[SimulatedStretch]],
+def write_report(out_dir: Path, result: Identification, fits: Mapping[str, Sequence[SimulatedStretch]],
                  vehicle_out: str, validation_source: str, figures: bool = True) -> Path:
     """README-style Markdown report in ``out_dir`` (created), with PNG figures beside it."""
     out_dir.mkdir(parents=True, exist_ok=True)
