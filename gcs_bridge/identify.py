@@ -8,6 +8,7 @@ nothing) gets one sentence and exit status 2.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 from typing import Any
@@ -40,6 +41,8 @@ def add_identify_parser(sub: Any) -> None:
     p.add_argument("--max-uncertainty", type=float, default=0.05, metavar="F",
                    help="a term whose 95 %% interval leaves more than this share of its DOF's wrench uncertain "
                    "stays at its base value (default 0.05)")
+    p.add_argument("--thruster-lag", type=float, metavar="S", help="the thrusters' first-order lag, s, when known "
+                   "(default: fitted from the logs over 0..0.2 s)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=cmd_identify)
 
@@ -85,6 +88,8 @@ def _identify(args: argparse.Namespace) -> int:
         raise _Refused(f"--cutoff must be a positive frequency, got {args.cutoff:g}")
     if not 0 < args.max_uncertainty < 1:
         raise _Refused(f"--max-uncertainty must be in (0, 1), got {args.max_uncertainty:g}")
+    if args.thruster_lag is not None and not 0 <= args.thruster_lag <= 2:
+        raise _Refused(f"--thruster-lag must be in 0..2 s, got {args.thruster_lag:g}")
     base = load_vehicle(args.vehicle)
     try:
         base_text = Path(args.vehicle).read_text()
@@ -96,8 +101,10 @@ def _identify(args: argparse.Namespace) -> int:
             estimation.append(part)
             if rest is not None:
                 held_out.append(rest)
-        result = identify(base, estimation, IdentificationOptions(cutoff_hz=args.cutoff,
-                                                                  max_uncertainty=args.max_uncertainty))
+        options = IdentificationOptions(cutoff_hz=args.cutoff, max_uncertainty=args.max_uncertainty)
+        if args.thruster_lag is not None:
+            options = dataclasses.replace(options, lag_grid_s=(args.thruster_lag,))
+        result = identify(base, estimation, options)
         try:
             text = identified_vehicle_text(base_text, result, [Path(p).name for p in args.log])
         except (ValueError, VehicleFileError) as exc:

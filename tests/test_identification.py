@@ -88,8 +88,8 @@ def fly(base: VehicleParams, truth: VehicleParams, plan: ExcitationPlan, rate_hz
         view = core.view()
         if view.armed and view.telemetry is not None:
             tel = view.telemetry
-            rows.append((tel.time_usec, tel.nu.copy(), view.nu_d.copy(), delivered.of(view.channels, True, view.healthy),
-                         quaternion_from_rotation(tel.R_NB)))
+            tau = delivered.of(view.channels, True, view.healthy)
+            rows.append((tel.time_usec, tel.nu.copy(), view.nu_d.copy(), tau, quaternion_from_rotation(tel.R_NB)))
         sim.step(now)
         k += 1
     return FlightLog("memory.csv", base.dofs, np.array([r[0] for r in rows]) * 1e-6, np.array([r[1] for r in rows]),
@@ -196,7 +196,7 @@ def test_the_new_vehicle_file_carries_the_estimates_and_cites_the_log(identifica
 
 
 def test_terms_a_flight_does_not_reach_stay_at_their_base_values(base, flight):
-    u_only = flight.window(0, int(round((6 * TEST_PLAN.hold_s + TEST_PLAN.chirp_s) / 0.04)))   # u steps and chirp
+    u_only = flight.window(0, round((6 * TEST_PLAN.hold_s + TEST_PLAN.chirp_s) / 0.04))   # u steps and chirp
     result = identify(base, [u_only])
     by_key = {e.term.key: e for e in result.estimates}
     assert by_key["added_mass.a11"].identified and by_key["damping.quadratic.d11_u"].identified
@@ -369,3 +369,21 @@ def test_overrides_turn_net_weight_and_moment_arm_into_buoyancy_and_r_B(base):
     out = overrides_for(base, {"restoring.net_weight_N": 2.0, "restoring.lever_z_Nm": 1.0})
     assert out["restoring.buoyancy_N"] == pytest.approx(W - 2.0)
     assert out["restoring.r_B_m"][2] == pytest.approx((W * base.r_G_m[2] - 1.0) / (W - 2.0))
+
+
+def test_tracking_with_the_identified_file_beats_the_nominal_file_on_the_true_vehicle(identification, base, truth):
+    """The walkthrough's point, with the same gains: the law's model terms from the identified file."""
+    from gcs_bridge.core.assembly import build_vehicle
+    from gcs_bridge.core.closed_loop import simulate_closed_loop
+
+    identified = parse_vehicle(tomllib.loads(identified_vehicle_text(BLUEROV.read_text(), identification, ["m.csv"])))
+    w = np.array([0.5, 0.4, 0.3, 0.6, 0.5, 0.35])
+    amplitude = 0.5 * base.max_twist
+
+    def profile(t: float) -> tuple[np.ndarray, np.ndarray]:
+        return amplitude * np.sin(w * t), amplitude * w * np.cos(w * t)
+
+    errors = {name: simulate_closed_loop(build_vehicle(p), profile, duration_s=20.0, dt=0.04,
+                                         plant=truth.model()).rms_error(after_s=2.0)
+              for name, p in (("nominal", base), ("identified", identified))}
+    assert np.all(errors["identified"] < 0.5 * errors["nominal"]), errors

@@ -23,7 +23,7 @@ def _format(value: object) -> str:
     if isinstance(value, list):
         return "[" + ", ".join(_format(v) for v in value) + "]"
     assert isinstance(value, float | int)
-    return f"{float(value):.6g}" if "e" not in f"{float(value):.6g}" else f"{float(value):.6e}"
+    return f"{float(value):.6g}"
 
 
 def _set_key(lines: list[str], table: str, key: str, value: str, comment: str) -> None:
@@ -31,7 +31,7 @@ def _set_key(lines: list[str], table: str, key: str, value: str, comment: str) -
     current = None
     header_at = None
     new_line = f"{key} = {value}"
-    new_line = f"{new_line:<31}# {comment}"
+    new_line = f"{new_line:<29}  # {comment}"
     for i, line in enumerate(lines):
         m = _HEADER.match(line)
         if m or _ARRAY_HEADER.match(line):
