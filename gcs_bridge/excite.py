@@ -21,7 +21,7 @@ import signal
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,9 +29,11 @@ from numpy.typing import NDArray
 from gcs_bridge.identification.manoeuvres import ExcitationPlan, Programme, ProgrammeError, build_programme
 from gcs_bridge.model import VehicleFileError, load_vehicle
 from gcs_bridge.transports.udp import LinkError, UdpLink, parse_link
-from protocols.mavlink import events as ev
-from protocols.mavlink.codec import MavlinkCodec
-from protocols.mavlink.enums import MavCmd, MavModeFlag, MavSeverity, MessageId
+
+if TYPE_CHECKING:
+    from protocols.mavlink import events as ev
+# protocols.mavlink (the generated dialect) is imported where it is used, so registering this command
+# costs `gcs-bridge run` and the other commands nothing at start-up
 
 Array = NDArray[np.float64]
 GCS_SYSTEM, GCS_COMPONENT = 255, 190
@@ -62,6 +64,9 @@ class FlightMonitor:
     texts: list[str] = field(default_factory=list)
 
     def observe(self, event: ev.MavlinkEvent, wall_s: float) -> None:
+        from protocols.mavlink import events as ev
+        from protocols.mavlink.enums import MavCmd, MavModeFlag, MavSeverity
+
         if isinstance(event, ev.Heartbeat) and (event.source_system, event.source_component) == (self.target_system, 1):
             self.heartbeat = event
             if self.flying_mode is not None:
@@ -91,10 +96,14 @@ class FlightMonitor:
 
     @property
     def armed(self) -> bool:
+        from protocols.mavlink.enums import MavModeFlag
+
         return self.heartbeat is not None and bool(self.heartbeat.base_mode & MavModeFlag.SAFETY_ARMED)
 
     def start_flying(self) -> None:
         """Remember the mode the flight runs in; from now on any change of it stops the flight."""
+        from protocols.mavlink.enums import MavModeFlag
+
         assert self.heartbeat is not None
         self.flying_mode = (MavModeFlag.SAFETY_ARMED, self.heartbeat.custom_mode)
 
@@ -112,6 +121,8 @@ class ExcitationGcs:
     """The GCS end: a codec and a UDP link; sends, and feeds what arrives to the monitor."""
 
     def __init__(self, programme: Programme, target_system: int, setpoint_rate_hz: float) -> None:
+        from protocols.mavlink.codec import MavlinkCodec
+
         self.programme = programme
         self.codec = MavlinkCodec(GCS_SYSTEM, GCS_COMPONENT)
         self.monitor = FlightMonitor(target_system=target_system)
@@ -129,14 +140,20 @@ class ExcitationGcs:
         self.link.send(self.codec.encode(event))
 
     def command(self, cmd: int, *params: float) -> None:
+        from protocols.mavlink import events as ev
+
         p = (*params, *(0.0,) * (7 - len(params)))
         self.send(ev.CommandLong(command=cmd, params=(p[0], p[1], p[2], p[3], p[4], p[5], p[6]),
                                  target_system=self.target, target_component=1))
 
     def heartbeat(self) -> None:
+        from protocols.mavlink import events as ev
+
         self.send(ev.Heartbeat(type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4))  # a GCS
 
     def twist(self, nu: Array, t_ms: int) -> None:
+        from protocols.mavlink import events as ev
+
         self.send(ev.SetPositionTargetLocalNed(time_boot_ms=t_ms % 2**32, coordinate_frame=FRAME_BODY_FRD,
                                                type_mask=MASK_VELOCITY_YAW_RATE,
                                                velocity_m_s=(float(nu[0]), float(nu[1]), float(nu[2])),
@@ -154,6 +171,8 @@ class ExcitationGcs:
             self.link.close()
 
     async def _arm(self, stop: asyncio.Event) -> bool:
+        from protocols.mavlink.enums import MavCmd, MessageId
+
         mon = self.monitor
         deadline = time.monotonic() + ARMING_TIMEOUT_S
         while not (mon.armed_ack and mon.armed and mon.vehicle_time_s is not None):
@@ -219,6 +238,8 @@ class ExcitationGcs:
         return 0
 
     def _disarm(self) -> None:
+        from protocols.mavlink.enums import MavCmd
+
         if self.link is not None and self.monitor.heartbeat is not None:
             self.command(MavCmd.COMPONENT_ARM_DISARM, 0.0)
 

@@ -8,13 +8,14 @@ closed-loop bias of an unfiltered fit). Columns are built from the measured ν a
 filtering, so nothing is differentiated raw.
 
 The thrusters' own dynamics (the log holds the wrench commanded, the vehicle feels it after a lag) are a
-first-order lag and a whole-sample delay, chosen by the smallest weighted residual over a grid.
+first-order lag and a delay in half samples, chosen by the smallest weighted residual over a grid.
 
 Each DOF's equation is one block of rows, weighted by the inverse RMS of its residual (two passes), so
 forces and moments count alike. Confidence intervals come from the residual variance with the
 samples' correlation accounted for (one independent sample per 1/(2 f_c)). A term is *not identified*
 when the data leave its share of the force uncertain by more than ``max_uncertainty`` (its 95 % interval
-times the RMS of its column, over the RMS of the filtered wrench of its DOF); such terms are fixed at
+times the RMS of its column, over the RMS of the filtered wrench, in the equation where it matters
+most); such terms are fixed at
 their base values and the rest refitted. Damping diagonals and added-mass diagonals are bounded below
 by zero (an active-set solution of the bounded problem). Terms of DOFs the flight did not move
 (velocity RMS below ``min_motion`` of max_twist), and the vertical moment arm without roll or pitch, are
