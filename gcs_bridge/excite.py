@@ -1,8 +1,8 @@
 """`gcs-bridge excite`: fly the identification manoeuvres as a ground station on a MAVLink UDP link.
 
 The sequence is the one every GCS follows with a PX4-like vehicle (tools/scripted_gcs.py, tests/sitl.py):
-HEARTBEAT at 1 Hz, a zero setpoint stream, OFFBOARD, ARM; then the programme of
-`gcs_bridge.identification.manoeuvres`, its clock the vehicle's telemetry time (ODOMETRY time_usec
+HEARTBEAT at 1 Hz, a zero setpoint stream, OFFBOARD (GUIDED when the bridge's HEARTBEAT is ArduPilot's),
+ARM; then the programme of identification.manoeuvres, its clock the vehicle's telemetry time (ODOMETRY time_usec
 forwarded by the bridge, asked for at the vehicle's rate), so the programme is flown in simulated time
 under ``sim-vehicle --lockstep`` and in real time on a real vehicle. It stops — zero setpoint, DISARM,
 exit status 1 — on any STATUSTEXT of severity WARNING or worse (setpoint loss, telemetry loss, a
@@ -41,6 +41,17 @@ MASK_VELOCITY_YAW_RATE = 1479          # velocities and yaw rate used (MAVSDK's 
 MASK_ROLL_PITCH_RATES = 128 | 64 | 4   # attitude, thrust and yaw rate ignored: body roll and pitch rates
 FRAME_BODY_FRD = 12
 PX4_OFFBOARD = (1.0, 6.0)              # DO_SET_MODE params: custom mode, PX4 main mode OFFBOARD
+AUTOPILOT_ARDUPILOT = 3                # MAV_AUTOPILOT_ARDUPILOTMEGA: the bridge's ardusub personality
+MAV_TYPE_SUBMARINE = 12
+ARDUSUB_GUIDED, ARDUROVER_GUIDED = 4.0, 15.0
+
+
+def setpoint_mode(autopilot: int, mav_type: int) -> tuple[float, float]:
+    """DO_SET_MODE params of the mode that flies setpoints, from the vehicle's HEARTBEAT: PX4 OFFBOARD,
+    or ArduPilot's GUIDED (ArduSub 4 for a submarine, Rover 15 for the others; docs/sitl.md, Personalities)."""
+    if autopilot != AUTOPILOT_ARDUPILOT:
+        return PX4_OFFBOARD
+    return (1.0, ARDUSUB_GUIDED if mav_type == MAV_TYPE_SUBMARINE else ARDUROVER_GUIDED)
 TELEMETRY_SILENCE_S = 2.0
 ARMING_TIMEOUT_S = 30.0
 
@@ -183,7 +194,7 @@ class ExcitationGcs:
                 if not mon.interval_acked:   # the vehicle's clock at the vehicle's rate
                     self.command(MavCmd.SET_MESSAGE_INTERVAL, float(MessageId.ODOMETRY), 1000.0)
                 self.twist(np.zeros(6), 0)   # the stream PX4 wants alive before OFFBOARD
-                self.command(MavCmd.DO_SET_MODE, *PX4_OFFBOARD)
+                self.command(MavCmd.DO_SET_MODE, *setpoint_mode(mon.heartbeat.autopilot, mon.heartbeat.type))
                 self.command(MavCmd.COMPONENT_ARM_DISARM, 1.0)
             await _wait(stop, 0.2)
         return True
@@ -312,4 +323,4 @@ def cmd_excite(args: argparse.Namespace) -> int:
         return 2
 
 
-__all__ = ["ExcitationGcs", "FlightMonitor", "add_excite_parser", "cmd_excite"]
+__all__ = ["ExcitationGcs", "FlightMonitor", "add_excite_parser", "cmd_excite", "setpoint_mode"]

@@ -14,7 +14,7 @@ import pytest
 
 from gcs_bridge.cli import main as gcs_bridge_main
 from gcs_bridge.core import BridgeCore
-from gcs_bridge.excite import FlightMonitor
+from gcs_bridge.excite import FlightMonitor, setpoint_mode
 from gcs_bridge.identification.estimator import ActuatorModel, IdentificationError, actuator_response, identify
 from gcs_bridge.identification.flight_log import (
     DeliveredWrench,
@@ -387,3 +387,9 @@ def test_tracking_with_the_identified_file_beats_the_nominal_file_on_the_true_ve
                                          plant=truth.model()).rms_error(after_s=2.0)
               for name, p in (("nominal", base), ("identified", identified))}
     assert np.all(errors["identified"] < 0.5 * errors["nominal"]), errors
+
+
+def test_excite_picks_the_setpoint_mode_from_the_heartbeat():
+    assert setpoint_mode(autopilot=12, mav_type=12) == (1.0, 6.0)       # PX4: OFFBOARD
+    assert setpoint_mode(autopilot=3, mav_type=12) == (1.0, 4.0)        # ArduSub: GUIDED
+    assert setpoint_mode(autopilot=3, mav_type=11) == (1.0, 15.0)       # ArduPilot Rover (a boat): GUIDED
