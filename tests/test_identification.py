@@ -393,3 +393,27 @@ def test_excite_picks_the_setpoint_mode_from_the_heartbeat():
     assert setpoint_mode(autopilot=12, mav_type=12) == (1.0, 6.0)       # PX4: OFFBOARD
     assert setpoint_mode(autopilot=3, mav_type=12) == (1.0, 4.0)        # ArduSub: GUIDED
     assert setpoint_mode(autopilot=3, mav_type=11) == (1.0, 15.0)       # ArduPilot Rover (a boat): GUIDED
+
+
+@pytest.mark.parametrize("vehicle", ["bluerov2_heavy", "cybership2", "as500"])
+def test_the_regressor_times_the_base_values_is_eq_1(vehicle):
+    """Σ β_j Y_j + M_RB ν̇ + C_RB(ν)ν equals M ν̇ + C(ν)ν + D(ν)ν + g of the vehicle's own model."""
+    from gcs_bridge.identification.terms import model_terms, rigid_body_wrench, term_column
+
+    params = load_vehicle(VEHICLES / f"{vehicle}.toml")
+    model = params.model()
+    rng = np.random.default_rng(3)
+    sel = list(params.dof_indices)
+    T = 20
+    nu, nu_dot = np.zeros((T, 6)), np.zeros((T, 6))
+    nu[:, sel] = rng.normal(size=(T, len(sel)))
+    nu_dot[:, sel] = rng.normal(size=(T, len(sel)))
+    R = rotation_zyx(*rng.uniform(-1, 1, size=(3, T))) if params.kind != "surface_vessel" else \
+        rotation_zyx(np.zeros(T), np.zeros(T), rng.uniform(-3, 3, T))
+    total = rigid_body_wrench(params, nu, nu_dot)
+    for term in model_terms(params):
+        total = total + term.base * term_column(term, nu, nu_dot, R)
+    nu_r = nu[:, sel]
+    expected = (np.einsum("ij,tj->ti", model.M, nu_dot[:, sel]) + model.velocity_terms_times(nu_r, nu_r)
+                + model.restoring(R))
+    np.testing.assert_allclose(total[:, sel], expected, rtol=1e-9, atol=1e-9)

@@ -363,34 +363,44 @@ def identify(params: VehicleParams, logs: Sequence[FlightLog],
         return _solve(X, y_free, weights, lower_all[free_mask], inflation, gram[key]), y
 
     tau_f0 = _filtered_tau(reg, flt, ActuatorModel(0.0, 0))
-    weights = rows_used / np.maximum(np.sqrt(np.mean(tau_f0 ** 2, axis=0)), 1e-9)
-    # actuator model: grid over delay and lag, first pass weights
-    lag_residuals: dict[tuple[float, float], float] = {}
-    for d in options.delay_grid_samples:
-        for lag in options.lag_grid_s:
-            lag_residuals[(lag, d)] = fit(ActuatorModel(lag, d), free, weights)[0].weighted_rss
-    best_lag, best_delay = min(lag_residuals, key=lambda k: lag_residuals[k])
-    actuator = ActuatorModel(best_lag, best_delay)
+    first_weights = rows_used / np.maximum(np.sqrt(np.mean(tau_f0 ** 2, axis=0)), 1e-9)
 
-    for _ in range(p + 1):
-        first, _y = fit(actuator, free, weights)
-        weights = rows_used / np.maximum(first.residual_rms, 1e-9)        # second pass: residual weighting
-        result, y = fit(actuator, free, weights)
-        free_idx = [int(j) for j in np.flatnonzero(free)]
-        sigma = np.sqrt(np.maximum(np.diag(result.cov), 0.0))
-        y_rms = np.maximum(np.sqrt(np.mean(y ** 2, axis=0)), 1e-12)
-        worst, worst_u, worst_row = -1, 0.0, 0
-        for k, j in enumerate(free_idx):
-            # the share of the wrench left uncertain, in the equation where the term matters most
-            shares = np.where(rows_used, 1.96 * sigma[k] * col_rms[:, j] / y_rms, 0.0)
-            row = int(np.argmax(shares))
-            if shares[row] > options.max_uncertainty and shares[row] > worst_u:
-                worst, worst_u, worst_row = j, float(shares[row]), row
-        if worst < 0:
-            break
-        free[worst] = False
-        notes[worst] = (f"not identifiable from these logs: ±{100 * worst_u:.0f} % of the {dof_of_row[worst_row]} "
-                        "wrench uncertain")
+    def actuator_grid(free_mask: NDArray[np.bool_]) -> tuple[ActuatorModel, dict[tuple[float, float], float]]:
+        residuals = {(lag, d): fit(ActuatorModel(lag, d), free_mask, first_weights)[0].weighted_rss
+                     for d in options.delay_grid_samples for lag in options.lag_grid_s}
+        lag, delay = min(residuals, key=lambda k: residuals[k])
+        return ActuatorModel(lag, delay), residuals
+
+    def prune(actuator: ActuatorModel, free: NDArray[np.bool_], notes: list[str]) -> tuple[_Fit, Array]:
+        """Fix the term the data pin down least, refit, until every free term is pinned down."""
+        weights = first_weights
+        while True:
+            first, _y = fit(actuator, free, weights)
+            weights = rows_used / np.maximum(first.residual_rms, 1e-9)        # second pass: residual weighting
+            result, y = fit(actuator, free, weights)
+            free_idx = [int(j) for j in np.flatnonzero(free)]
+            sigma = np.sqrt(np.maximum(np.diag(result.cov), 0.0))
+            y_rms = np.maximum(np.sqrt(np.mean(y ** 2, axis=0)), 1e-12)
+            worst, worst_u, worst_row = -1, 0.0, 0
+            for k, j in enumerate(free_idx):
+                # the share of the wrench left uncertain, in the equation where the term matters most
+                shares = np.where(rows_used, 1.96 * sigma[k] * col_rms[:, j] / y_rms, 0.0)
+                row = int(np.argmax(shares))
+                if shares[row] > options.max_uncertainty and shares[row] > worst_u:
+                    worst, worst_u, worst_row = j, float(shares[row]), row
+            if worst < 0:
+                return result, weights
+            free[worst] = False
+            notes[worst] = (f"not identifiable from these logs: ±{100 * worst_u:.0f} % of the "
+                            f"{dof_of_row[worst_row]} wrench uncertain")
+
+    # a fit with every term free can be too loose to place the thrusters' lag: place it once with all
+    # terms, again with those the first pass kept, and prune from the start with the second
+    actuator, lag_residuals = actuator_grid(free)
+    kept = free.copy()
+    prune(actuator, kept, list(notes))
+    actuator, lag_residuals = actuator_grid(kept)
+    result, weights = prune(actuator, free, notes)
     free_idx = [int(j) for j in np.flatnonzero(free)]
     sigma = np.sqrt(np.maximum(np.diag(result.cov), 0.0))
     estimates = []

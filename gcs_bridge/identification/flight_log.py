@@ -16,7 +16,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -121,7 +121,13 @@ def parse_flight_log(text: str | Iterable[str], name: str, dofs: Sequence[str]) 
     """Read a step log (CSV text) for a vehicle with ``dofs``; keep armed rows, one per telemetry time.
     Raises FlightLogError (naming the log, the row or the missing column) for anything else."""
     lines = io.StringIO(text) if isinstance(text, str) else text
-    reader = csv.reader(lines)
+    try:
+        return _parse(csv.reader(lines), name, dofs)
+    except csv.Error as exc:
+        raise FlightLogError(f"{name}: is not a CSV step log ({exc})") from None
+
+
+def _parse(reader: Iterator[list[str]], name: str, dofs: Sequence[str]) -> FlightLog:
     header = next(reader, None)
     if not header:
         raise FlightLogError(f"{name}: is empty (no header line)")
