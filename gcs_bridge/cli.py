@@ -140,6 +140,15 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise
 
 
+def cmd_tune(args: argparse.Namespace) -> int:
+    from gcs_bridge.tuning.command import TuneUsageError, run_tune
+
+    try:
+        return run_tune(args)
+    except TuneUsageError as exc:
+        raise UsageError(str(exc)) from None
+
+
 SIGNING_KEY_ENV = "GCS_BRIDGE_SIGNING_KEY"
 
 
@@ -386,6 +395,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_zenoh_arguments(run)
     run.set_defaults(func=cmd_run, as_printed=False)
+
+    from gcs_bridge.tuning.command import add_tune_arguments
+
+    tune = sub.add_parser("tune", help="tune the gains by differential evolution over the sampled loop "
+                          "(docs/tuning.md)")
+    add_tune_arguments(tune)
+    tune.set_defaults(func=cmd_tune)
     return parser
 
 

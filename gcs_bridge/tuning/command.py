@@ -1,0 +1,162 @@
+"""`gcs-bridge tune`: the shell around the search — arguments, clock, progress bar, output files.
+
+    gcs-bridge tune --vehicle configs/vehicles/bluerov2_heavy.toml --law both --seed 0 --out out/tune
+
+Writes into ``--out``: ``gains.toml`` (a vehicle-file fragment: the ``[controller.<law>]`` tables),
+``gains.parm`` (the PARAMs a GCS sets live, ``NAME VALUE`` per line as MAVProxy's ``param load`` reads),
+``report.md`` with ``convergence.png`` / ``convergence.csv`` and ``heldout.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from gcs_bridge.model import VehicleFileError, VehicleParams, load_vehicle
+from gcs_bridge.model.vehicle_file import GainSet
+from gcs_bridge.tuning.objective import CASES, TuningProblem, Weights, training_profiles
+from gcs_bridge.tuning.profiles import PaperProfile
+from gcs_bridge.tuning.sampled_loop import LoopTiming
+from gcs_bridge.tuning.search import Progress, TuningResult, rounded, tune
+
+LAWS = ("transformed", "classical")
+#: seeds of the held-out profiles in the report (the search trains on seeds from 0)
+HELD_OUT_SEEDS = (100, 101)
+
+
+class TuneUsageError(ValueError):
+    """A person's mistake on the tune command line; the message is one sentence."""
+
+
+def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--vehicle", required=True, help="vehicle file whose gains are tuned")
+    parser.add_argument("--law", default="both", choices=(*LAWS, "both"), help="which law to tune (both)")
+    parser.add_argument("--cases", default=",".join(CASES),
+                        help=f"truth plants the objective averages over, comma-separated from {', '.join(CASES)} "
+                        "(default: all)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the search (0)")
+    parser.add_argument("--budget", type=int, default=30, help="generations of differential evolution (30)")
+    parser.add_argument("--popsize", type=int, default=3, help="gain sets per generation = popsize x 3n (3)")
+    parser.add_argument("--profiles", type=int, default=1, help="training profiles, seeds 0.. (1)")
+    parser.add_argument("--profile", default="mixed", choices=("mixed", "paper"),
+                        help="mixed: random held twists then a multisine; paper: eq. (27), 6-DOF vehicles")
+    parser.add_argument("--duration", type=float, default=12.0, help="seconds per training profile (12)")
+    parser.add_argument("--rate", type=float, default=100.0, help="the bridge's control rate, Hz (100)")
+    parser.add_argument("--delay", type=int, default=1, choices=(0, 1), help="command delay, samples (1)")
+    parser.add_argument("--thruster-time-constant", type=float, default=0.05, help="thruster lag, s (0.05)")
+    parser.add_argument("--setpoint-rate", type=float, default=20.0, help="GCS setpoint rate, Hz (20)")
+    parser.add_argument("--substeps", type=int, default=2, help="RK4 plant steps per control period (2)")
+    parser.add_argument("--w-error", type=float, default=Weights.error, help="weight of the tracking term")
+    parser.add_argument("--w-effort", type=float, default=Weights.effort, help="weight of the effort term")
+    parser.add_argument("--w-chatter", type=float, default=Weights.chatter, help="weight of the chatter term")
+    parser.add_argument("--w-saturation", type=float, default=Weights.saturation,
+                        help="weight of the time-in-saturation term")
+    parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _problem(params: VehicleParams, law: str, args: argparse.Namespace) -> TuningProblem:
+    names = [c.strip() for c in args.cases.split(",") if c.strip()]
+    unknown = [c for c in names if c not in CASES]
+    if unknown or not names:
+        raise TuneUsageError(f"--cases: {', '.join(unknown) or 'none given'}: choose from {', '.join(CASES)}")
+    for flag, value, low, high in (("--budget", args.budget, 1, 10_000), ("--popsize", args.popsize, 1, 100),
+                                   ("--profiles", args.profiles, 1, 20), ("--substeps", args.substeps, 1, 50)):
+        if not low <= value <= high:
+            raise TuneUsageError(f"{flag} must be between {low} and {high}, got {value}")
+    for flag, value in (("--rate", args.rate), ("--setpoint-rate", args.setpoint_rate), ("--duration", args.duration)):
+        if not (np.isfinite(value) and value > 0):
+            raise TuneUsageError(f"{flag} must be a positive number, got {value:g}")
+    if args.setpoint_rate > args.rate:
+        raise TuneUsageError("--setpoint-rate cannot be above --rate")
+    if not args.thruster_time_constant >= 0:
+        raise TuneUsageError("--thruster-time-constant must be >= 0")
+    weights = Weights(args.w_error, args.w_effort, args.w_chatter, args.w_saturation)
+    if min(vars(weights).values()) < 0:
+        raise TuneUsageError("the --w-* weights must be >= 0")
+    if args.profile == "paper":
+        if len(params.dofs) != 6:
+            raise TuneUsageError(f"--profile paper needs a 6-DOF vehicle; {params.name} has {len(params.dofs)}")
+        profiles: tuple[PaperProfile, ...] | tuple = (PaperProfile(args.duration),)
+    else:
+        profiles = training_profiles(params, args.profiles, duration_s=args.duration)
+    timing = LoopTiming(control_rate_hz=args.rate, plant_substeps=args.substeps, delay_samples=args.delay,
+                        thruster_time_constant_s=args.thruster_time_constant, setpoint_rate_hz=args.setpoint_rate)
+    return TuningProblem(params, law, tuple(CASES[c] for c in names), profiles, args.duration, timing, weights)
+
+
+def _start_gains(params: VehicleParams, law: str) -> GainSet:
+    """The file's gains for ``law``, else the other law's converted (k_D through M_ii)."""
+    if law in params.gains:
+        return params.gains[law]
+    other = next(iter(params.gains.values()))
+    m_ii = np.diag(params.model().M)
+    k_D = other.k_D * m_ii if law == "classical" else other.k_D / m_ii
+    return GainSet(k_D, other.k_I.copy(), other.Lambda.copy())
+
+
+def progress_bar(label: str, started: float, stream: object = None) -> Progress:
+    """Generation counter, best J and ETA on stderr; ``started`` is a time.monotonic() reading."""
+    out = stream or sys.stderr
+
+    def show(generation: int, generations: int, best: float) -> None:
+        elapsed = time.monotonic() - started
+        fraction = generation / max(generations, 1)
+        eta = elapsed / fraction * (1 - fraction) if fraction > 0 else float("nan")
+        width = 24
+        filled = round(width * min(fraction, 1.0))
+        eta_text = "--:--" if not np.isfinite(eta) else f"{int(eta // 60)}:{int(eta % 60):02d}"
+        out.write(f"\r{label} [{'#' * filled}{'.' * (width - filled)}] gen {generation}/{generations} "  # type: ignore[attr-defined]
+                  f"best J {best:.5g}  elapsed {int(elapsed // 60)}:{int(elapsed % 60):02d}  ETA {eta_text} ")
+        if generation >= generations:
+            out.write("\n")  # type: ignore[attr-defined]
+        out.flush()  # type: ignore[attr-defined]
+    return show
+
+
+def run_tune(args: argparse.Namespace, argv: Sequence[str] | None = None) -> int:
+    from threadpoolctl import threadpool_limits
+
+    from gcs_bridge.tuning.report import write_tuning_report
+
+    try:
+        params = load_vehicle(args.vehicle)
+    except VehicleFileError:
+        raise
+    laws = LAWS if args.law == "both" else (args.law,)
+    problems = {law: _problem(params, law, args) for law in laws}
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise TuneUsageError(f"--out {out}: cannot create the directory ({exc.strerror})") from None
+    command = "gcs-bridge tune " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    results: dict[str, TuningResult] = {}
+    wall: dict[str, float] = {}
+    # small matrices: BLAS threads only contend with each other (and with whatever else runs here)
+    with threadpool_limits(limits=1, user_api="blas"):
+        for law, problem in problems.items():
+            started = time.monotonic()
+            show = None if args.quiet else progress_bar(f"tune {law}", started)
+            results[law] = tune(problem, _start_gains(params, law), generations=args.budget,
+                                popsize=args.popsize, seed=args.seed, progress=show)
+            wall[law] = time.monotonic() - started
+        paths = write_tuning_report(params, problems, results, out, command=command, wall_s=wall,
+                                    held_out_seeds=HELD_OUT_SEEDS, figures=not args.no_figures)
+    for law, r in results.items():
+        tuned = rounded(r.gains)
+        print(f"{law}: J {r.start_terms.total[0]:.5g} -> {r.best_terms.total[0]:.5g} over {r.generations} "
+              f"generations, {r.evaluations} gain sets, {wall[law]:.0f} s")
+        print(f"  k_D = {tuned.k_D.tolist()}\n  k_I = {tuned.k_I.tolist()}\n  Lambda = {tuned.Lambda.tolist()}")
+    print(f"wrote {', '.join(str(p) for p in paths)}")
+    return 0
+
+
+__all__ = ["HELD_OUT_SEEDS", "LAWS", "TuneUsageError", "add_tune_arguments", "progress_bar", "run_tune"]
