@@ -55,11 +55,12 @@ def _overrides(args: argparse.Namespace) -> dict[str, object]:
 
 def cmd_paper(args: argparse.Namespace) -> int:
     from gcs_bridge.paper.report import metrics_table, write_report
-    from gcs_bridge.paper.runs import PAPER_RUNS, simulate
+    from gcs_bridge.paper.runs import PAPER_RUNS, PRINTED_GAIN_OVERRIDES, simulate
 
     if args.dt <= 0 or args.duration <= 0:
         raise UsageError("--dt and --duration must be positive")
-    params = load_vehicle(args.vehicle, _overrides(args))
+    gains = {} if args.file_gains else PRINTED_GAIN_OVERRIDES
+    params = load_vehicle(args.vehicle, {**gains, **_overrides(args)})
     if params.wrench_box_max_abs is None or len(params.dofs) != 6:
         raise UsageError(f"{args.vehicle}: the paper's runs need a 6-DOF vehicle with a [wrench_box]")
     started = time.perf_counter()
@@ -69,7 +70,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
                        progress=None if args.quiet else _progress_bar("simulating 8 runs"))
     sim_s = time.perf_counter() - started
     out = Path(args.out)
-    rows = write_report(results, out, figures=not args.no_figures)
+    rows = write_report(results, out, figures=not args.no_figures, tau_max=params.wrench_box_max_abs)
     print(metrics_table(rows))
     print(f"simulated {len(results)} runs x {args.duration:g} s at dt = {args.dt:g} s in {sim_s:.1f} s; "
           f"wrote {out}/ (metrics.md, metrics.csv, series/*.csv{'' if args.no_figures else ', fig*.png'})")
@@ -334,6 +335,8 @@ def build_parser() -> argparse.ArgumentParser:
     paper = sub.add_parser("paper", help="reproduce the paper's simulations (Case 1/2, proposed/classical)")
     paper.add_argument("--out", default="out/paper", help="output directory (default: out/paper)")
     paper.add_argument("--vehicle", default=str(DEFAULT_PAPER_VEHICLE), help="vehicle file (default: AS500)")
+    paper.add_argument("--file-gains", action="store_true",
+                       help="the vehicle file's gains instead of the paper's printed (28)-(33)")
     paper.add_argument("--as-printed", action="store_true",
                        help="use the paper's printed buoyancy and r_B instead of assumptions A2/A3")
     paper.add_argument("--set", action="append", metavar="KEY=VALUE",

@@ -26,7 +26,11 @@ __all__ = ["ROOT", "VEHICLES", "LeakError", "Resources", "leak_guard", "leaks", 
 
 @pytest.fixture(scope="session")
 def as500() -> VehicleParams:
-    return load_vehicle(VEHICLES / "as500.toml")
+    """The paper's vehicle as the paper runs it: as500.toml with the printed gains (28)–(33) (the file
+    itself ships tuned gains)."""
+    from gcs_bridge.paper.runs import PRINTED_GAIN_OVERRIDES
+
+    return load_vehicle(VEHICLES / "as500.toml", PRINTED_GAIN_OVERRIDES)
 
 
 def random_spd(rng: np.random.Generator, n: int, scale: float = 1.0) -> np.ndarray:

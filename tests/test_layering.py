@@ -51,6 +51,11 @@ RULES = {
     # neutral: the bridge and the simulator both use it, so it knows neither (I/O is its job)
     "gcs_bridge/transports": Rule(("gcs_bridge.transports", "protocols")),
     "sim_vehicle": Rule(("sim_vehicle", "gcs_bridge.model", "gcs_bridge.transports", "protocols")),
+    # the tuning simulator, objective and search are pure; its command.py and report.py are its shell
+    **{f"gcs_bridge/tuning/{m}.py": Rule(("gcs_bridge.tuning", "gcs_bridge.model", "gcs_bridge.control",
+                                          "gcs_bridge.allocation", "gcs_bridge.core", "gcs_bridge.paper.runs",
+                                          "protocols"), frozenset(IO_MODULES | SHELL))
+       for m in ("sampled_loop", "objective", "search", "profiles", "chatter")},
     # gcs_bridge/__init__.py runs on every import of any gcs_bridge subpackage (from the core and from the
     # simulator too), so it must import nothing that those may not
     "gcs_bridge/__init__.py": Rule((), frozenset(IO_MODULES)),
@@ -58,7 +63,7 @@ RULES = {
 PACKAGES = ("gcs_bridge", "sim_vehicle", "protocols")
 # the top of gcs_bridge/: the I/O shell and nothing else (pure modules belong in core/ and below)
 TOP_MODULES = {"__init__.py", "service.py", "can_link.py", "zenoh_link.py", "cli.py", "testing.py"}
-SUBPACKAGES = {"core", "model", "control", "allocation", "transports", "paper"}
+SUBPACKAGES = {"core", "model", "control", "allocation", "transports", "paper", "tuning"}
 
 
 def _module_name(path: Path, root: Path) -> str:

@@ -87,7 +87,8 @@ def test_cli_writes_tables_series_and_figures(tmp_path, capsys):
     with open(out / "metrics.csv", newline="") as f:
         rows = list(csv.reader(f))
     assert rows[0] == ["run", "quantity", "u", "v", "w", "p", "q", "r"]
-    assert len(rows) == 1 + 8 * 5
+    assert len(rows) == 1 + 8 * 6
+    assert {r[1] for r in rows[1:]} >= {"rms_error", "chatter_per_s"}
     series = sorted(p.name for p in (out / "series").glob("*.csv"))
     assert len(series) == 8
     with open(out / "series" / series[0], newline="") as f:

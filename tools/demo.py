@@ -6,11 +6,16 @@ scripted GCS streaming the paper's profile (27) — then a plot of ν_d vs ν, �
 The AS500 runs with T_max,z raised from the printed 27 to 60 N·m on both sides: with 27 N·m profile (27)
 cannot be tracked in yaw by any controller (docs/paper-reproduction.md). Every process started here is
 stopped here, by its PID, also on Ctrl-C.
+
+The summary line quantifies the actuator commands' smoothness from the bridge's log: total variation
+per second (mean over the channels in use and the worst channel, full scales per second) and the 99th
+percentile of the sample-to-sample step, against the stated bound (gcs_bridge/tuning/chatter.py).
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import subprocess
 import sys
 import time
@@ -21,6 +26,8 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 from plot_log import plot_bridge_log  # noqa: E402
 from process_group import free_port, stop_all  # noqa: E402
+
+from gcs_bridge.tuning.chatter import DEMO_CHATTER_BOUND_PER_S, step_band, total_variation_per_s  # noqa: E402
 
 PY = sys.executable
 YAW_FEASIBLE = "wrench_box.max_abs=[107.0, 13.0, 40.0, 27.0, 267.0, 60.0]"
@@ -59,7 +66,29 @@ def main() -> int:
         stop_all(procs)
     if status == 0:
         print(f"demo: wrote {plot_bridge_log(out / 'bridge.csv', out / 'demo.png')} and the logs in {out}/")
+        print(chatter_summary(out / "bridge.csv"))
     return status
+
+
+def chatter_summary(bridge_log: Path) -> str:
+    """One line: how smooth the actuator commands of the armed part of the run were."""
+    import numpy as np
+
+    with open(bridge_log) as f:
+        rows = [r for r in csv.DictReader(f) if r["armed"] == "1"]
+    if len(rows) < 2:
+        return "demo: actuator chatter: no armed steps logged"
+    t = np.array([float(r["t_s"]) for r in rows])
+    commands = np.array([[float(r[k]) for k in rows[0] if k.startswith("cmd_")] for r in rows])
+    used = np.flatnonzero(np.abs(commands).max(axis=0) > 0)
+    commands = commands[:, used]
+    tv = total_variation_per_s(commands, float(t[-1] - t[0]))
+    band = step_band(commands)
+    worst = int(np.argmax(tv))
+    verdict = "within" if tv.max() <= DEMO_CHATTER_BOUND_PER_S else "ABOVE"
+    return (f"demo: actuator chatter over {t[-1] - t[0]:.0f} s, {len(rows)} commands: total variation "
+            f"{tv.mean():.2f} /s mean, {tv.max():.2f} /s worst (channel {used[worst]}), {verdict} the bound "
+            f"{DEMO_CHATTER_BOUND_PER_S:g} /s; sample-to-sample step p99 {band.max():.4f} of full scale")
 
 
 if __name__ == "__main__":

@@ -21,7 +21,14 @@ from gcs_bridge.control import Gains, TransformedVelocityLaw  # noqa: E402
 from gcs_bridge.model import load_vehicle  # noqa: E402
 from gcs_bridge.model.dynamics import coriolis_from_mass  # noqa: E402
 from gcs_bridge.model.vehicle_file import move_origin  # noqa: E402
-from gcs_bridge.paper.runs import AS_PRINTED_OVERRIDES, PAPER_RUNS, desired_velocity, metrics, simulate  # noqa: E402
+from gcs_bridge.paper.runs import (  # noqa: E402
+    AS_PRINTED_OVERRIDES,
+    PAPER_RUNS,
+    PRINTED_GAIN_OVERRIDES,
+    desired_velocity,
+    metrics,
+    simulate,
+)
 
 VARIANTS = [
     ("baseline (A1–A5)", {}, False),
@@ -38,8 +45,9 @@ VARIANTS = [
 
 
 def _params(vehicle: Path, overrides):
-    """The vehicle of one variant: overrides, or a named transformation of the baseline."""
-    base = load_vehicle(vehicle)
+    """The vehicle of one variant, with the paper's printed gains: overrides, or a named transformation
+    of the baseline."""
+    base = load_vehicle(vehicle, PRINTED_GAIN_OVERRIDES)
     if overrides == "cg":        # ν, profile (27) and the wrench limits all about the CG
         return move_origin(base, base.r_G_m)
     if overrides == "matched":   # the classical law with the proposed law's diagonal gain
@@ -52,7 +60,7 @@ def _params(vehicle: Path, overrides):
         gains = dict(base.gains)
         gains["classical"] = GainSet(np.diag(K_D).copy(), g.k_I.copy(), g.Lambda.copy())
         return replace(base, gains=gains)
-    return load_vehicle(vehicle, overrides)
+    return load_vehicle(vehicle, {**PRINTED_GAIN_OVERRIDES, **overrides})
 
 
 def yaw_breakdown(vehicle: Path) -> str:

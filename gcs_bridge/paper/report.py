@@ -37,13 +37,14 @@ def metrics_table(rows: Sequence[RunMetrics]) -> str:
     """Markdown: one block per run with RMS/max error after 20 s, settling time, peak/RMS wrench."""
     start = rows[0].window_start_s if rows else METRICS_AFTER_S
     lines = [f"Errors after {start:g} s; settling time = last time |ν̃_i| ≥ {ERROR_THRESHOLD} "
-             "(m/s, rad/s); wrench in N and N·m.", ""]
+             "(m/s, rad/s); wrench in N and N·m; chatter = total variation of the actuator channel "
+             "τ_i/τ_max,i per second, over every control step.", ""]
     head = "| run | quantity | " + " | ".join(DOF_NAMES) + " |"
     lines += [head, "|" + "---|" * (len(DOF_NAMES) + 2)]
     for m in rows:
         for label, values, digits in (("RMS ν̃", m.rms_error, 3), ("max ν̃", m.max_error, 3),
                                       ("settle s", m.settle_time_s, 3), ("peak τ", m.peak_tau, 4),
-                                      ("RMS τ", m.rms_tau, 3)):
+                                      ("RMS τ", m.rms_tau, 3), ("chatter /s", m.chatter_per_s, 3)):
             lines.append(f"| {m.name} | {label} | " + " | ".join(_fmt(v, digits) for v in values) + " |")
     return "\n".join(lines) + "\n"
 
@@ -55,7 +56,7 @@ def write_metrics_csv(rows: Sequence[RunMetrics], path: Path) -> None:
         for m in rows:
             for label, values in (("rms_error", m.rms_error), ("max_error", m.max_error),
                                   ("settle_time_s", m.settle_time_s), ("peak_tau", m.peak_tau),
-                                  ("rms_tau", m.rms_tau)):
+                                  ("rms_tau", m.rms_tau), ("chatter_per_s", m.chatter_per_s)):
                 writer.writerow([m.name, label, *(f"{v:.6g}" for v in values)])
 
 
@@ -126,11 +127,13 @@ def write_figures(results: Sequence[RunResult], out: Path) -> list[Path]:
     return written
 
 
-def write_report(results: Sequence[RunResult], out: Path, *, figures: bool = True) -> list[RunMetrics]:
-    """Everything into ``out``: series/<run>.csv, metrics.csv, metrics.md and the figures."""
+def write_report(results: Sequence[RunResult], out: Path, *, figures: bool = True,
+                 tau_max: np.ndarray | None = None) -> list[RunMetrics]:
+    """Everything into ``out``: series/<run>.csv, metrics.csv, metrics.md and the figures. ``tau_max``
+    (the wrench box) normalises the chatter to actuator channels."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "series").mkdir(exist_ok=True)
-    rows = [metrics(r) for r in results]
+    rows = [metrics(r, tau_max=tau_max) for r in results]
     for r in results:
         write_time_series(r, out / "series" / f"{r.spec.name}.csv")
     write_metrics_csv(rows, out / "metrics.csv")

@@ -27,6 +27,17 @@ Array = NDArray[np.float64]
 # The printed values that as500.toml replaces by assumptions A2 and A3 (docs/paper-reproduction.md).
 AS_PRINTED_OVERRIDES = {"restoring.buoyancy_N": 120.17, "restoring.r_B_m": [0.0, 0.0, 0.0]}
 
+# The paper's gains, eqs. (28)–(33). as500.toml ships gains from `gcs-bridge tune` (no chatter on the
+# sampled loop); the reproduction runs with these, applied as vehicle-file overrides.
+PRINTED_GAIN_OVERRIDES = {
+    "controller.transformed.k_D": [20.0, 20.0, 20.0, 80.0, 80.0, 80.0],        # (28)
+    "controller.transformed.k_I": [50.0, 50.0, 50.0, 45.0, 45.0, 45.0],        # (29)
+    "controller.transformed.Lambda": [0.9, 0.9, 0.9, 0.2, 0.2, 0.2],           # (30)
+    "controller.classical.k_D": [159.0, 159.0, 159.0, 107.0, 107.0, 107.0],    # (31)
+    "controller.classical.k_I": [104.0, 104.0, 104.0, 168.0, 168.0, 168.0],    # (32)
+    "controller.classical.Lambda": [0.03, 0.03, 0.03, 1.83, 1.83, 1.83],       # (33)
+}
+
 ERROR_THRESHOLD = 0.05      # |ν̃_i| band for the settling time (m/s or rad/s), as the paper's figures read
 METRICS_AFTER_S = 20.0
 
@@ -66,6 +77,7 @@ class RunResult:
     z: Array            # (T, 6)
     euler: Array        # (T, 3) φ, θ, ψ
     p_N: Array          # (T, 3)
+    tau_variation: Array | None = None   # (6,) Σ_k |τ_k − τ_k−1| over every control step (not only the recorded)
 
     @property
     def nu_error(self) -> Array:
@@ -81,6 +93,7 @@ class RunMetrics:
     settle_time_s: tuple[float, ...]   # per DOF: time after which |ν̃_i| < ERROR_THRESHOLD for good (nan: never)
     peak_tau: tuple[float, ...]
     rms_tau: tuple[float, ...]
+    chatter_per_s: tuple[float, ...]   # per DOF: total variation of τ_i/τ_max,i (the actuator channel) per second
 
 
 def simulate(params: VehicleParams, runs: Sequence[RunSpec] = PAPER_RUNS, *, duration_s: float = 60.0,
@@ -108,6 +121,8 @@ def simulate(params: VehicleParams, runs: Sequence[RunSpec] = PAPER_RUNS, *, dur
     rec_t = np.zeros(n_rec)
     rec_euler, rec_p = np.zeros((n_rec, batch, 3)), np.zeros((n_rec, batch, 3))
     report_every = max(steps // 100, 1)
+    variation = np.zeros((batch, 6))
+    tau_previous = np.zeros((batch, 6))
 
     for k in range(steps + 1):
         t = k * dt
@@ -117,6 +132,9 @@ def simulate(params: VehicleParams, runs: Sequence[RunSpec] = PAPER_RUNS, *, dur
         step = controller.compute(state, nu, R_NB, nu_d, nu_d_dot, dt)
         tau_cmd = step.law.tau
         tau = np.minimum(np.maximum(tau_cmd, -limit), limit)
+        if k > 0:
+            variation += np.abs(tau - tau_previous)
+        tau_previous = tau
         if k % record_every == 0:
             i = k // record_every
             rec_t[i] = t
@@ -134,15 +152,20 @@ def simulate(params: VehicleParams, runs: Sequence[RunSpec] = PAPER_RUNS, *, dur
         progress(1.0)
     return [
         RunResult(spec=r, t=rec_t, nu_d=rec["nu_d"][:, j], nu=rec["nu"][:, j], tau=rec["tau"][:, j],
-                  tau_cmd=rec["tau_cmd"][:, j], z=rec["z"][:, j], euler=rec_euler[:, j], p_N=rec_p[:, j])
+                  tau_cmd=rec["tau_cmd"][:, j], z=rec["z"][:, j], euler=rec_euler[:, j], p_N=rec_p[:, j],
+                  tau_variation=variation[j])
         for j, r in enumerate(runs)
     ]
 
 
-def metrics(result: RunResult, after_s: float = METRICS_AFTER_S, threshold: float = ERROR_THRESHOLD) -> RunMetrics:
+def metrics(result: RunResult, after_s: float = METRICS_AFTER_S, threshold: float = ERROR_THRESHOLD,
+            tau_max: Array | None = None) -> RunMetrics:
     """The per-run table of the reproduction (docs/paper-reproduction.md). Runs shorter than ``after_s``
-    are measured over their second half."""
+    are measured over their second half. Chatter is Σ|Δ(τ_i/τ_max,i)| over the recorded samples per
+    second, over every control step when the run kept it (τ_max: the wrench box; 1 when not given)."""
     err = np.abs(result.nu_error)
+    variation = (result.tau_variation if result.tau_variation is not None
+                 else np.abs(np.diff(result.tau, axis=0)).sum(axis=0))
     if result.t[-1] <= after_s:
         after_s = float(result.t[-1]) / 2
     late = result.t >= after_s
@@ -163,6 +186,8 @@ def metrics(result: RunResult, after_s: float = METRICS_AFTER_S, threshold: floa
         settle_time_s=tuple(settle),
         peak_tau=tuple(np.abs(result.tau).max(axis=0).tolist()),
         rms_tau=tuple(np.sqrt(np.mean(result.tau ** 2, axis=0)).tolist()),
+        chatter_per_s=tuple((variation / (1.0 if tau_max is None else tau_max)
+                             / max(float(result.t[-1] - result.t[0]), 1e-12)).tolist()),
     )
 
 
@@ -174,5 +199,16 @@ def convergence_check(params: VehicleParams, runs: Sequence[RunSpec] = PAPER_RUN
     return max(float(np.abs(a.nu - b.nu).max()) for a, b in zip(coarse, fine, strict=True))
 
 
-__all__ = ["AS_PRINTED_OVERRIDES", "DOF_NAMES", "PAPER_RUNS", "RunMetrics", "RunResult", "RunSpec",
-           "convergence_check", "desired_velocity", "metrics", "simulate"]
+__all__ = [
+    "AS_PRINTED_OVERRIDES",
+    "DOF_NAMES",
+    "PAPER_RUNS",
+    "PRINTED_GAIN_OVERRIDES",
+    "RunMetrics",
+    "RunResult",
+    "RunSpec",
+    "convergence_check",
+    "desired_velocity",
+    "metrics",
+    "simulate",
+]

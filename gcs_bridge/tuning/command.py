@@ -41,7 +41,7 @@ def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"truth plants the objective averages over, comma-separated from {', '.join(CASES)} "
                         "(default: all)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the search (0)")
-    parser.add_argument("--budget", type=int, default=30, help="generations of differential evolution (30)")
+    parser.add_argument("--budget", type=int, default=20, help="generations of differential evolution (20)")
     parser.add_argument("--popsize", type=int, default=3, help="gain sets per generation = popsize x 3n (3)")
     parser.add_argument("--profiles", type=int, default=1, help="training profiles, seeds 0.. (1)")
     parser.add_argument("--profile", default="mixed", choices=("mixed", "paper"),
@@ -59,6 +59,8 @@ def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
                         help="weight of the time-in-saturation term")
     parser.add_argument("--out", required=True, help="output directory")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    parser.add_argument("--jobs", type=int, default=2, help="with --law both: tune the laws in this many "
+                        "processes at once (2: one per core)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -102,8 +104,9 @@ def _start_gains(params: VehicleParams, law: str) -> GainSet:
     return GainSet(k_D, other.k_I.copy(), other.Lambda.copy())
 
 
-def progress_bar(label: str, started: float, stream: object = None) -> Progress:
-    """Generation counter, best J and ETA on stderr; ``started`` is a time.monotonic() reading."""
+def progress_bar(label: str, started: float, stream: object = None, *, lines: bool = False) -> Progress:
+    """Generation counter, best J and ETA on stderr; ``started`` is a time.monotonic() reading.
+    ``lines``: one line per generation (several processes share the terminal) instead of one bar."""
     out = stream or sys.stderr
 
     def show(generation: int, generations: int, best: float) -> None:
@@ -113,12 +116,27 @@ def progress_bar(label: str, started: float, stream: object = None) -> Progress:
         width = 24
         filled = round(width * min(fraction, 1.0))
         eta_text = "--:--" if not np.isfinite(eta) else f"{int(eta // 60)}:{int(eta % 60):02d}"
-        out.write(f"\r{label} [{'#' * filled}{'.' * (width - filled)}] gen {generation}/{generations} "  # type: ignore[attr-defined]
-                  f"best J {best:.5g}  elapsed {int(elapsed // 60)}:{int(elapsed % 60):02d}  ETA {eta_text} ")
-        if generation >= generations:
+        start = "" if lines else "\r"
+        bar = "#" * filled + "." * (width - filled)
+        out.write(f"{start}{label} [{bar}] gen {generation}/{generations} best J {best:.5g}  "  # type: ignore[attr-defined]
+                  f"elapsed {int(elapsed // 60)}:{int(elapsed % 60):02d}  ETA {eta_text} ")
+        if generation >= generations or lines:
             out.write("\n")  # type: ignore[attr-defined]
         out.flush()  # type: ignore[attr-defined]
     return show
+
+
+def _tune_one(task: tuple[TuningProblem, GainSet, int, int, int, bool, bool]) -> tuple[TuningResult, float]:
+    """One law's search (in this process or a worker): the result and its wall time."""
+    from threadpoolctl import threadpool_limits
+
+    problem, start, generations, popsize, seed, quiet, lines = task
+    started = time.monotonic()
+    show = None if quiet else progress_bar(f"tune {problem.law}", started, lines=lines)
+    # small matrices: BLAS threads would only contend with each other (and with whatever else runs here)
+    with threadpool_limits(limits=1, user_api="blas"):
+        result = tune(problem, start, generations=generations, popsize=popsize, seed=seed, progress=show)
+    return result, time.monotonic() - started
 
 
 def run_tune(args: argparse.Namespace, argv: Sequence[str] | None = None) -> int:
@@ -138,16 +156,21 @@ def run_tune(args: argparse.Namespace, argv: Sequence[str] | None = None) -> int
     except OSError as exc:
         raise TuneUsageError(f"--out {out}: cannot create the directory ({exc.strerror})") from None
     command = "gcs-bridge tune " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
-    results: dict[str, TuningResult] = {}
-    wall: dict[str, float] = {}
-    # small matrices: BLAS threads only contend with each other (and with whatever else runs here)
+    if not 1 <= args.jobs <= 8:
+        raise TuneUsageError(f"--jobs must be between 1 and 8, got {args.jobs}")
+    jobs = min(args.jobs, len(laws))
+    tasks = [(problem, _start_gains(params, law), args.budget, args.popsize, args.seed, args.quiet, jobs > 1)
+             for law, problem in problems.items()]
+    if jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            done = list(pool.map(_tune_one, tasks))
+    else:
+        done = [_tune_one(task) for task in tasks]
+    results = {law: r for law, (r, _) in zip(problems, done, strict=True)}
+    wall = {law: w for law, (_, w) in zip(problems, done, strict=True)}
     with threadpool_limits(limits=1, user_api="blas"):
-        for law, problem in problems.items():
-            started = time.monotonic()
-            show = None if args.quiet else progress_bar(f"tune {law}", started)
-            results[law] = tune(problem, _start_gains(params, law), generations=args.budget,
-                                popsize=args.popsize, seed=args.seed, progress=show)
-            wall[law] = time.monotonic() - started
         paths = write_tuning_report(params, problems, results, out, command=command, wall_s=wall,
                                     held_out_seeds=HELD_OUT_SEEDS, figures=not args.no_figures)
     for law, r in results.items():

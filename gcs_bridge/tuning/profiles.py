@@ -85,4 +85,4 @@ class ProfileSet:
         return np.tile(nu_d, (self.repeat, 1)), np.tile(nu_d_dot, (self.repeat, 1))
 
 
-__all__ = ["MixedProfile", "PaperProfile", "ProfileSet", "SINE_PERIODS_S"]
+__all__ = ["SINE_PERIODS_S", "MixedProfile", "PaperProfile", "ProfileSet"]

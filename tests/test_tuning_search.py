@@ -1,0 +1,106 @@
+"""`gcs-bridge tune`: the search improves its objective on profiles it never saw, the shipped AS500
+gains keep `make demo`'s actuator commands below the stated chatter bound, and the command's files."""
+
+from __future__ import annotations
+
+import tomllib
+
+import numpy as np
+import pytest
+
+from gcs_bridge.cli import main
+from gcs_bridge.core.parameters import ParameterTable, Settings
+from gcs_bridge.model import load_vehicle
+from gcs_bridge.model.vehicle_file import GainSet
+from gcs_bridge.paper.runs import PRINTED_GAIN_OVERRIDES
+from gcs_bridge.tuning.chatter import DEMO_CHATTER_BOUND_PER_S, total_variation_per_s
+from gcs_bridge.tuning.objective import CASES, TuningProblem, training_profiles
+from gcs_bridge.tuning.profiles import PaperProfile
+from gcs_bridge.tuning.sampled_loop import LoopTiming, batched_law_controller, simulate_loop
+from gcs_bridge.tuning.search import tune
+from tests.conftest import ROOT
+
+VEHICLES = ROOT / "configs" / "vehicles"
+#: `make demo`: sim-vehicle and the bridge at 500 Hz in real time (one sample of delay), no thruster lag
+#: on the airship, the scripted GCS at 20 Hz, T_max,z raised to 60 N·m (tools/demo.py)
+DEMO_TIMING = LoopTiming(control_rate_hz=500.0, plant_substeps=1, delay_samples=1, thruster_time_constant_s=0.0,
+                         setpoint_rate_hz=20.0)
+DEMO_BOX = {"wrench_box.max_abs": [107.0, 13.0, 40.0, 27.0, 267.0, 60.0]}
+
+
+def test_tuning_improves_the_objective_on_held_out_profiles():
+    """From deliberately slow gains, a few generations find gains that do better on other profiles."""
+    params = load_vehicle(VEHICLES / "cybership2.toml")
+    timing = LoopTiming(control_rate_hz=25.0, plant_substeps=1, setpoint_rate_hz=5.0)
+    problem = TuningProblem(params, "transformed", (CASES["nominal"], CASES["inertia0.5"]),
+                            training_profiles(params, 1, duration_s=4.0), 4.0, timing)
+    g = params.gains["transformed"]
+    start = GainSet(g.k_D / 8, g.k_I / 8, g.Lambda)
+    result = tune(problem, start, generations=3, popsize=1, seed=0)
+    assert result.convergence[-1] <= result.convergence[0]
+    held_out = problem.with_profiles(training_profiles(params, 2, first_seed=100, duration_s=4.0))
+    before = held_out.terms(start.k_D[None], start.k_I[None], start.Lambda[None])
+    after = held_out.terms(result.gains.k_D[None], result.gains.k_I[None], result.gains.Lambda[None])
+    assert after.finite.all()
+    assert after.total[0] < 0.9 * before.total[0]
+
+
+def _demo_chatter(params, duration_s: float = 5.0, after_s: float = 1.0) -> float:
+    """Worst channel's total variation per second of `make demo`'s loop after the first second."""
+    g = params.gains["transformed"]
+    model = params.model()
+    controller = batched_law_controller("transformed", params, model, g.k_D[None], g.k_I[None], g.Lambda[None])
+    trace = simulate_loop(params, controller, model, PaperProfile(), duration_s=duration_s, timing=DEMO_TIMING,
+                          record=True).trace
+    late = trace.t >= after_s
+    return float(total_variation_per_s(trace.commands[late, 0], duration_s - after_s).max())
+
+
+def test_shipped_as500_gains_keep_the_demo_below_the_chatter_bound():
+    tuned = _demo_chatter(load_vehicle(VEHICLES / "as500.toml", DEMO_BOX))
+    printed = _demo_chatter(load_vehicle(VEHICLES / "as500.toml", {**DEMO_BOX, **PRINTED_GAIN_OVERRIDES}))
+    assert tuned < DEMO_CHATTER_BOUND_PER_S
+    assert printed > 3 * DEMO_CHATTER_BOUND_PER_S  # the metric sees the chatter of the printed gains
+
+
+@pytest.mark.parametrize("name", ["as500", "bluerov2_heavy", "cybership2"])
+def test_every_vehicle_file_says_which_tune_command_gave_its_gains(name):
+    text = (VEHICLES / f"{name}.toml").read_text()
+    assert "gcs-bridge tune --vehicle configs/vehicles/" + f"{name}.toml" in text
+    assert "INITIAL CHOICES TO BE TUNED" not in text
+
+
+def test_cli_writes_a_fragment_the_vehicle_file_takes_and_params_the_bridge_knows(tmp_path, capsys):
+    out = tmp_path / "tune"
+    vehicle = VEHICLES / "cybership2.toml"
+    assert main(["tune", "--vehicle", str(vehicle), "--law", "classical", "--budget", "1", "--popsize", "1",
+                 "--duration", "1", "--rate", "20", "--setpoint-rate", "10", "--cases", "nominal",
+                 "--out", str(out), "--quiet", "--no-figures", "--jobs", "1"]) == 0
+    assert "classical: J" in capsys.readouterr().out
+    fragment = tomllib.loads((out / "gains.toml").read_text())
+    tuned = fragment["controller"]["classical"]
+    params = load_vehicle(vehicle, {f"controller.classical.{k}": v for k, v in tuned.items()})
+    assert np.allclose(params.gains["classical"].k_D, tuned["k_D"])
+    names = [line.split()[0] for line in (out / "gains.parm").read_text().splitlines()]
+    settings = Settings(controller="classical", gains={"classical": {k: getattr(params.gains["classical"], k)
+                                                                     for k in ("k_D", "k_I", "Lambda")}},
+                        max_twist=params.max_twist, setpoint_timeout_s=1.0, setpoint_ramp_s=1.0,
+                        telemetry_timeout_s=0.3, anti_windup=True)
+    table = ParameterTable(settings, params.dofs, lambda law, gains: None)
+    assert len(names) == 9 and all(table.index_of(n) is not None for n in names)
+    assert "convergence" in (out / "report.md").read_text() or (out / "convergence.csv").exists()
+
+
+@pytest.mark.parametrize("argv,words", [
+    (["--cases", "nominal,sunny"], "--cases: sunny"),
+    (["--budget", "0"], "--budget must be between"),
+    (["--vehicle", "nowhere.toml"], "no such vehicle file"),
+    (["--profile", "paper", "--vehicle", "configs/vehicles/cybership2.toml"], "6-DOF"),
+])
+def test_cli_bad_input_is_one_sentence_and_exit_2(argv, words, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    base = ["--vehicle", "configs/vehicles/bluerov2_heavy.toml"]
+    assert main(["tune", *base, *argv, "--out", str(tmp_path), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert words in err
+    assert len(err.strip().splitlines()) == 1
