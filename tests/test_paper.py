@@ -95,7 +95,8 @@ def test_cli_writes_tables_series_and_figures(tmp_path, capsys):
         header = next(csv.reader(f))
     assert header[:3] == ["t_s", "u_d", "v_d"] and "tau_cmd_N" in header
     figures = sorted(p.name for p in out.glob("fig*.png"))
-    assert "fig2_desired_velocity.png" in figures and len(figures) == 9
+    assert "fig2_desired_velocity.png" in figures and len(figures) == 9 + 4   # + the error figures on log axes
+    assert "fig5_case2_errors_unlimited_log.png" in figures
     assert (out / "fig3_case1_errors_unlimited.png").stat().st_size > 10_000
 
 

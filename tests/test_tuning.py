@@ -109,9 +109,9 @@ def test_perturbed_plants_are_the_scaled_models(heavy):
     acc = plants.acceleration(nu, R, tau)
     for j, c in enumerate(cases):
         s = c.damping_scale
-        truth = replace(model, M_RB_full=model.M_RB_full * c.rigid_body_scale, M_A_full=model.M_A_full * c.added_mass_scale,
-                        D_L_full=model.D_L_full * s, D_quadratic_full=model.D_quadratic_full * s,
-                        D_cubic_full=model.D_cubic_full * s)
+        truth = replace(model, M_RB_full=model.M_RB_full * c.rigid_body_scale,
+                        M_A_full=model.M_A_full * c.added_mass_scale, D_L_full=model.D_L_full * s,
+                        D_quadratic_full=model.D_quadratic_full * s, D_cubic_full=model.D_cubic_full * s)
         ref = truth.acceleration(nu[j], R[j], tau[j])
         assert np.abs(acc[j] - ref).max() <= 1e-12 * np.abs(ref).max()
 

@@ -45,22 +45,25 @@ def test_tuning_improves_the_objective_on_held_out_profiles():
     assert after.total[0] < 0.9 * before.total[0]
 
 
-def _demo_chatter(params, duration_s: float = 5.0, after_s: float = 1.0) -> float:
-    """Worst channel's total variation per second of `make demo`'s loop after the first second."""
-    g = params.gains["transformed"]
+def _demo_chatter(params, gain_sets: list[GainSet], duration_s: float = 3.5, after_s: float = 1.0) -> np.ndarray:
+    """Worst channel's total variation per second of `make demo`'s loop after the first second, for each
+    gain set (flown side by side)."""
     model = params.model()
-    controller = batched_law_controller("transformed", params, model, g.k_D[None], g.k_I[None], g.Lambda[None])
+    k_D, k_I, lam = (np.stack([getattr(g, key) for g in gain_sets]) for key in ("k_D", "k_I", "Lambda"))
+    controller = batched_law_controller("transformed", params, model, k_D, k_I, lam)
     trace = simulate_loop(params, controller, model, PaperProfile(), duration_s=duration_s, timing=DEMO_TIMING,
                           record=True).trace
     late = trace.t >= after_s
-    return float(total_variation_per_s(trace.commands[late, 0], duration_s - after_s).max())
+    return np.array([total_variation_per_s(trace.commands[late, j], duration_s - after_s).max()
+                     for j in range(len(gain_sets))])
 
 
 def test_shipped_as500_gains_keep_the_demo_below_the_chatter_bound():
-    tuned = _demo_chatter(load_vehicle(VEHICLES / "as500.toml", DEMO_BOX))
-    printed = _demo_chatter(load_vehicle(VEHICLES / "as500.toml", {**DEMO_BOX, **PRINTED_GAIN_OVERRIDES}))
-    assert tuned < DEMO_CHATTER_BOUND_PER_S
-    assert printed > 3 * DEMO_CHATTER_BOUND_PER_S  # the metric sees the chatter of the printed gains
+    params = load_vehicle(VEHICLES / "as500.toml", DEMO_BOX)
+    printed = load_vehicle(VEHICLES / "as500.toml", {**DEMO_BOX, **PRINTED_GAIN_OVERRIDES}).gains["transformed"]
+    tuned_chatter, printed_chatter = _demo_chatter(params, [params.gains["transformed"], printed])
+    assert tuned_chatter < DEMO_CHATTER_BOUND_PER_S
+    assert printed_chatter > 3 * DEMO_CHATTER_BOUND_PER_S  # the metric sees the chatter of the printed gains
 
 
 @pytest.mark.parametrize("name", ["as500", "bluerov2_heavy", "cybership2"])

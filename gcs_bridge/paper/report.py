@@ -60,7 +60,10 @@ def write_metrics_csv(rows: Sequence[RunMetrics], path: Path) -> None:
                 writer.writerow([m.name, label, *(f"{v:.6g}" for v in values)])
 
 
-def _plot_quad(results: dict[str, RunResult], key: str, title: str, path: Path, what: str) -> None:
+def _plot_quad(results: dict[str, RunResult], key: str, title: str, path: Path, what: str,
+               log: bool = False) -> None:
+    """Panels a–d in the paper's layout; ``log``: |ν̃| on a logarithmic axis (the 1e-4-vs-1e-3
+    differences the robustness claim rests on are invisible on the linear axes after the t = 0 spike)."""
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
@@ -68,9 +71,14 @@ def _plot_quad(results: dict[str, RunResult], key: str, title: str, path: Path, 
     for ax, letter, (who, dofs) in zip(axes.flat, "abcd", panels, strict=True):
         r = results[who]
         series = r.nu_error if what == "error" else r.tau
+        if log:
+            series = np.abs(series)
         for i in dofs:
             label = f"Δ{DOF_NAMES[i]}" if what == "error" else ("F" if i < 3 else "T") + "xyz"[i % 3]
-            ax.plot(r.t, series[:, i], label=label, lw=1.0)
+            ax.plot(r.t, series[:, i], label=f"|{label}|" if log else label, lw=1.0)
+        if log:
+            ax.set_yscale("log")
+            ax.set_ylim(1e-9, 10.0)
         unit = ("m/s" if dofs == LINEAR else "rad/s") if what == "error" else ("N" if dofs == LINEAR else "N·m")
         ax.set_title(f"{letter}) {who}", fontsize=10)
         ax.set_ylabel(unit)
@@ -85,7 +93,8 @@ def _plot_quad(results: dict[str, RunResult], key: str, title: str, path: Path, 
 
 
 def write_figures(results: Sequence[RunResult], out: Path) -> list[Path]:
-    """Fig. 2 (desired velocities) and Figs. 3–6 (errors, control signals) per limit setting."""
+    """Fig. 2 (desired velocities) and Figs. 3–6 (errors, control signals) per limit setting; the error
+    figures also with |ν̃| on log axes (``*_log.png``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -124,6 +133,9 @@ def write_figures(results: Sequence[RunResult], out: Path) -> list[Path]:
                 _plot_quad(group, tag, f"Fig. {fig_no} — {label}: "
                            + ("velocity errors ν̃" if what == "error" else "control signals τ"), path, what)
                 written.append(path)
+            path = out / f"fig{fig_err}_case{case}_errors_{tag}_log.png"
+            _plot_quad(group, tag, f"Fig. {fig_err} — {label}: |ν̃| on a log axis", path, "error", log=True)
+            written.append(path)
     return written
 
 

@@ -15,13 +15,14 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
 from gcs_bridge.model import VehicleFileError, VehicleParams, load_vehicle
 from gcs_bridge.model.vehicle_file import GainSet
 from gcs_bridge.tuning.objective import CASES, TuningProblem, Weights, training_profiles
-from gcs_bridge.tuning.profiles import PaperProfile
+from gcs_bridge.tuning.profiles import MixedProfile, PaperProfile
 from gcs_bridge.tuning.sampled_loop import LoopTiming
 from gcs_bridge.tuning.search import Progress, TuningResult, rounded, tune
 
@@ -86,7 +87,7 @@ def _problem(params: VehicleParams, law: str, args: argparse.Namespace) -> Tunin
     if args.profile == "paper":
         if len(params.dofs) != 6:
             raise TuneUsageError(f"--profile paper needs a 6-DOF vehicle; {params.name} has {len(params.dofs)}")
-        profiles: tuple[PaperProfile, ...] | tuple = (PaperProfile(args.duration),)
+        profiles: tuple[PaperProfile | MixedProfile, ...] = (PaperProfile(args.duration),)
     else:
         profiles = training_profiles(params, args.profiles, duration_s=args.duration)
     timing = LoopTiming(control_rate_hz=args.rate, plant_substeps=args.substeps, delay_samples=args.delay,
@@ -104,7 +105,7 @@ def _start_gains(params: VehicleParams, law: str) -> GainSet:
     return GainSet(k_D, other.k_I.copy(), other.Lambda.copy())
 
 
-def progress_bar(label: str, started: float, stream: object = None, *, lines: bool = False) -> Progress:
+def progress_bar(label: str, started: float, stream: TextIO | None = None, *, lines: bool = False) -> Progress:
     """Generation counter, best J and ETA on stderr; ``started`` is a time.monotonic() reading.
     ``lines``: one line per generation (several processes share the terminal) instead of one bar."""
     out = stream or sys.stderr
@@ -118,11 +119,11 @@ def progress_bar(label: str, started: float, stream: object = None, *, lines: bo
         eta_text = "--:--" if not np.isfinite(eta) else f"{int(eta // 60)}:{int(eta % 60):02d}"
         start = "" if lines else "\r"
         bar = "#" * filled + "." * (width - filled)
-        out.write(f"{start}{label} [{bar}] gen {generation}/{generations} best J {best:.5g}  "  # type: ignore[attr-defined]
+        out.write(f"{start}{label} [{bar}] gen {generation}/{generations} best J {best:.5g}  "
                   f"elapsed {int(elapsed // 60)}:{int(elapsed % 60):02d}  ETA {eta_text} ")
         if generation >= generations or lines:
-            out.write("\n")  # type: ignore[attr-defined]
-        out.flush()  # type: ignore[attr-defined]
+            out.write("\n")
+        out.flush()
     return show
 
 
@@ -155,7 +156,7 @@ def run_tune(args: argparse.Namespace, argv: Sequence[str] | None = None) -> int
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise TuneUsageError(f"--out {out}: cannot create the directory ({exc.strerror})") from None
-    command = "gcs-bridge tune " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    command = "gcs-bridge " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     if not 1 <= args.jobs <= 8:
         raise TuneUsageError(f"--jobs must be between 1 and 8, got {args.jobs}")
     jobs = min(args.jobs, len(laws))

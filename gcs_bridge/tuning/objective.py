@@ -68,6 +68,9 @@ class Terms:
     chatter: Array
     saturation: Array
     finite: NDArray[np.bool_]
+    error_by_case: Array      # (G, C) E of each case, mean over the profiles
+    effort_by_case: Array     # (G, C)
+    chatter_by_case: Array    # (G, C)
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,10 +137,16 @@ class TuningProblem:
             out: Array = np.where(finite_member, a, np.nan).reshape(g, -1).mean(axis=1)
             return out
 
+        def by_case(a: Array) -> Array:
+            out: Array = np.where(finite_member, a, np.nan).reshape(g, len(self.cases), -1).mean(axis=2)
+            return out
+
         finite = finite_member.reshape(g, -1).all(axis=1)
         return Terms(total=total_member.reshape(g, -1).mean(axis=1), error=mean(per_member["error"]),
                      effort=mean(per_member["effort"]), chatter=mean(per_member["chatter"]),
-                     saturation=mean(per_member["saturation"]), finite=finite)
+                     saturation=mean(per_member["saturation"]), finite=finite,
+                     error_by_case=by_case(per_member["error"]), effort_by_case=by_case(per_member["effort"]),
+                     chatter_by_case=by_case(per_member["chatter"]))
 
 
 def training_profiles(params: VehicleParams, count: int = 1, *, first_seed: int = 0,

@@ -23,7 +23,8 @@ def _vector(values: np.ndarray) -> str:
 
 def gains_fragment(params: VehicleParams, results: Mapping[str, TuningResult], command: str) -> str:
     """``[controller.<law>]`` tables for the vehicle file, each headed by the command that produced them."""
-    lines = [f"# Tuned by `{command}`", "# (docs/tuning.md: objective, cases, search). Paste over the vehicle file's tables.", ""]
+    lines = [f"# Tuned by `{command}`",
+             "# (docs/tuning.md: objective, cases, search). Paste over the vehicle file's tables.", ""]
     for law, r in results.items():
         g = rounded(r.gains)
         lines += [f"[controller.{law}]   # J {r.start_terms.total[0]:.4g} -> {r.best_terms.total[0]:.4g} (training)",
@@ -71,6 +72,18 @@ def write_tuning_report(params: VehicleParams, problems: Mapping[str, TuningProb
         for i in range(longest):
             w.writerow([i, *(f"{r.convergence[i]:.6g}" if i < len(r.convergence) else "" for r in results.values())])
     written.append(conv)
+    flown = out / "evaluations.csv"
+    with open(flown, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["law", "case", "J", "error", "effort", "chatter_per_s"])
+        for law, r in results.items():
+            cases = [c.name for c in problems[law].cases]
+            C = len(cases)
+            for row in r.history:
+                for i, case in enumerate(cases):
+                    w.writerow([law, case, f"{row[0]:.6g}", f"{row[1 + i]:.6g}", f"{row[1 + C + i]:.6g}",
+                                f"{row[1 + 2 * C + i]:.6g}"])
+    written.append(flown)
 
     any_problem = next(iter(problems.values()))
     lines = [f"# Tuning report: {params.name}", "", f"Command: `{command}`", "",
@@ -91,7 +104,8 @@ def write_tuning_report(params: VehicleParams, problems: Mapping[str, TuningProb
                   f"{r.generations} generations, {r.evaluations} gain sets flown, {wall_s[law]:.0f} s.", "",
                   "| gains | J | E | U | V (1/s) | S |", "|---|---|---|---|---|---|",
                   _terms_row("start, training", r.start_terms), _terms_row("tuned, training", r.best_terms),
-                  _terms_row(f"start, held-out (seeds {', '.join(map(str, held_out_seeds))})", _evaluate(held, r.start)),
+                  _terms_row(f"start, held-out (seeds {', '.join(map(str, held_out_seeds))})",
+                             _evaluate(held, r.start)),
                   _terms_row("tuned, held-out", _evaluate(held, tuned)), "",
                   "| gain | " + " | ".join(params.dofs) + " |", "|---|" + "---|" * len(params.dofs),
                   f"| start k_D | {' | '.join(f'{v:.4g}' for v in r.start.k_D)} |",

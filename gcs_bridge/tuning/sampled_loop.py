@@ -415,7 +415,7 @@ def simulate_loop(params: VehicleParams, controller: VelocityController, plant: 
             nu_d, nu_d_dot = sp_value, sp_rate
         step = controller.compute(state, nu, R_NB, nu_d, nu_d_dot, dt)
         tau_cmd = step.law.tau
-        finite_rows = np.isfinite(tau_cmd).all(axis=-1)
+        finite_rows: BoolArray = np.asarray(np.isfinite(tau_cmd).all(axis=-1))
         if not finite_rows.all():
             tau_cmd = np.where(finite_rows[:, None], tau_cmd, 0.0)
         achieved, commands, saturated = act.command(tau_cmd)
@@ -451,10 +451,10 @@ def simulate_loop(params: VehicleParams, controller: VelocityController, plant: 
             ise[~finite_rows] = np.inf
 
     stats = LoopStats(duration_s=steps * dt, ise=ise, effort=effort, wrench_sq=wrench_sq, total_variation=tv,
-                      saturated_s=sat_s, finite=np.isfinite(ise).all(axis=-1))
+                      saturated_s=sat_s, finite=np.asarray(np.isfinite(ise).all(axis=-1)))
     trace = None
     if record:
-        trace = LoopTrace(t=np.arange(steps) * dt, **{k: np.array(v) for k, v in rec.items()})
+        trace = LoopTrace(t=np.arange(steps, dtype=float) * dt, **{k: np.array(v) for k, v in rec.items()})
     return LoopResult(stats=stats, trace=trace)
 
 

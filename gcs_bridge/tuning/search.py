@@ -44,13 +44,14 @@ class SearchSpace:
 
     def gains(self, x: Array) -> tuple[Array, Array, Array]:
         """Gain arrays (G, n) from log10 points (G, 3n)."""
-        values = 10.0 ** np.atleast_2d(x)
+        values: Array = np.power(10.0, np.atleast_2d(np.asarray(x, dtype=float)))
         n = self.n_dof
         return values[:, :n], values[:, n:2 * n], values[:, 2 * n:]
 
     def point(self, gains: GainSet) -> Array:
         """log10 point (3n,) of a gain set."""
-        return np.log10(np.concatenate([gains.k_D, gains.k_I, gains.Lambda]))
+        point: Array = np.log10(np.concatenate([gains.k_D, gains.k_I, gains.Lambda]))
+        return point
 
 
 def search_space(problem: TuningProblem, start: GainSet | None = None) -> SearchSpace:
@@ -77,6 +78,7 @@ class TuningResult:
     convergence: Array         # (generations + 1,) best J after each generation
     evaluations: int           # gain sets flown
     generations: int
+    history: Array             # (evaluations, 1 + 3C): J, then E, U, V of each case, for every gain set flown
 
 
 def tune(problem: TuningProblem, start: GainSet, *, generations: int, popsize: int = 3, seed: int = 0,
@@ -86,14 +88,14 @@ def tune(problem: TuningProblem, start: GainSet, *, generations: int, popsize: i
     space = search_space(problem, start)
     x_start = space.point(start)
     best_curve: list[float] = []
-    evaluations = 0
+    history: list[Array] = []
 
     def objective(x: Array) -> Array:           # x: (3n, S), scipy's vectorised layout
-        nonlocal evaluations
         k_D, k_I, Lambda = space.gains(x.T)
-        evaluations += x.shape[1]
-        total: Array = problem.terms(k_D, k_I, Lambda).total
-        return total
+        terms = problem.terms(k_D, k_I, Lambda)
+        history.append(np.column_stack([terms.total, terms.error_by_case, terms.effort_by_case,
+                                        terms.chatter_by_case]))
+        return terms.total
 
     def after_generation(intermediate_result: object) -> None:
         best = float(getattr(intermediate_result, "fun"))  # noqa: B009 - scipy's OptimizeResult, untyped
@@ -114,8 +116,8 @@ def tune(problem: TuningProblem, start: GainSet, *, generations: int, popsize: i
     return TuningResult(law=problem.law, gains=tuned, start=start,
                         best_terms=problem.terms(k_D, k_I, Lambda),
                         start_terms=problem.terms(*(a[None] for a in (start.k_D, start.k_I, start.Lambda))),
-                        convergence=np.array(best_curve), evaluations=evaluations,
-                        generations=len(best_curve) - 1)
+                        convergence=np.array(best_curve), evaluations=sum(len(h) for h in history),
+                        generations=len(best_curve) - 1, history=np.concatenate(history))
 
 
 def rounded(gains: GainSet, digits: int = 3) -> GainSet:
