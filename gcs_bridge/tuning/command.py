@@ -19,7 +19,7 @@ from typing import TextIO
 
 import numpy as np
 
-from gcs_bridge.model import VehicleFileError, VehicleParams, load_vehicle
+from gcs_bridge.model import VehicleParams, load_vehicle
 from gcs_bridge.model.vehicle_file import GainSet
 from gcs_bridge.tuning.objective import CASES, TuningProblem, Weights, training_profiles
 from gcs_bridge.tuning.profiles import MixedProfile, PaperProfile
@@ -37,6 +37,8 @@ class TuneUsageError(ValueError):
 
 def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vehicle", required=True, help="vehicle file whose gains are tuned")
+    parser.add_argument("--set", action="append", metavar="KEY=VALUE",
+                        help="override a vehicle-file key for the tuning, e.g. the wrench box the vehicle runs with")
     parser.add_argument("--law", default="both", choices=(*LAWS, "both"), help="which law to tune (both)")
     parser.add_argument("--cases", default=",".join(CASES),
                         help=f"truth plants the objective averages over, comma-separated from {', '.join(CASES)} "
@@ -143,12 +145,11 @@ def _tune_one(task: tuple[TuningProblem, GainSet, int, int, int, bool, bool]) ->
 def run_tune(args: argparse.Namespace, argv: Sequence[str] | None = None) -> int:
     from threadpoolctl import threadpool_limits
 
+    from gcs_bridge.model.vehicle_file import parse_override
     from gcs_bridge.tuning.report import write_tuning_report
 
-    try:
-        params = load_vehicle(args.vehicle)
-    except VehicleFileError:
-        raise
+    overrides = dict(parse_override(text) for text in args.set or [])
+    params = load_vehicle(args.vehicle, overrides)
     laws = LAWS if args.law == "both" else (args.law,)
     problems = {law: _problem(params, law, args) for law in laws}
     out = Path(args.out)

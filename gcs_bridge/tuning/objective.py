@@ -10,7 +10,8 @@ For one gain set θ, every truth plant c of the cases and every profile p is flo
     V = (1/T) Σ_k mean_j |u_j,k − u_j,k−1|       chatter: actuator total variation per second
     S = (1/T) · time with some actuator at a limit
 
-with the weights of `Weights` (docs/tuning.md). A run that leaves the finite numbers scores `DIVERGED`.
+with the weights of `Weights` (docs/tuning.md). A run that leaves the finite numbers, and a gain set the
+vehicle file would refuse (the paper's k_D* > 0, eq. 22), score `DIVERGED`.
 The controller always keeps the nominal model; only the truth plant changes between the cases.
 Pure: no clocks, no files.
 """
@@ -18,12 +19,14 @@ Pure: no clocks, no files.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs_bridge.model import VehicleModel, VehicleParams
+from gcs_bridge.core.assembly import check_gains
+from gcs_bridge.model import VehicleFileError, VehicleModel, VehicleParams
+from gcs_bridge.model.vehicle_file import GainSet
 from gcs_bridge.tuning.profiles import MixedProfile, PaperProfile, ProfileSet
 from gcs_bridge.tuning.sampled_loop import (
     NOMINAL,
@@ -115,8 +118,19 @@ class TuningProblem:
         return simulate_loop(self.params, controller, plant, profile, duration_s=self.duration_s,
                              timing=self.timing).stats
 
+    def admissible(self, k_D: Array, k_I: Array, Lambda: Array) -> NDArray[np.bool_]:
+        """(G,) gain sets the vehicle file would take: the paper's k_D* > 0 (`check_gains`, eq. 22)."""
+        ok = np.ones(k_D.shape[0], dtype=bool)
+        for j in range(k_D.shape[0]):
+            probe = replace(self.params, gains={self.law: GainSet(k_D[j], k_I[j], Lambda[j])})
+            try:
+                check_gains(probe, self.model)
+            except VehicleFileError:
+                ok[j] = False
+        return ok
+
     def terms(self, k_D: Array, k_I: Array, Lambda: Array) -> Terms:
-        """J and its terms for gain sets (G, n)."""
+        """J and its terms for gain sets (G, n); a set the vehicle file would refuse scores DIVERGED."""
         stats = self.run(k_D, k_I, Lambda)
         g = k_D.shape[0]
         scale = np.asarray(self.params.max_twist, dtype=float)
@@ -130,7 +144,8 @@ class TuningProblem:
         w = self.weights
         total_member = (w.error * per_member["error"] + w.effort * per_member["effort"]
                         + w.chatter * per_member["chatter"] + w.saturation * per_member["saturation"])
-        finite_member = stats.finite & np.isfinite(total_member)
+        admissible = np.repeat(self.admissible(k_D, k_I, Lambda), len(self.cases) * len(self.profiles))
+        finite_member = stats.finite & np.isfinite(total_member) & admissible
         total_member = np.where(finite_member, total_member, DIVERGED)
 
         def mean(a: Array) -> Array:

@@ -81,6 +81,20 @@ class TuningResult:
     history: Array             # (evaluations, 1 + 3C): J, then E, U, V of each case, for every gain set flown
 
 
+#: spread (decades, standard deviation) of the first population around the starting gains
+INITIAL_SPREAD_DECADES = 0.4
+
+
+def initial_population(space: SearchSpace, start: Array, size: int, seed: int) -> Array:
+    """(size, 3n) log-gains: the starting point, then points scattered around it (normal, σ =
+    INITIAL_SPREAD_DECADES per gain) and clipped to the box. Starting near a sensible design rather than
+    anywhere in a box spanning three to four decades is what makes a small budget useful."""
+    rng = np.random.default_rng(seed)
+    spread = rng.normal(0.0, INITIAL_SPREAD_DECADES, (size - 1, len(start)))
+    population: Array = np.vstack([start, np.clip(start + spread, space.lower, space.upper)])
+    return population
+
+
 def tune(problem: TuningProblem, start: GainSet, *, generations: int, popsize: int = 3, seed: int = 0,
          progress: Progress | None = None) -> TuningResult:
     """Minimise J over the log-gains with differential evolution; ``popsize`` × 3n gain sets per
@@ -109,8 +123,9 @@ def tune(problem: TuningProblem, start: GainSet, *, generations: int, popsize: i
         progress(0, generations, best_curve[0])
     result = differential_evolution(
         objective, list(zip(space.lower, space.upper, strict=True)), maxiter=generations, popsize=popsize,
-        seed=seed, x0=x_start, vectorized=True, updating="deferred", polish=False, tol=0.0, atol=0.0,
-        init="latinhypercube", mutation=(0.5, 1.0), recombination=0.7, callback=after_generation)
+        seed=seed, vectorized=True, updating="deferred", polish=False, tol=0.0, atol=0.0,
+        init=initial_population(space, x_start, max(5, popsize * len(x_start)), seed), mutation=(0.5, 1.0),
+        recombination=0.7, callback=after_generation)
     k_D, k_I, Lambda = space.gains(result.x)
     tuned = GainSet(k_D[0], k_I[0], Lambda[0])
     return TuningResult(law=problem.law, gains=tuned, start=start,
@@ -128,4 +143,4 @@ def rounded(gains: GainSet, digits: int = 3) -> GainSet:
     return GainSet(r(gains.k_D), r(gains.k_I), r(gains.Lambda))
 
 
-__all__ = ["Progress", "SearchSpace", "TuningResult", "rounded", "search_space", "tune"]
+__all__ = ["INITIAL_SPREAD_DECADES", "Progress", "SearchSpace", "TuningResult", "rounded", "search_space", "tune"]
