@@ -29,14 +29,14 @@ DEMO_BOX = {"wrench_box.max_abs": [107.0, 13.0, 40.0, 27.0, 267.0, 60.0]}
 
 
 def test_tuning_improves_the_objective_on_held_out_profiles():
-    """From deliberately slow gains, a few generations find gains that do better on other profiles."""
+    """From the gains designed by hand (cybership2.toml's comments), a few generations find gains that do
+    better on profiles the search never saw."""
     params = load_vehicle(VEHICLES / "cybership2.toml")
     timing = LoopTiming(control_rate_hz=25.0, plant_substeps=1, setpoint_rate_hz=5.0)
     problem = TuningProblem(params, "transformed", (CASES["nominal"], CASES["inertia0.5"]),
                             training_profiles(params, 1, duration_s=4.0), 4.0, timing)
-    g = params.gains["transformed"]
-    start = GainSet(g.k_D / 8, g.k_I / 8, g.Lambda)
-    result = tune(problem, start, generations=3, popsize=1, seed=0)
+    start = GainSet(np.array([2.0, 2.0, 2.0]), np.array([6.45, 8.45, 0.69]), np.array([0.5, 0.5, 0.5]))  # by hand
+    result = tune(problem, start, generations=4, popsize=2, seed=0)
     assert result.convergence[-1] <= result.convergence[0]
     held_out = problem.with_profiles(training_profiles(params, 2, first_seed=100, duration_s=4.0))
     before = held_out.terms(start.k_D[None], start.k_I[None], start.Lambda[None])

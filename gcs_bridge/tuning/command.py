@@ -47,9 +47,13 @@ def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--budget", type=int, default=20, help="generations of differential evolution (20)")
     parser.add_argument("--popsize", type=int, default=3, help="gain sets per generation = popsize x 3n (3)")
     parser.add_argument("--profiles", type=int, default=1, help="training profiles, seeds 0.. (1)")
-    parser.add_argument("--profile", default="mixed", choices=("mixed", "paper"),
-                        help="mixed: random held twists then a multisine; paper: eq. (27), 6-DOF vehicles")
+    parser.add_argument("--profile", default="mixed", choices=("mixed", "paper", "both"),
+                        help="mixed: random held twists then a multisine; paper: eq. (27), 6-DOF vehicles; "
+                        "both: eq. (27) and the mixed ones")
     parser.add_argument("--duration", type=float, default=12.0, help="seconds per training profile (12)")
+    parser.add_argument("--amplitude", type=float, default=0.5,
+                        help="mixed profiles: steps and sines up to this fraction of max_twist (0.5); lower it "
+                        "for a vehicle whose thrusters saturate there, or the search tunes for saturation")
     parser.add_argument("--rate", type=float, default=100.0, help="the bridge's control rate, Hz (100)")
     parser.add_argument("--delay", type=int, default=1, choices=(0, 1), help="command delay, samples (1)")
     parser.add_argument("--thruster-time-constant", type=float, default=0.05, help="thruster lag, s (0.05)")
@@ -79,6 +83,8 @@ def _problem(params: VehicleParams, law: str, args: argparse.Namespace) -> Tunin
     for flag, value in (("--rate", args.rate), ("--setpoint-rate", args.setpoint_rate), ("--duration", args.duration)):
         if not (np.isfinite(value) and value > 0):
             raise TuneUsageError(f"{flag} must be a positive number, got {value:g}")
+    if not 0 < args.amplitude <= 1:
+        raise TuneUsageError(f"--amplitude must be in (0, 1], got {args.amplitude:g}")
     if args.setpoint_rate > args.rate:
         raise TuneUsageError("--setpoint-rate cannot be above --rate")
     if not args.thruster_time_constant >= 0:
@@ -86,12 +92,14 @@ def _problem(params: VehicleParams, law: str, args: argparse.Namespace) -> Tunin
     weights = Weights(args.w_error, args.w_effort, args.w_chatter, args.w_saturation)
     if min(vars(weights).values()) < 0:
         raise TuneUsageError("the --w-* weights must be >= 0")
-    if args.profile == "paper":
+    profiles: tuple[PaperProfile | MixedProfile, ...] = ()
+    if args.profile in ("paper", "both"):
         if len(params.dofs) != 6:
-            raise TuneUsageError(f"--profile paper needs a 6-DOF vehicle; {params.name} has {len(params.dofs)}")
-        profiles: tuple[PaperProfile | MixedProfile, ...] = (PaperProfile(args.duration),)
-    else:
-        profiles = training_profiles(params, args.profiles, duration_s=args.duration)
+            raise TuneUsageError(f"--profile {args.profile} needs a 6-DOF vehicle; {params.name} has "
+                                 f"{len(params.dofs)}")
+        profiles = (PaperProfile(args.duration),)
+    if args.profile in ("mixed", "both"):
+        profiles += training_profiles(params, args.profiles, duration_s=args.duration, fraction=args.amplitude)
     timing = LoopTiming(control_rate_hz=args.rate, plant_substeps=args.substeps, delay_samples=args.delay,
                         thruster_time_constant_s=args.thruster_time_constant, setpoint_rate_hz=args.setpoint_rate)
     return TuningProblem(params, law, tuple(CASES[c] for c in names), profiles, args.duration, timing, weights)

@@ -165,9 +165,9 @@ class TuningProblem:
 
 
 def training_profiles(params: VehicleParams, count: int = 1, *, first_seed: int = 0,
-                      duration_s: float = 12.0) -> tuple[MixedProfile, ...]:
-    """``count`` mixed profiles with consecutive seeds, sized to the vehicle's max_twist."""
-    return tuple(MixedProfile(np.asarray(params.max_twist, float), seed, duration_s)
+                      duration_s: float = 12.0, fraction: float = 0.5) -> tuple[MixedProfile, ...]:
+    """``count`` mixed profiles with consecutive seeds, up to ``fraction`` of the vehicle's max_twist."""
+    return tuple(MixedProfile(np.asarray(params.max_twist, float), seed, duration_s, fraction)
                  for seed in range(first_seed, first_seed + count))
 
 

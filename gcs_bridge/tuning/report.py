@@ -13,6 +13,7 @@ from gcs_bridge.core.parameters import GAIN_KEYS, LAW_PREFIX
 from gcs_bridge.model import VehicleParams
 from gcs_bridge.model.vehicle_file import GainSet
 from gcs_bridge.tuning.objective import Terms, TuningProblem, training_profiles
+from gcs_bridge.tuning.profiles import MixedProfile
 from gcs_bridge.tuning.sampled_loop import batched_law_controller, simulate_loop, truth_plants
 from gcs_bridge.tuning.search import TuningResult, rounded
 
@@ -97,8 +98,9 @@ def write_tuning_report(params: VehicleParams, problems: Mapping[str, TuningProb
              "(chatter, mean over channels), S fraction of time at an actuator limit.", ""]
     for law, r in results.items():
         problem = problems[law]
+        fraction = next((p.fraction for p in problem.profiles if isinstance(p, MixedProfile)), 0.5)
         held = problem.with_profiles(training_profiles(params, len(held_out_seeds), first_seed=held_out_seeds[0],
-                                                       duration_s=problem.duration_s))
+                                                       duration_s=problem.duration_s, fraction=fraction))
         tuned = rounded(r.gains)
         lines += [f"## {law}", "",
                   f"{r.generations} generations, {r.evaluations} gain sets flown, {wall_s[law]:.0f} s.", "",
@@ -148,7 +150,8 @@ def _figures(params: VehicleParams, problems: Mapping[str, TuningProblem], resul
     fig, axes = plt.subplots(2, len(results), figsize=(6 * len(results), 7), squeeze=False, sharex=True)
     for col, (law, r) in enumerate(results.items()):
         problem = problems[law]
-        profile = training_profiles(params, 1, first_seed=seed, duration_s=problem.duration_s)
+        fraction = next((p.fraction for p in problem.profiles if isinstance(p, MixedProfile)), 0.5)
+        profile = training_profiles(params, 1, first_seed=seed, duration_s=problem.duration_s, fraction=fraction)
         model = problem.model
         for label, gains, style in (("start", r.start, "--"), ("tuned", rounded(r.gains), "-")):
             controller = batched_law_controller(law, params, model, gains.k_D[None], gains.k_I[None],
