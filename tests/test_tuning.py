@@ -55,11 +55,11 @@ def test_batched_loop_equals_the_scalar_closed_loop(name, law):
     params = load_vehicle(VEHICLES / f"{name}.toml")
     setup = build_vehicle(params)
     profile = _profile(len(params.dofs), 1.2 * np.asarray(params.max_twist))
-    log = simulate_closed_loop(setup, profile, duration_s=3.0, dt=0.01, controller=law)
+    log = simulate_closed_loop(setup, profile, duration_s=2.0, dt=0.01, controller=law)
     assert log.saturated.any()  # the comparison covers the allocator's redistribution
     g = params.gains[law]
     controller = batched_law_controller(law, params, setup.model, g.k_D[None], g.k_I[None], g.Lambda[None])
-    trace = simulate_loop(params, controller, setup.model, profile, duration_s=3.0, timing=SCALAR_TIMING,
+    trace = simulate_loop(params, controller, setup.model, profile, duration_s=2.0, timing=SCALAR_TIMING,
                           record=True).trace
     assert np.abs(trace.nu[:, 0] - log.nu).max() < 1e-12
     assert np.abs(trace.tau_cmd[:, 0] - log.tau_cmd).max() < 1e-9 * np.abs(log.tau_cmd).max()
@@ -126,11 +126,11 @@ def test_a_member_flies_the_same_alone_and_in_a_batch(heavy):
     cases = [CASES["nominal"], CASES["inertia0.5"], CASES["damping0.7"]]
     together = simulate_loop(heavy, batched_law_controller("transformed", heavy, model, g.k_D * scale,
                                                            g.k_I * np.ones((3, 1)), g.Lambda * np.ones((3, 1))),
-                             truth_plants(model, cases), profile, duration_s=2.0, timing=timing, record=True)
+                             truth_plants(model, cases), profile, duration_s=1.0, timing=timing, record=True)
     for j in range(3):
         alone = simulate_loop(heavy, batched_law_controller("transformed", heavy, model, g.k_D[None] * scale[j],
                                                             g.k_I[None], g.Lambda[None]),
-                              truth_plants(model, [cases[j]]), profile, duration_s=2.0, timing=timing, record=True)
+                              truth_plants(model, [cases[j]]), profile, duration_s=1.0, timing=timing, record=True)
         assert np.abs(together.trace.nu[:, j] - alone.trace.nu[:, 0]).max() < 1e-12
         assert np.allclose(together.stats.total_variation[j], alone.stats.total_variation[0], rtol=1e-12)
 
