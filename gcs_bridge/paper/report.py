@@ -37,13 +37,14 @@ def metrics_table(rows: Sequence[RunMetrics]) -> str:
     """Markdown: one block per run with RMS/max error after 20 s, settling time, peak/RMS wrench."""
     start = rows[0].window_start_s if rows else METRICS_AFTER_S
     lines = [f"Errors after {start:g} s; settling time = last time |ν̃_i| ≥ {ERROR_THRESHOLD} "
-             "(m/s, rad/s); wrench in N and N·m.", ""]
+             "(m/s, rad/s); wrench in N and N·m; chatter = total variation of the actuator channel "
+             "τ_i/τ_max,i per second, over every control step.", ""]
     head = "| run | quantity | " + " | ".join(DOF_NAMES) + " |"
     lines += [head, "|" + "---|" * (len(DOF_NAMES) + 2)]
     for m in rows:
         for label, values, digits in (("RMS ν̃", m.rms_error, 3), ("max ν̃", m.max_error, 3),
                                       ("settle s", m.settle_time_s, 3), ("peak τ", m.peak_tau, 4),
-                                      ("RMS τ", m.rms_tau, 3)):
+                                      ("RMS τ", m.rms_tau, 3), ("chatter /s", m.chatter_per_s, 3)):
             lines.append(f"| {m.name} | {label} | " + " | ".join(_fmt(v, digits) for v in values) + " |")
     return "\n".join(lines) + "\n"
 
@@ -55,11 +56,14 @@ def write_metrics_csv(rows: Sequence[RunMetrics], path: Path) -> None:
         for m in rows:
             for label, values in (("rms_error", m.rms_error), ("max_error", m.max_error),
                                   ("settle_time_s", m.settle_time_s), ("peak_tau", m.peak_tau),
-                                  ("rms_tau", m.rms_tau)):
+                                  ("rms_tau", m.rms_tau), ("chatter_per_s", m.chatter_per_s)):
                 writer.writerow([m.name, label, *(f"{v:.6g}" for v in values)])
 
 
-def _plot_quad(results: dict[str, RunResult], key: str, title: str, path: Path, what: str) -> None:
+def _plot_quad(results: dict[str, RunResult], key: str, title: str, path: Path, what: str,
+               log: bool = False) -> None:
+    """Panels a–d in the paper's layout; ``log``: |ν̃| on a logarithmic axis (the 1e-4-vs-1e-3
+    differences the robustness claim rests on are invisible on the linear axes after the t = 0 spike)."""
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
@@ -67,9 +71,14 @@ def _plot_quad(results: dict[str, RunResult], key: str, title: str, path: Path, 
     for ax, letter, (who, dofs) in zip(axes.flat, "abcd", panels, strict=True):
         r = results[who]
         series = r.nu_error if what == "error" else r.tau
+        if log:
+            series = np.abs(series)
         for i in dofs:
             label = f"Δ{DOF_NAMES[i]}" if what == "error" else ("F" if i < 3 else "T") + "xyz"[i % 3]
-            ax.plot(r.t, series[:, i], label=label, lw=1.0)
+            ax.plot(r.t, series[:, i], label=f"|{label}|" if log else label, lw=1.0)
+        if log:
+            ax.set_yscale("log")
+            ax.set_ylim(1e-9, 10.0)
         unit = ("m/s" if dofs == LINEAR else "rad/s") if what == "error" else ("N" if dofs == LINEAR else "N·m")
         ax.set_title(f"{letter}) {who}", fontsize=10)
         ax.set_ylabel(unit)
@@ -84,7 +93,8 @@ def _plot_quad(results: dict[str, RunResult], key: str, title: str, path: Path, 
 
 
 def write_figures(results: Sequence[RunResult], out: Path) -> list[Path]:
-    """Fig. 2 (desired velocities) and Figs. 3–6 (errors, control signals) per limit setting."""
+    """Fig. 2 (desired velocities) and Figs. 3–6 (errors, control signals) per limit setting; the error
+    figures also with |ν̃| on log axes (``*_log.png``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -123,14 +133,19 @@ def write_figures(results: Sequence[RunResult], out: Path) -> list[Path]:
                 _plot_quad(group, tag, f"Fig. {fig_no} — {label}: "
                            + ("velocity errors ν̃" if what == "error" else "control signals τ"), path, what)
                 written.append(path)
+            path = out / f"fig{fig_err}_case{case}_errors_{tag}_log.png"
+            _plot_quad(group, tag, f"Fig. {fig_err} — {label}: |ν̃| on a log axis", path, "error", log=True)
+            written.append(path)
     return written
 
 
-def write_report(results: Sequence[RunResult], out: Path, *, figures: bool = True) -> list[RunMetrics]:
-    """Everything into ``out``: series/<run>.csv, metrics.csv, metrics.md and the figures."""
+def write_report(results: Sequence[RunResult], out: Path, *, figures: bool = True,
+                 tau_max: np.ndarray | None = None) -> list[RunMetrics]:
+    """Everything into ``out``: series/<run>.csv, metrics.csv, metrics.md and the figures. ``tau_max``
+    (the wrench box) normalises the chatter to actuator channels."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "series").mkdir(exist_ok=True)
-    rows = [metrics(r) for r in results]
+    rows = [metrics(r, tau_max=tau_max) for r in results]
     for r in results:
         write_time_series(r, out / "series" / f"{r.spec.name}.csv")
     write_metrics_csv(rows, out / "metrics.csv")
