@@ -5,7 +5,7 @@ the same run (the machine is shared and noisy; ratios travel better than absolut
 
 Sections: the bench scripts of `BENCH_SCRIPTS` (each prints its own markdown: one control step part by
 part, one simulator step, the in-process closed loop, loopback latency, the fleet), then allocation
-cases (tools/bench_allocation.py), DroneCAN encoding, lockstep over UDP and the wall time of the paper
+cases (tools/bench_allocation.py), DroneCAN encoding, the wire benches and the wall time of the paper
 reproduction (8 runs x 60 s at 1 kHz). ``--instructions`` adds callgrind instruction counts where a
 script offers them (minutes under valgrind; a measure the load of a shared machine does not move).
 Targets: DESIGN.md §6 and issue 12.
@@ -49,6 +49,7 @@ BENCH_SCRIPTS: list[tuple[str, str, list[str], list[str]]] = [
     ("fleet through one zenoh router (tools/bench_fleet.py)", "bench_fleet.py",
      ["--counts", "1,10,25,50,100", "--seconds", "4"], ["--counts", "1,10,50", "--seconds", "2"]),
 ]
+BENCH_SCRIPTS += WIRE_BENCHES
 INSTRUCTION_CALLS = {"bench_control.py": "300", "bench_simulator.py": "300", "bench_pair.py": "20"}
 
 
@@ -83,37 +84,6 @@ def paper_wall_time() -> float:
     t0 = time.perf_counter()
     simulate(params, PAPER_RUNS, duration_s=60.0, dt=1e-3)
     return time.perf_counter() - t0
-
-
-def lockstep_rate(sim_seconds: float = 30.0) -> str:
-    """Closed-loop lockstep steps per second: sim-vehicle --lockstep + gcs-bridge run (BlueROV2, 100 Hz)."""
-    import re
-    import socket
-    import subprocess
-
-    def free_port() -> int:
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-            sock.bind(("127.0.0.1", 0))
-            return sock.getsockname()[1]
-
-    gcs, veh = free_port(), free_port()
-    bridge = subprocess.Popen([sys.executable, "-m", "gcs_bridge.cli", "run", "--vehicle",
-                               "configs/vehicles/bluerov2_heavy.toml", "--gcs", f"udpout:127.0.0.1:{gcs}",
-                               "--vehicle-link", f"udpin:127.0.0.1:{veh}"], cwd=ROOT, stderr=subprocess.DEVNULL)
-    try:
-        time.sleep(1.5)
-        sim = subprocess.run([sys.executable, "-m", "sim_vehicle.cli",
-                              "--vehicle", "configs/vehicles/bluerov2_heavy.toml", "--link", f"udpout:127.0.0.1:{veh}",
-                              "--lockstep", "--duration", str(sim_seconds)],
-                             cwd=ROOT, capture_output=True, text=True, timeout=600)
-    finally:
-        bridge.terminate()
-        bridge.wait(10)
-    line = next((x for x in sim.stderr.splitlines() if "steps/s" in x), sim.stderr.strip())
-    m = re.search(r"([\d.]+) steps/s", line)
-    rate = float(m.group(1)) if m else float("nan")
-    return (f"lockstep closed loop (sim-vehicle + gcs-bridge run, BlueROV2 Heavy at 100 Hz, {sim_seconds:g} s "
-            f"simulated): {rate:.0f} steps/s = {rate / 100:.0f}x real time; target >= 5000 steps/s\n  ({line})")
 
 
 def dronecan_rawcommand(n: int) -> list[tuple[str, float, float, float]]:
@@ -209,13 +179,6 @@ def main() -> None:
     print("| case | median µs | p90 µs | × floor |\n|---|---|---|---|")
     for name, med, p90, floor in dronecan_rawcommand(n):
         print(f"| {name} | {med:.1f} | {p90:.1f} | {med / floor:.1f} |")
-    print("\n## lockstep\n")
-    print(lockstep_rate(10.0 if args.quick else 30.0))
-    for title, script, full, quick in WIRE_BENCHES:
-        print(f"\n## {title} (tools/{script})\n")
-        out = subprocess.run([sys.executable, str(ROOT / "tools" / script), *(quick if args.quick else full)],
-                             cwd=ROOT, capture_output=True, text=True, timeout=1800)
-        print(out.stdout.strip() or out.stderr.strip()[-800:])
     if not args.skip_paper:
         wall = paper_wall_time()
         print(f"\n## paper reproduction\n\n8 runs x 60 s at 1 kHz (RK4, batched): {wall:.1f} s wall "
