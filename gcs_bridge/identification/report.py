@@ -7,8 +7,6 @@ import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import numpy as np
-
 from gcs_bridge.identification.estimator import Identification
 from gcs_bridge.identification.validation import SimulatedStretch, fit_summary
 
@@ -118,8 +116,4 @@ def write_report(out_dir: Path, result: Identification, fits: Mapping[str, Seque
     return path
 
 
-def fit_percent(stretches: Sequence[SimulatedStretch]) -> np.ndarray:
-    return fit_summary(stretches)[1]
-
-
-__all__ = ["estimate_table", "fit_percent", "fit_table", "plot_validation", "write_report"]
+__all__ = ["estimate_table", "fit_table", "plot_validation", "write_report"]
