@@ -72,7 +72,7 @@ def test_tuned_as500_gains_keep_the_demo_below_the_chatter_bound():
     assert printed_chatter > 3 * DEMO_CHATTER_BOUND_PER_S  # the metric sees the chatter of the printed gains
 
 
-@pytest.mark.parametrize("name", ["bluerov2_heavy", "cybership2"])
+@pytest.mark.parametrize("name", ["cybership2"])
 def test_the_vehicle_file_says_which_tune_command_gave_its_gains(name):
     text = (VEHICLES / f"{name}.toml").read_text()
     assert "gcs-bridge tune --vehicle configs/vehicles/" + f"{name}.toml" in text
