@@ -26,8 +26,8 @@ __all__ = ["ROOT", "VEHICLES", "LeakError", "Resources", "leak_guard", "leaks", 
 
 @pytest.fixture(scope="session")
 def as500() -> VehicleParams:
-    """The paper's vehicle as the paper runs it: as500.toml with the printed gains (28)–(33) (the file
-    itself ships tuned gains)."""
+    """The paper's vehicle as the paper runs it: as500.toml with the printed gains (28)–(33), whatever
+    gains the file holds."""
     from gcs_bridge.paper.runs import PRINTED_GAIN_OVERRIDES
 
     return load_vehicle(VEHICLES / "as500.toml", PRINTED_GAIN_OVERRIDES)

@@ -27,8 +27,8 @@ Array = NDArray[np.float64]
 # The printed values that as500.toml replaces by assumptions A2 and A3 (docs/paper-reproduction.md).
 AS_PRINTED_OVERRIDES = {"restoring.buoyancy_N": 120.17, "restoring.r_B_m": [0.0, 0.0, 0.0]}
 
-# The paper's gains, eqs. (28)–(33). as500.toml ships gains from `gcs-bridge tune` (no chatter on the
-# sampled loop); the reproduction runs with these, applied as vehicle-file overrides.
+# The paper's gains, eqs. (28)–(33). The reproduction runs with these, applied as vehicle-file overrides,
+# whatever gains as500.toml holds (`gcs-bridge tune` may replace the file's).
 PRINTED_GAIN_OVERRIDES = {
     "controller.transformed.k_D": [20.0, 20.0, 20.0, 80.0, 80.0, 80.0],        # (28)
     "controller.transformed.k_I": [50.0, 50.0, 50.0, 45.0, 45.0, 45.0],        # (29)

@@ -15,7 +15,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 import numpy as np
 
@@ -24,7 +24,9 @@ from gcs_bridge.model.vehicle_file import GainSet
 from gcs_bridge.tuning.objective import CASES, TuningProblem, Weights, training_profiles
 from gcs_bridge.tuning.profiles import MixedProfile, PaperProfile
 from gcs_bridge.tuning.sampled_loop import LoopTiming
-from gcs_bridge.tuning.search import Progress, TuningResult, rounded, tune
+
+if TYPE_CHECKING:   # scipy.optimize loads in a second: not on every `gcs-bridge run`, which builds this parser
+    from gcs_bridge.tuning.search import Progress, TuningResult
 
 LAWS = ("transformed", "classical")
 #: seeds of the held-out profiles in the report (the search trains on seeds from 0)
@@ -141,6 +143,8 @@ def _tune_one(task: tuple[TuningProblem, GainSet, int, int, int, bool, bool]) ->
     """One law's search (in this process or a worker): the result and its wall time."""
     from threadpoolctl import threadpool_limits
 
+    from gcs_bridge.tuning.search import tune
+
     problem, start, generations, popsize, seed, quiet, lines = task
     started = time.monotonic()
     show = None if quiet else progress_bar(f"tune {problem.law}", started, lines=lines)
@@ -155,6 +159,7 @@ def run_tune(args: argparse.Namespace, argv: Sequence[str] | None = None) -> int
 
     from gcs_bridge.model.vehicle_file import parse_override
     from gcs_bridge.tuning.report import write_tuning_report
+    from gcs_bridge.tuning.search import rounded
 
     overrides = dict(parse_override(text) for text in args.set or [])
     params = load_vehicle(args.vehicle, overrides)
