@@ -17,6 +17,7 @@ BLUEROV = VEHICLES / "bluerov2_heavy.toml"
 EXCITE = ["--amplitude", "0.9", "--levels", "0.4,0.7,1.0", "--hold", "1.2", "--chirp", "3", "--validation", "8"]
 
 
+@pytest.mark.identification_chain
 @pytest.mark.xdist_group("processes")
 def test_excite_and_identify_recover_a_perturbed_simulator_through_the_real_chain(tmp_path):
     base = load_vehicle(BLUEROV)
