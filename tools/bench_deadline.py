@@ -25,10 +25,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
-from bench_latency import ECHO_SERVER, _odometry, free_port, round_trips  # noqa: E402
-
-from protocols.mavlink import events as ev  # noqa: E402
-from protocols.mavlink.codec import MavlinkCodec  # noqa: E402
+from bench_latency import ECHO_SERVER, free_port, odometry_probe, round_trips  # noqa: E402
 
 BRIDGE = """
 import asyncio, gc, sys, time
@@ -71,13 +68,7 @@ def main() -> int:
     args = parser.parse_args()
     rates = [int(r) for r in args.rates.split(",")]
     n = args.samples
-    codec = MavlinkCodec(1, 1)
-    payloads = [_odometry(codec, k) for k in range(n)]
-    reader = MavlinkCodec(99, 1)
-
-    def is_answer(data: bytes, k: int) -> bool:
-        return any(isinstance(e, ev.HilActuatorControls) and e.time_usec == (k + 1) * 10_000
-                   for e in reader.feed(data, 0.0))
+    payloads, is_answer = odometry_probe(n)
 
     echo_port = free_port()
     echo = subprocess.Popen([sys.executable, "-c", ECHO_SERVER, str(echo_port)])

@@ -12,6 +12,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -79,6 +80,20 @@ def round_trips(port: int, payloads: list[bytes], period_s: float, answer, timeo
     return np.array(latencies), missed
 
 
+def odometry_probe(n: int) -> tuple[list[bytes], Callable[[bytes, int], bool]]:
+    """``n`` ODOMETRY datagrams (sample k at (k + 1) * 10 ms) and the test of whether a datagram holds
+    the bridge's HIL_ACTUATOR_CONTROLS answer to sample k."""
+    codec = MavlinkCodec(1, 1)
+    payloads = [_odometry(codec, k) for k in range(n)]
+    reader = MavlinkCodec(99, 1)
+
+    def is_answer(data: bytes, k: int) -> bool:
+        return any(isinstance(e, ev.HilActuatorControls) and e.time_usec == (k + 1) * 10_000
+                   for e in reader.feed(data, 0.0))
+
+    return payloads, is_answer
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=2000)
@@ -92,13 +107,7 @@ def main() -> None:
                               cwd=ROOT, stderr=subprocess.DEVNULL)]
     try:
         time.sleep(2.0)
-        codec = MavlinkCodec(1, 1)
-        payloads = [_odometry(codec, k) for k in range(n)]
-        reader = MavlinkCodec(99, 1)
-
-        def is_answer(data: bytes, k: int) -> bool:
-            return any(isinstance(e, ev.HilActuatorControls) and e.time_usec == (k + 1) * 10_000
-                       for e in reader.feed(data, 0.0))
+        payloads, is_answer = odometry_probe(n)
 
         print("| path | p50 µs | p99 µs | max µs |\n|---|---|---|---|")
         results = {}
