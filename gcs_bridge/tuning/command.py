@@ -21,7 +21,7 @@ import numpy as np
 
 from gcs_bridge.model import VehicleParams, load_vehicle
 from gcs_bridge.model.vehicle_file import GainSet
-from gcs_bridge.tuning.objective import CASES, TuningProblem, Weights, training_profiles
+from gcs_bridge.tuning.objective import CASES, SettlingTarget, TuningProblem, Weights, training_profiles
 from gcs_bridge.tuning.profiles import MixedProfile, PaperProfile
 from gcs_bridge.tuning.sampled_loop import LoopTiming
 
@@ -66,6 +66,14 @@ def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--w-chatter", type=float, default=Weights.chatter, help="weight of the chatter term")
     parser.add_argument("--w-saturation", type=float, default=Weights.saturation,
                         help="weight of the time-in-saturation term")
+    parser.add_argument("--w-settling", type=float, default=Weights.settling,
+                        help="weight of the settling term (linearised sampled loop: settling time and damping)")
+    parser.add_argument("--settling-time", type=float, default=SettlingTarget.time_s,
+                        help="settling term: 2 %% settling time the slowest mode should reach, s "
+                        f"({SettlingTarget.time_s:g})")
+    parser.add_argument("--min-damping", type=float, default=SettlingTarget.damping_ratio,
+                        help="settling term: damping ratio every mode should reach "
+                        f"({SettlingTarget.damping_ratio:g})")
     parser.add_argument("--out", required=True, help="output directory")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     parser.add_argument("--jobs", type=int, default=2, help="with --law both: tune the laws in this many "
@@ -91,9 +99,14 @@ def _problem(params: VehicleParams, law: str, args: argparse.Namespace) -> Tunin
         raise TuneUsageError("--setpoint-rate cannot be above --rate")
     if not args.thruster_time_constant >= 0:
         raise TuneUsageError("--thruster-time-constant must be >= 0")
-    weights = Weights(args.w_error, args.w_effort, args.w_chatter, args.w_saturation)
+    weights = Weights(args.w_error, args.w_effort, args.w_chatter, args.w_saturation, args.w_settling)
     if min(vars(weights).values()) < 0:
         raise TuneUsageError("the --w-* weights must be >= 0")
+    if not (np.isfinite(args.settling_time) and args.settling_time > 0):
+        raise TuneUsageError(f"--settling-time must be a positive number, got {args.settling_time:g}")
+    if not 0 < args.min_damping <= 1:
+        raise TuneUsageError(f"--min-damping must be in (0, 1], got {args.min_damping:g}")
+    target = SettlingTarget(args.settling_time, args.min_damping)
     profiles: tuple[PaperProfile | MixedProfile, ...] = ()
     if args.profile in ("paper", "both"):
         if len(params.dofs) != 6:
@@ -104,7 +117,8 @@ def _problem(params: VehicleParams, law: str, args: argparse.Namespace) -> Tunin
         profiles += training_profiles(params, args.profiles, duration_s=args.duration, fraction=args.amplitude)
     timing = LoopTiming(control_rate_hz=args.rate, plant_substeps=args.substeps, delay_samples=args.delay,
                         thruster_time_constant_s=args.thruster_time_constant, setpoint_rate_hz=args.setpoint_rate)
-    return TuningProblem(params, law, tuple(CASES[c] for c in names), profiles, args.duration, timing, weights)
+    return TuningProblem(params, law, tuple(CASES[c] for c in names), profiles, args.duration, timing, weights,
+                         target)
 
 
 def _start_gains(params: VehicleParams, law: str) -> GainSet:

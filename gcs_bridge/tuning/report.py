@@ -45,7 +45,7 @@ def parameter_lines(params: VehicleParams, law: str, gains: GainSet) -> list[str
 
 def _terms_row(label: str, t: Terms) -> str:
     return (f"| {label} | {t.total[0]:.4g} | {t.error[0]:.3g} | {t.effort[0]:.3g} | {t.chatter[0]:.3g} | "
-            f"{t.saturation[0]:.3g} |")
+            f"{t.saturation[0]:.3g} | {t.settling[0]:.3g} | {t.settling_time_s[0]:.3g} | {t.damping_ratio[0]:.3g} |")
 
 
 def _evaluate(problem: TuningProblem, gains: GainSet) -> Terms:
@@ -93,9 +93,13 @@ def write_tuning_report(params: VehicleParams, problems: Mapping[str, TuningProb
              f"{any_problem.timing.setpoint_rate_hz:g} Hz, plant RK4 at {any_problem.timing.plant_substeps}× the "
              f"control rate. Cases: {', '.join(c.name for c in any_problem.cases)}. Weights: "
              + ", ".join(f"{k} {v:g}" for k, v in vars(any_problem.weights).items()) + ".", "",
-             "J = w_e·E + w_u·U + w_tv·V + w_s·S, mean over cases and profiles (docs/tuning.md): E mean "
+             f"Settling targets: t_s {any_problem.settling_target.time_s:g} s, ζ "
+             f"{any_problem.settling_target.damping_ratio:g}.", "",
+             "J = w_e·E + w_u·U + w_tv·V + w_s·S + w_st·Q, mean over cases and profiles (docs/tuning.md): E mean "
              "squared ν̃/ν_max, U mean squared actuator command, V actuator total variation per second "
-             "(chatter, mean over channels), S fraction of time at an actuator limit.", ""]
+             "(chatter, mean over channels), S fraction of time at an actuator limit, Q the settling term "
+             "(shortfall of the linearised sampled loop against the targets); t_s the worst case's 2 % settling "
+             "time of its slowest mode, ζ the worst damping ratio.", ""]
     for law, r in results.items():
         problem = problems[law]
         fraction = next((p.fraction for p in problem.profiles if isinstance(p, MixedProfile)), 0.5)
@@ -104,7 +108,7 @@ def write_tuning_report(params: VehicleParams, problems: Mapping[str, TuningProb
         tuned = rounded(r.gains)
         lines += [f"## {law}", "",
                   f"{r.generations} generations, {r.evaluations} gain sets flown, {wall_s[law]:.0f} s.", "",
-                  "| gains | J | E | U | V (1/s) | S |", "|---|---|---|---|---|---|",
+                  "| gains | J | E | U | V (1/s) | S | Q | t_s (s) | ζ |", "|---|---|---|---|---|---|---|---|---|",
                   _terms_row("start, training", r.start_terms), _terms_row("tuned, training", r.best_terms),
                   _terms_row(f"start, held-out (seeds {', '.join(map(str, held_out_seeds))})",
                              _evaluate(held, r.start)),
