@@ -29,7 +29,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import expm
 
 from gcs_bridge.control import Gains
 from gcs_bridge.control.law import make_law
@@ -62,6 +61,9 @@ class Settling:
 
 def _plant_step(model: VehicleModel, case: PlantCase, timing: LoopTiming) -> tuple[Array, Array]:
     """(A_d, B_d) of the truth plant and actuator lag over one control period, exact for a held command."""
+    # scipy.linalg loads here, not with the CLI's parser (`gcs-bridge run` and `paper` build it too)
+    from scipy.linalg import expm
+
     sel = np.asarray(model.dof_indices)
     n = len(sel)
     M = (case.rigid_body_scale * model.M_RB_full + case.added_mass_scale * model.M_A_full)[np.ix_(sel, sel)]
