@@ -1,5 +1,6 @@
 """`gcs-bridge tune`: the search improves its objective on profiles it never saw, the shipped AS500
-gains keep `make demo`'s actuator commands below the stated chatter bound, and the command's files."""
+gains keep `make demo`'s actuator commands below the stated chatter bound, every vehicle file names the
+tune command of its gains, and the command's files."""
 
 from __future__ import annotations
 
@@ -58,21 +59,19 @@ def _demo_chatter(params, gain_sets: list[GainSet], duration_s: float = 3.5, aft
                      for j in range(len(gain_sets))])
 
 
-#: what `gcs-bridge tune` found for the AS500's transformed law on `make demo`'s loop (docs/tuning.md,
-#: "Measured": two runs, the second started from the first's gains); not shipped in as500.toml because it
-#: settles small yaw steps too slowly for tests/test_convergence.py
-TUNED_AS500 = GainSet(np.array([1.35, 0.227, 0.534, 2.91, 3.78, 0.468]), np.array([2.03, 74.5, 79.7, 342, 5.84, 11]),
-                      np.array([0.161, 0.695, 0.0578, 0.0134, 0.0793, 0.01]))
+def test_shipped_as500_gains_keep_the_demo_below_the_chatter_bound():
+    """as500.toml's gains (from `gcs-bridge tune`, docs/tuning.md) on `make demo`'s loop are below the bound
+    the demo states; the paper's printed gains on the same loop are far above it (the metric sees them)."""
+    shipped = load_vehicle(VEHICLES / "as500.toml", DEMO_BOX)
+    printed = load_vehicle(VEHICLES / "as500.toml", {**DEMO_BOX, **PRINTED_GAIN_OVERRIDES})
+    assert not np.allclose(shipped.gains["transformed"].k_D, printed.gains["transformed"].k_D)
+    shipped_chatter, printed_chatter = _demo_chatter(shipped, [shipped.gains["transformed"],
+                                                               printed.gains["transformed"]])
+    assert shipped_chatter < DEMO_CHATTER_BOUND_PER_S
+    assert printed_chatter > 3 * DEMO_CHATTER_BOUND_PER_S
 
 
-def test_tuned_as500_gains_keep_the_demo_below_the_chatter_bound():
-    params = load_vehicle(VEHICLES / "as500.toml", {**DEMO_BOX, **PRINTED_GAIN_OVERRIDES})
-    tuned_chatter, printed_chatter = _demo_chatter(params, [TUNED_AS500, params.gains["transformed"]])
-    assert tuned_chatter < DEMO_CHATTER_BOUND_PER_S
-    assert printed_chatter > 3 * DEMO_CHATTER_BOUND_PER_S  # the metric sees the chatter of the printed gains
-
-
-@pytest.mark.parametrize("name", ["cybership2"])
+@pytest.mark.parametrize("name", ["as500", "bluerov2_heavy", "cybership2"])
 def test_the_vehicle_file_says_which_tune_command_gave_its_gains(name):
     text = (VEHICLES / f"{name}.toml").read_text()
     assert "gcs-bridge tune --vehicle configs/vehicles/" + f"{name}.toml" in text
