@@ -9,7 +9,9 @@ stopped here, by its PID, also on Ctrl-C.
 
 The summary line quantifies the actuator commands' smoothness from the bridge's log: total variation
 per second (mean over the channels in use and the worst channel, full scales per second) and the 99th
-percentile of the sample-to-sample step, against the stated bound (gcs_bridge/tuning/chatter.py).
+percentile of the sample-to-sample step, against the stated bound (gcs_bridge/tuning/chatter.py), and the
+rate at which the bridge actually sent commands. The AS500 flies the vehicle file's gains (from
+`gcs-bridge tune`, docs/tuning.md).
 """
 
 from __future__ import annotations
@@ -66,12 +68,14 @@ def main() -> int:
         stop_all(procs)
     if status == 0:
         print(f"demo: wrote {plot_bridge_log(out / 'bridge.csv', out / 'demo.png')} and the logs in {out}/")
-        print(chatter_summary(out / "bridge.csv"))
+        print(chatter_summary(out / "bridge.csv", args.rate))
     return status
 
 
-def chatter_summary(bridge_log: Path) -> str:
-    """One line: how smooth the actuator commands of the armed part of the run were."""
+def chatter_summary(bridge_log: Path, rate_hz: float | None = None) -> str:
+    """One line: how smooth the actuator commands of the armed part of the run were, and at what rate the
+    bridge sent them (a loaded machine that cannot hold ``rate_hz`` in real time lengthens the loop's delay,
+    and that shows as chatter the gains are not to blame for)."""
     import numpy as np
 
     with open(bridge_log) as f:
@@ -86,7 +90,9 @@ def chatter_summary(bridge_log: Path) -> str:
     band = step_band(commands)
     worst = int(np.argmax(tv))
     verdict = "within" if tv.max() <= DEMO_CHATTER_BOUND_PER_S else "ABOVE"
-    return (f"demo: actuator chatter over {t[-1] - t[0]:.0f} s, {len(rows)} commands: total variation "
+    achieved = (len(rows) - 1) / float(t[-1] - t[0])
+    rate = f" ({achieved:.0f} Hz of the {rate_hz:g} Hz asked)" if rate_hz else ""
+    return (f"demo: actuator chatter over {t[-1] - t[0]:.0f} s, {len(rows)} commands{rate}: total variation "
             f"{tv.mean():.2f} /s mean, {tv.max():.2f} /s worst (channel {used[worst]}), {verdict} the bound "
             f"{DEMO_CHATTER_BOUND_PER_S:g} /s; sample-to-sample step p99 {band.max():.4f} of full scale")
 
