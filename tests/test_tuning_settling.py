@@ -97,7 +97,8 @@ def test_a_gain_set_whose_sampled_loop_is_unstable_scores_diverged():
     linear = settling("transformed", params.model(), fast.k_D[None], fast.k_I[None], fast.Lambda[None], (NOMINAL,),
                       timing)
     assert not linear.stable.any() and np.isinf(linear.settling_time_s).all()
-    problem = TuningProblem(params, "transformed", (NOMINAL,), training_profiles(params, 1, duration_s=1.0), 1.0, timing)
+    problem = TuningProblem(params, "transformed", (NOMINAL,), training_profiles(params, 1, duration_s=1.0), 1.0,
+                            timing)
     assert problem.terms(fast.k_D[None], fast.k_I[None], fast.Lambda[None]).total[0] == DIVERGED
 
 
