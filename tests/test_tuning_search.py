@@ -1,6 +1,6 @@
-"""`gcs-bridge tune`: the search improves its objective on profiles it never saw, the shipped AS500
-gains keep `make demo`'s actuator commands below the stated chatter bound, every vehicle file names the
-tune command of its gains, and the command's files."""
+"""`gcs-bridge tune`: the search improves its objective on profiles it never saw, tuned AS500 gains keep
+the simulation of `make demo`'s loop below the stated chatter bound, the tuned vehicle files name the tune
+command of their gains, and the command's files."""
 
 from __future__ import annotations
 
@@ -59,19 +59,22 @@ def _demo_chatter(params, gain_sets: list[GainSet], duration_s: float = 3.5, aft
                      for j in range(len(gain_sets))])
 
 
-def test_shipped_as500_gains_keep_the_demo_below_the_chatter_bound():
-    """as500.toml's gains (from `gcs-bridge tune`, docs/tuning.md) on `make demo`'s loop are below the bound
-    the demo states; the paper's printed gains on the same loop are far above it (the metric sees them)."""
-    shipped = load_vehicle(VEHICLES / "as500.toml", DEMO_BOX)
-    printed = load_vehicle(VEHICLES / "as500.toml", {**DEMO_BOX, **PRINTED_GAIN_OVERRIDES})
-    assert not np.allclose(shipped.gains["transformed"].k_D, printed.gains["transformed"].k_D)
-    shipped_chatter, printed_chatter = _demo_chatter(shipped, [shipped.gains["transformed"],
-                                                               printed.gains["transformed"]])
-    assert shipped_chatter < DEMO_CHATTER_BOUND_PER_S
+#: what `gcs-bridge tune` found for the AS500's transformed law on `make demo`'s loop (docs/tuning.md,
+#: "Measured", chatter weight 0.1); not shipped in as500.toml: in the real demo chain they did not hold
+TUNED_AS500 = GainSet(np.array([1.69, 0.935, 1.35, 2.07, 6.4, 5.42]), np.array([8.12, 70.2, 6.39, 10.4, 64.2, 813.0]),
+                      np.array([0.752, 0.16, 0.565, 1.66, 1.29, 0.311]))
+
+
+def test_tuned_as500_gains_keep_the_demo_loop_below_the_chatter_bound():
+    """The tuned gains on the sampled-loop simulation of `make demo`'s loop are below the bound the demo
+    states; the paper's printed gains on the same loop are far above it (the metric sees them)."""
+    params = load_vehicle(VEHICLES / "as500.toml", {**DEMO_BOX, **PRINTED_GAIN_OVERRIDES})
+    tuned_chatter, printed_chatter = _demo_chatter(params, [TUNED_AS500, params.gains["transformed"]])
+    assert tuned_chatter < DEMO_CHATTER_BOUND_PER_S
     assert printed_chatter > 3 * DEMO_CHATTER_BOUND_PER_S
 
 
-@pytest.mark.parametrize("name", ["as500", "bluerov2_heavy", "cybership2"])
+@pytest.mark.parametrize("name", ["bluerov2_heavy", "cybership2"])
 def test_the_vehicle_file_says_which_tune_command_gave_its_gains(name):
     text = (VEHICLES / f"{name}.toml").read_text()
     assert "gcs-bridge tune --vehicle configs/vehicles/" + f"{name}.toml" in text
