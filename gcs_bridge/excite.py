@@ -274,6 +274,8 @@ def add_excite_parser(sub: Any) -> None:
     p.add_argument("--chirp", type=float, default=8.0, help="seconds of chirp per DOF (8)")
     p.add_argument("--validation", type=float, default=30.0, help="seconds of the all-DOF validation "
                    "manoeuvre flown last (30; 0 = none)")
+    p.add_argument("--validation-only", action="store_true", help="fly only the all-DOF multisine (with "
+                   "another --seed: a held-out profile to compare the tracking of two vehicle files)")
     p.add_argument("--seed", type=int, default=0, help="phases of the validation multisine (0)")
     p.add_argument("--setpoint-rate", type=float, default=25.0, help="setpoints per second of vehicle time (25)")
     p.set_defaults(func=cmd_excite)
@@ -286,7 +288,8 @@ def _plan(args: argparse.Namespace) -> ExcitationPlan:
         raise ProgrammeError(f"--levels must be comma-separated fractions, got {args.levels!r}") from None
     dofs = tuple(d.strip() for d in args.dofs.split(",")) if args.dofs else None
     return ExcitationPlan(amplitude=args.amplitude, levels=levels, hold_s=args.hold, chirp_s=args.chirp,
-                          validation_s=args.validation, seed=args.seed, dofs=dofs)
+                          validation_s=args.validation, seed=args.seed, dofs=dofs,
+                          validation_only=args.validation_only)
 
 
 def cmd_excite(args: argparse.Namespace) -> int:

@@ -60,7 +60,9 @@ def perturbed_flight(directory: Path) -> Flight:
     log = directory / "flight.csv"
     sim = sim_args("bluerov2_heavy", vehicle_port, "--lockstep", "--start-when-armed", "--rate", str(RATE_HZ),
                    "--noise", NOISE, "--seed", "3", *sets)
-    bridge = bridge_args("bluerov2_heavy", gcs_port, vehicle_port, "--log", str(log))
+    # a lockstep simulator starved of CPU on a loaded machine can be silent for longer than the 0.3 s default
+    bridge = bridge_args("bluerov2_heavy", gcs_port, vehicle_port, "--log", str(log), "--telemetry-timeout", "2",
+                         "--setpoint-timeout", "3")
     started = time.monotonic()
     with processes(("sim", sim), ("bridge", bridge), tmp=directory) as procs:
         excite = start("excite", ["-m", "gcs_bridge.cli", "excite", "--vehicle", str(BLUEROV), "--link",
@@ -76,4 +78,17 @@ def perturbed_flight(directory: Path) -> Flight:
     return flight
 
 
-__all__ = ["BLUEROV", "EXCITE", "HOLDOUT", "NOISE", "RATE_HZ", "Flight", "perturbed_flight", "truth_sets"]
+def identified_file(flight: Flight) -> Path:
+    """`gcs-bridge identify` on the flight's log (once; the file is kept in the flight's directory)."""
+    from gcs_bridge.cli import main as gcs_bridge_main
+
+    out = flight.directory / "identified.toml"
+    if not out.exists():
+        code = gcs_bridge_main(["identify", "--log", str(flight.log), "--vehicle", str(BLUEROV), "--out", str(out),
+                                "--holdout", HOLDOUT])
+        assert code == 0, "gcs-bridge identify failed"
+    return out
+
+
+__all__ = ["BLUEROV", "EXCITE", "HOLDOUT", "NOISE", "RATE_HZ", "Flight", "identified_file", "perturbed_flight",
+           "truth_sets"]

@@ -6,9 +6,8 @@ from __future__ import annotations
 
 import pytest
 
-from gcs_bridge.cli import main as gcs_bridge_main
 from gcs_bridge.model import load_vehicle
-from tests.identification_flight import BLUEROV, HOLDOUT, perturbed_flight
+from tests.identification_flight import BLUEROV, identified_file, perturbed_flight
 from tests.test_identification import truth_value
 
 
@@ -19,11 +18,7 @@ def test_excite_and_identify_recover_a_perturbed_simulator_through_the_real_chai
     assert flight.excite_code == 0, flight.excite_stderr
     assert "programme complete; disarmed" in flight.excite_stderr and not flight.stopped_early
     base, truth = load_vehicle(BLUEROV), flight.truth
-    out = flight.directory / "identified.toml"
-    if not out.exists():
-        assert gcs_bridge_main(["identify", "--log", str(flight.log), "--vehicle", str(BLUEROV), "--out", str(out),
-                                "--holdout", HOLDOUT]) == 0
-    identified = load_vehicle(out)
+    identified = load_vehicle(identified_file(flight))
     rows = []
     for i in range(6):
         for key in (f"added_mass.a{i + 1}{i + 1}", f"damping.linear.d{i + 1}{i + 1}",

@@ -48,6 +48,7 @@ class ExcitationPlan:
     validation_amplitude: float = 0.5          # of v, the peak of each DOF's sum of sines
     seed: int = 0
     dofs: tuple[str, ...] | None = None        # None: every controlled DOF
+    validation_only: bool = False              # only the all-DOF multisine (a held-out tracking profile)
 
     def __post_init__(self) -> None:
         if not 0 < self.amplitude <= 1:
@@ -65,6 +66,8 @@ class ExcitationPlan:
             raise ProgrammeError(f"chirp frequencies must satisfy 0 < f0 <= f1, got {f0:g}, {f1:g}")
         if self.chirp_offset + self.chirp_amplitude > 1.0:
             raise ProgrammeError("chirp offset + amplitude must stay within the step amplitude (<= 1)")
+        if self.validation_only and self.validation_s <= 0:
+            raise ProgrammeError("a validation-only programme needs a validation manoeuvre longer than 0 s")
 
 
 @dataclass(frozen=True)
@@ -123,7 +126,7 @@ def build_programme(params: VehicleParams, plan: ExcitationPlan | None = None) -
             waveforms.append(waveform)
             t += length
 
-    for dof in dofs:
+    for dof in () if plan.validation_only else dofs:
         i = DOF_NAMES.index(dof)
         v = plan.amplitude * float(params.max_twist[params.dofs.index(dof)])
         values = [sign * level * v for level in plan.levels for sign in (1.0, -1.0)]

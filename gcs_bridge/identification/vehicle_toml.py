@@ -85,4 +85,37 @@ def identified_vehicle_text(base_text: str, result: Identification, logs: Sequen
     return text
 
 
-__all__ = ["identified_vehicle_text"]
+def with_fragment(base_text: str, fragment_text: str, source: str) -> str:
+    """``base_text`` with every key of the fragment's tables (e.g. `gcs-bridge tune`'s gains.toml:
+    [controller.transformed] k_D, k_I, Lambda) put in, each with a comment citing ``source``; the rest
+    of the file is kept. Raises ValueError (one sentence) for a fragment that is not TOML, holds keys
+    outside a table, or makes no valid vehicle."""
+    try:
+        fragment = tomllib.loads(fragment_text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{source} is not TOML ({exc})") from None
+    lines = base_text.splitlines()
+    changed = 0
+
+    def put(table: str, values: dict[str, object]) -> None:
+        nonlocal changed
+        for key, value in values.items():
+            if isinstance(value, dict):
+                put(f"{table}.{key}" if table else key, value)
+            elif not table:
+                raise ValueError(f"{source}: key {key!r} is outside a table")
+            elif isinstance(value, bool) or not isinstance(value, float | int | list):
+                raise ValueError(f"{source}: {table}.{key} is not a number or a list of numbers")
+            else:
+                _set_key(lines, table, key, _format(value), f"from {source}")
+                changed += 1
+
+    put("", fragment)
+    if not changed:
+        raise ValueError(f"{source} holds no values")
+    text = "\n".join(lines) + "\n"
+    parse_vehicle(tomllib.loads(text), f"the vehicle file with {source}")
+    return text
+
+
+__all__ = ["identified_vehicle_text", "with_fragment"]

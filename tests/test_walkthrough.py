@@ -1,0 +1,88 @@
+"""docs/your-own-vehicle.md, run end to end on a short budget: a simulator whose truth differs from the
+nominal BlueROV2 Heavy file (added mass × 0.7, damping × 1.5, telemetry noise) flown by `gcs-bridge
+excite` through `gcs-bridge run --log` (the flight of tests/identification_flight.py), `gcs-bridge
+identify`, `gcs-bridge tune` on the identified file with a tiny budget, the tuned gains put into it, then
+`gcs-bridge run` with the nominal and with the identified-and-tuned file flying the same held-out
+setpoint profile against the same truth. The identified-and-tuned file must track it better."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gcs_bridge.cli import main as gcs_bridge_main
+from gcs_bridge.identification.flight_log import parse_flight_log
+from gcs_bridge.identification.vehicle_toml import with_fragment
+from gcs_bridge.model import load_vehicle
+from tests.identification_flight import BLUEROV, NOISE, RATE_HZ, identified_file, perturbed_flight
+from tests.sitl import free_udp_port, processes, start
+
+# tune: the sampled loop of this SITL (lockstep: no command delay; the simulator's 50 ms thruster lag),
+# one generation from around the identified file's gains, on the nominal (= identified) plant only
+TUNE = ["--law", "transformed", "--cases", "nominal", "--budget", "1", "--popsize", "1", "--duration", "6",
+        "--rate", str(RATE_HZ), "--delay", "0", "--seed", "0", "--no-figures", "--quiet"]
+# the held-out profile: every DOF at once, a multisine with phases neither identification nor tuning saw
+HELD_OUT = ["--validation-only", "--validation", "20", "--amplitude", "1.0", "--seed", "5"]
+
+
+# ν̇_d from the setpoint stream is the setpoints' difference over their arrival interval on the bridge's
+# clock: in lockstep, some times faster than real time and by as much as the load allows, it is that many
+# times too large and lasts that many times too long in vehicle time. Both files fly with it all but off.
+DERIVATIVE_CUTOFF_HZ = 0.05
+
+
+def fly_profile(vehicle_file, sets, directory) -> np.ndarray:
+    """The held-out profile through sim-vehicle (the perturbed truth) and `gcs-bridge run --vehicle
+    vehicle_file`, in lockstep; returns the tracking error ν − ν_d (T, 6) of the bridge's log, armed rows.
+
+    The GCS is not in the lockstep: its setpoints meet the simulator's steps where the machine lets
+    them, so two flights of one file differ (docs/identification.md, "Run to run")."""
+    directory.mkdir()
+    gcs_port, vehicle_port = free_udp_port(), free_udp_port()
+    log = directory / "profile.csv"
+    sim = ["-m", "sim_vehicle.cli", "--vehicle", str(BLUEROV), "--link", f"udpout:127.0.0.1:{vehicle_port}",
+           "--lockstep", "--start-when-armed", "--rate", str(RATE_HZ), "--noise", NOISE, "--seed", "11", *sets]
+    bridge = ["-m", "gcs_bridge.cli", "run", "--vehicle", str(vehicle_file), "--gcs", f"udpout:127.0.0.1:{gcs_port}",
+              "--vehicle-link", f"udpin:127.0.0.1:{vehicle_port}", "--log", str(log), "--telemetry-timeout", "2",
+              "--setpoint-timeout", "3", "--set", f"controller.setpoint_derivative_cutoff_hz={DERIVATIVE_CUTOFF_HZ}"]
+    with processes(("sim", sim), ("bridge", bridge), tmp=directory):
+        gcs = start("excite", ["-m", "gcs_bridge.cli", "excite", "--vehicle", str(BLUEROV), "--link",
+                               f"udpin:127.0.0.1:{gcs_port}", *HELD_OUT], directory)
+        try:
+            code = gcs.popen.wait(timeout=180)
+        finally:
+            gcs.stop()
+    assert code == 0 and "programme complete" in gcs.stderr, gcs.stderr
+    flown = parse_flight_log(log.read_text(), log.name, load_vehicle(vehicle_file).dofs)
+    moving = np.any(flown.nu_d != 0.0, axis=1)
+    first, last = np.flatnonzero(moving)[[0, -1]]      # from the first setpoint to the last
+    return flown.nu[first:last + 1] - flown.nu_d[first:last + 1]
+
+
+def normalised_rms(error: np.ndarray, max_twist: np.ndarray) -> float:
+    return float(math.sqrt(np.mean((error / max_twist) ** 2)))
+
+
+@pytest.mark.xdist_group("processes")
+def test_the_identified_and_tuned_file_tracks_a_held_out_profile_better_than_the_nominal_file(tmp_path_factory,
+                                                                                              tmp_path):
+    flight = perturbed_flight(tmp_path_factory.mktemp("perturbed_flight"))
+    assert flight.excite_code == 0, flight.excite_stderr
+    identified = identified_file(flight)
+    assert gcs_bridge_main(["tune", "--vehicle", str(identified), *TUNE, "--out", str(tmp_path / "tune")]) == 0
+    gains = tmp_path / "tune" / "gains.toml"
+    tuned = tmp_path / "tuned.toml"
+    tuned.write_text(with_fragment(identified.read_text(), gains.read_text(), str(gains)))
+
+    base = load_vehicle(BLUEROV)
+    nominal_error = fly_profile(BLUEROV, flight.sets, tmp_path / "nominal")
+    tuned_error = fly_profile(tuned, flight.sets, tmp_path / "tuned")
+    nominal_rms = normalised_rms(nominal_error, base.max_twist)
+    tuned_rms = normalised_rms(tuned_error, base.max_twist)
+    per_dof = {d: (float(np.sqrt(np.mean(nominal_error[:, i] ** 2))), float(np.sqrt(np.mean(tuned_error[:, i] ** 2))))
+               for i, d in enumerate(base.dofs)}
+    print(f"held-out RMS |nu - nu_d| / max_twist: nominal {nominal_rms:.4f}, identified + tuned {tuned_rms:.4f}; "
+          f"per DOF (nominal, tuned): {per_dof}")
+    assert tuned_rms < 0.95 * nominal_rms, (nominal_rms, tuned_rms, per_dof)
