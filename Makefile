@@ -32,14 +32,15 @@ fleet-demo: bytecode
 paper: bytecode
 	MPLBACKEND=Agg $(VENV)/bin/gcs-bridge paper --out out/paper
 
-# lint and type checks first (seconds), then the suite on two workers
+# lint and type checks first (seconds), then the suite on two workers (the process tests of the
+# walkthrough and the identification chain share one excitation flight in one worker)
 test: lint
-	MPLBACKEND=Agg $(PY) -m pytest -n 2 --dist loadgroup -m "not identification_chain"
+	MPLBACKEND=Agg $(PY) -m pytest -n 2 --dist loadgroup
 
-# excite -> identify through sim-vehicle and gcs-bridge run with a short programme: out of `make test`
-# because at this budget it misses the 10 % bound on a damping term in about half the runs (docs/identification.md)
+# just the process tests of docs/your-own-vehicle.md: excite -> identify (-> tune -> run) through
+# sim-vehicle and gcs-bridge run (docs/identification.md, "Run to run")
 test-identification: bytecode
-	MPLBACKEND=Agg $(PY) -m pytest -m identification_chain tests/test_identification_chain.py
+	MPLBACKEND=Agg $(PY) -m pytest tests/test_identification_chain.py tests/test_walkthrough.py
 
 # 10^6 hostile MAVLink datagrams at a running bridge (the suite runs 10^4)
 fuzz: bytecode
