@@ -118,6 +118,10 @@ class FlightMonitor:
         assert self.heartbeat is not None
         self.flying_mode = (MavModeFlag.SAFETY_ARMED, self.heartbeat.custom_mode)
 
+    def end_flying(self) -> None:
+        """The flight is over and the GCS disarms: the disarmed HEARTBEAT that answers it is no failsafe."""
+        self.flying_mode = None
+
     def check_silence(self, wall_s: float) -> None:
         if self.flying_mode is not None and self.telemetry_at_s is not None and \
                 wall_s - self.telemetry_at_s > TELEMETRY_SILENCE_S:
@@ -237,13 +241,15 @@ class ExcitationGcs:
                     segment_shown = segment
                     print(f"gcs-bridge excite: t = {t:6.1f} s  {segment}", file=sys.stderr)
             await _wait(stop, 0.002)
+        reason = mon.stop_reason
+        mon.end_flying()
         for _ in range(5):
             self.twist(np.zeros(6), 0)
             await asyncio.sleep(0.02)
         self._disarm()
         await asyncio.sleep(0.05)
-        if mon.stop_reason is not None:
-            print(f"gcs-bridge excite: stopped: {mon.stop_reason}; disarmed", file=sys.stderr)
+        if reason is not None:
+            print(f"gcs-bridge excite: stopped: {reason}; disarmed", file=sys.stderr)
             return 1
         print("gcs-bridge excite: programme complete; disarmed", file=sys.stderr)
         return 0

@@ -279,6 +279,13 @@ def test_flight_monitor_stops_on_warnings_mode_changes_and_disarm():
     again.start_flying()
     again.observe(heartbeat(False, 6 << 16), 0.1)
     assert again.stop_reason == "the vehicle disarmed"
+    finished = FlightMonitor()                         # our own disarm after the programme: no stop
+    finished.observe(heartbeat(True, 6 << 16), 0.0)
+    finished.start_flying()
+    finished.end_flying()
+    finished.observe(heartbeat(False, 6 << 16), 0.1)
+    finished.observe(warning, 0.2)
+    assert finished.stop_reason is None
 
 
 # --- logs and the command line ---------------------------------------------------------------------
