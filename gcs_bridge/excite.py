@@ -241,15 +241,15 @@ class ExcitationGcs:
                     segment_shown = segment
                     print(f"gcs-bridge excite: t = {t:6.1f} s  {segment}", file=sys.stderr)
             await _wait(stop, 0.002)
-        reason = mon.stop_reason
+        stopped_by = mon.stop_reason
         mon.end_flying()
         for _ in range(5):
             self.twist(np.zeros(6), 0)
             await asyncio.sleep(0.02)
         self._disarm()
         await asyncio.sleep(0.05)
-        if reason is not None:
-            print(f"gcs-bridge excite: stopped: {reason}; disarmed", file=sys.stderr)
+        if stopped_by is not None:
+            print(f"gcs-bridge excite: stopped: {stopped_by}; disarmed", file=sys.stderr)
             return 1
         print("gcs-bridge excite: programme complete; disarmed", file=sys.stderr)
         return 0
