@@ -424,3 +424,38 @@ def test_the_regressor_times_the_base_values_is_eq_1(vehicle):
     expected = (np.einsum("ij,tj->ti", model.M, nu_dot[:, sel]) + model.velocity_terms_times(nu_r, nu_r)
                 + model.restoring(R))
     np.testing.assert_allclose(total[:, sel], expected, rtol=1e-9, atol=1e-9)
+
+
+def test_a_validation_only_programme_is_the_multisine_and_a_rest(base):
+    plan = ExcitationPlan(validation_s=12.0, seed=5, validation_only=True)
+    programme = build_programme(base, plan)
+    assert [s.label for s in programme.segments] == ["validation", "rest"]
+    assert programme.validation_start_s == 0.0 and programme.duration_s == pytest.approx(13.0)
+    full = build_programme(base, ExcitationPlan(validation_s=12.0, seed=5))
+    t0 = full.validation_start_s
+    assert t0 is not None
+    for t in (0.5, 3.0, 7.7, 11.9):     # the same multisine as the full programme flies last
+        assert np.allclose(programme.twist(t), full.twist(t0 + t))
+    with pytest.raises(ProgrammeError, match="validation-only"):
+        ExcitationPlan(validation_s=0.0, validation_only=True)
+
+
+def test_tuned_gains_go_into_a_vehicle_file_and_bad_fragments_are_refused():
+    from gcs_bridge.identification.vehicle_toml import with_fragment
+
+    text = BLUEROV.read_text()
+    fragment = ("# Tuned by gcs-bridge tune\n[controller.transformed]   # J 0.02 -> 0.019\n"
+                "k_D = [2.5, 2.5, 2.5, 3.0, 3.0, 3.0]\nk_I = [9.0, 9.0, 15.0, 0.2, 0.2, 0.3]\n"
+                "Lambda = [0.7, 0.7, 0.7, 0.9, 0.9, 0.9]\n")
+    merged = with_fragment(text, fragment, "gains.toml")
+    params = parse_vehicle(tomllib.loads(merged), "merged")
+    original = parse_vehicle(tomllib.loads(text), "original")
+    assert list(params.gains["transformed"].k_D) == [2.5, 2.5, 2.5, 3.0, 3.0, 3.0]
+    assert list(params.gains["transformed"].Lambda) == [0.7, 0.7, 0.7, 0.9, 0.9, 0.9]
+    assert list(params.gains["classical"].k_D) == list(original.gains["classical"].k_D)   # other tables kept
+    assert np.array_equal(params.M_A, original.M_A) and "# from gains.toml" in merged
+    for bad, why in (("k_D = [1.0]\n", "outside a table"), ("[controller.transformed\n", "not TOML"),
+                     ("[controller.transformed]\nk_D = [-1.0, 1, 1, 1, 1, 1]\n", "k_D"),
+                     ("[controller.transformed]\nk_D = 'fast'\n", "not a number"), ("", "no values")):
+        with pytest.raises(ValueError, match=why):
+            with_fragment(text, bad, "gains.toml")
