@@ -13,7 +13,8 @@ Each DOF in turn flies
 
 Then, for validation on data the estimate has not seen, all DOFs at once: a sum of sines per DOF with
 seeded random phases (`validation_s`; the default identification holds out the end of the log, which is
-this part). Time is the programme's own, from 0 at its start.
+this part). ``validation_only`` flies that part alone: a held-out tracking profile. Time is the
+programme's own, from 0 at its start.
 """
 
 from __future__ import annotations
