@@ -32,15 +32,15 @@ fleet-demo: bytecode
 paper: bytecode
 	MPLBACKEND=Agg $(VENV)/bin/gcs-bridge paper --out out/paper
 
-# lint and type checks first (seconds), then the suite on two workers (the process tests of the
-# walkthrough and the identification chain share one excitation flight in one worker)
+# lint and type checks first (seconds), then the suite on two workers
 test: lint
-	MPLBACKEND=Agg $(PY) -m pytest -n 2 --dist loadgroup
+	MPLBACKEND=Agg $(PY) -m pytest -n 2 --dist loadgroup -m "not identification_chain"
 
-# just the process tests of docs/your-own-vehicle.md: excite -> identify (-> tune -> run) through
-# sim-vehicle and gcs-bridge run (docs/identification.md, "Run to run")
+# the process tests of docs/your-own-vehicle.md, sharing one excitation flight: excite -> identify, and on
+# to tune -> run. Out of `make test`: they passed 9 of 10 runs alone at load 5-11 on the shared 2 cores,
+# and failed inside a full suite at load 15 (docs/identification.md, "Run to run")
 test-identification: bytecode
-	MPLBACKEND=Agg $(PY) -m pytest tests/test_identification_chain.py tests/test_walkthrough.py
+	MPLBACKEND=Agg $(PY) -m pytest -m identification_chain tests/test_identification_chain.py tests/test_walkthrough.py
 
 # 10^6 hostile MAVLink datagrams at a running bridge (the suite runs 10^4)
 fuzz: bytecode

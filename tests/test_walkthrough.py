@@ -65,6 +65,7 @@ def normalised_rms(error: np.ndarray, max_twist: np.ndarray) -> float:
     return float(math.sqrt(np.mean((error / max_twist) ** 2)))
 
 
+@pytest.mark.identification_chain
 @pytest.mark.xdist_group("processes")
 def test_the_identified_and_tuned_file_tracks_a_held_out_profile_better_than_the_nominal_file(tmp_path_factory,
                                                                                               tmp_path):
