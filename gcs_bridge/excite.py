@@ -73,6 +73,7 @@ class FlightMonitor:
     stop_reason: str | None = None
     interval_acked: bool = False
     texts: list[str] = field(default_factory=list)
+    silence_s: float = TELEMETRY_SILENCE_S          # wall-clock seconds without telemetry that end the flight
 
     def observe(self, event: ev.MavlinkEvent, wall_s: float) -> None:
         from protocols.mavlink import events as ev
@@ -124,8 +125,8 @@ class FlightMonitor:
 
     def check_silence(self, wall_s: float) -> None:
         if self.flying_mode is not None and self.telemetry_at_s is not None and \
-                wall_s - self.telemetry_at_s > TELEMETRY_SILENCE_S:
-            self.stop(f"no telemetry from the bridge for {TELEMETRY_SILENCE_S:g} s")
+                wall_s - self.telemetry_at_s > self.silence_s:
+            self.stop(f"no telemetry from the bridge for {self.silence_s:g} s")
 
     def stop(self, reason: str) -> None:
         if self.stop_reason is None:
@@ -135,12 +136,13 @@ class FlightMonitor:
 class ExcitationGcs:
     """The GCS end: a codec and a UDP link; sends, and feeds what arrives to the monitor."""
 
-    def __init__(self, programme: Programme, target_system: int, setpoint_rate_hz: float) -> None:
+    def __init__(self, programme: Programme, target_system: int, setpoint_rate_hz: float,
+                 telemetry_silence_s: float = TELEMETRY_SILENCE_S) -> None:
         from protocols.mavlink.codec import MavlinkCodec
 
         self.programme = programme
         self.codec = MavlinkCodec(GCS_SYSTEM, GCS_COMPONENT)
-        self.monitor = FlightMonitor(target_system=target_system)
+        self.monitor = FlightMonitor(target_system=target_system, silence_s=telemetry_silence_s)
         self.target = target_system
         self.setpoint_period_s = 1.0 / setpoint_rate_hz
         self.link: UdpLink | None = None
@@ -284,6 +286,9 @@ def add_excite_parser(sub: Any) -> None:
                    "another --seed: a held-out profile to compare the tracking of two vehicle files)")
     p.add_argument("--seed", type=int, default=0, help="phases of the validation multisine (0)")
     p.add_argument("--setpoint-rate", type=float, default=25.0, help="setpoints per second of vehicle time (25)")
+    p.add_argument("--telemetry-silence", type=float, default=TELEMETRY_SILENCE_S, metavar="S",
+                   help=f"end the flight after this many seconds without telemetry ({TELEMETRY_SILENCE_S:g}; raise "
+                   "it with the bridge's --telemetry-timeout for a lockstep SITL on a busy machine)")
     p.set_defaults(func=cmd_excite)
 
 
@@ -305,6 +310,8 @@ def cmd_excite(args: argparse.Namespace) -> int:
         parse_link(args.link)
         if not 1 <= args.setpoint_rate <= 1000:
             raise ProgrammeError(f"--setpoint-rate must be 1..1000 per second, got {args.setpoint_rate:g}")
+        if not 0.1 <= args.telemetry_silence <= 60:
+            raise ProgrammeError(f"--telemetry-silence must be 0.1..60 s, got {args.telemetry_silence:g}")
     except (VehicleFileError, ProgrammeError, LinkError) as exc:
         print(f"gcs-bridge: {exc}", file=sys.stderr)
         return 2
@@ -312,7 +319,7 @@ def cmd_excite(args: argparse.Namespace) -> int:
         share = (programme.duration_s - programme.validation_start_s) / programme.duration_s
         print(f"gcs-bridge excite: the validation manoeuvre is the last {100 * share:.0f} % of the programme "
               f"(identify holds out the last 15 % of each log unless told otherwise)", file=sys.stderr)
-    gcs = ExcitationGcs(programme, args.target_system, args.setpoint_rate)
+    gcs = ExcitationGcs(programme, args.target_system, args.setpoint_rate, args.telemetry_silence)
 
     async def main() -> int:
         stop = asyncio.Event()

@@ -61,12 +61,12 @@ def perturbed_flight(directory: Path) -> Flight:
     sim = sim_args("bluerov2_heavy", vehicle_port, "--lockstep", "--start-when-armed", "--rate", str(RATE_HZ),
                    "--noise", NOISE, "--seed", "3", *sets)
     # a lockstep simulator starved of CPU on a loaded machine can be silent for longer than the 0.3 s default
-    bridge = bridge_args("bluerov2_heavy", gcs_port, vehicle_port, "--log", str(log), "--telemetry-timeout", "2",
+    bridge = bridge_args("bluerov2_heavy", gcs_port, vehicle_port, "--log", str(log), "--telemetry-timeout", "5",
                          "--setpoint-timeout", "3")
     started = time.monotonic()
     with processes(("sim", sim), ("bridge", bridge), tmp=directory) as procs:
         excite = start("excite", ["-m", "gcs_bridge.cli", "excite", "--vehicle", str(BLUEROV), "--link",
-                                  f"udpin:127.0.0.1:{gcs_port}", *EXCITE], directory)
+                                  f"udpin:127.0.0.1:{gcs_port}", "--telemetry-silence", "5", *EXCITE], directory)
         try:
             code = excite.popen.wait(timeout=300)
         finally:

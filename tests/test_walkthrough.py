@@ -45,11 +45,11 @@ def fly_profile(vehicle_file, sets, directory) -> np.ndarray:
     sim = ["-m", "sim_vehicle.cli", "--vehicle", str(BLUEROV), "--link", f"udpout:127.0.0.1:{vehicle_port}",
            "--lockstep", "--start-when-armed", "--rate", str(RATE_HZ), "--noise", NOISE, "--seed", "11", *sets]
     bridge = ["-m", "gcs_bridge.cli", "run", "--vehicle", str(vehicle_file), "--gcs", f"udpout:127.0.0.1:{gcs_port}",
-              "--vehicle-link", f"udpin:127.0.0.1:{vehicle_port}", "--log", str(log), "--telemetry-timeout", "2",
+              "--vehicle-link", f"udpin:127.0.0.1:{vehicle_port}", "--log", str(log), "--telemetry-timeout", "5",
               "--setpoint-timeout", "3", "--set", f"controller.setpoint_derivative_cutoff_hz={DERIVATIVE_CUTOFF_HZ}"]
     with processes(("sim", sim), ("bridge", bridge), tmp=directory):
         gcs = start("excite", ["-m", "gcs_bridge.cli", "excite", "--vehicle", str(BLUEROV), "--link",
-                               f"udpin:127.0.0.1:{gcs_port}", *HELD_OUT], directory)
+                               f"udpin:127.0.0.1:{gcs_port}", "--telemetry-silence", "5", *HELD_OUT], directory)
         try:
             code = gcs.popen.wait(timeout=180)
         finally:
