@@ -36,10 +36,11 @@ paper: bytecode
 test: lint
 	MPLBACKEND=Agg $(PY) -m pytest -n 2 --dist loadgroup -m "not identification_chain"
 
-# excite -> identify through sim-vehicle and gcs-bridge run with a short programme: out of `make test`
-# because at this budget it misses the 10 % bound on a damping term in about half the runs (docs/identification.md)
+# the process tests of docs/your-own-vehicle.md, sharing one excitation flight: excite -> identify, and on
+# to tune -> run. Out of `make test`: they passed 9 of 10 runs alone at load 5-11 on the shared 2 cores,
+# and failed inside a full suite at load 15 (docs/identification.md, "Run to run")
 test-identification: bytecode
-	MPLBACKEND=Agg $(PY) -m pytest -m identification_chain tests/test_identification_chain.py
+	MPLBACKEND=Agg $(PY) -m pytest -m identification_chain tests/test_identification_chain.py tests/test_walkthrough.py
 
 # 10^6 hostile MAVLink datagrams at a running bridge (the suite runs 10^4)
 fuzz: bytecode
