@@ -45,6 +45,8 @@ BENCH_SCRIPTS: list[tuple[str, str, list[str], list[str]]] = [
     ("control step (BlueROV2 Heavy, 6 DOF x 8 thrusters)", "bench_control.py", [], ["--calls", "2000"]),
     ("one simulator step (BlueROV2 Heavy, 100 Hz)", "bench_simulator.py", [], ["--calls", "1000"]),
     ("in-process closed loop (gcs_bridge.testing.SystemPair)", "bench_pair.py", [], ["--seconds", "5"]),
+    ("batched simulation (gcs_bridge.tuning.sampled_loop, N vehicles vectorised)", "bench_batched.py", [],
+     ["--counts", "1,100,1000", "--steps", "100", "--rounds", "2", "--paper-seconds", "2"]),
     ("loopback latency (tools/bench_latency.py)", "bench_latency.py", ["--samples", "3000"], ["--samples", "1000"]),
     ("fleet through one zenoh router (tools/bench_fleet.py)", "bench_fleet.py",
      ["--counts", "1,10,25,50,100", "--seconds", "4"], ["--counts", "1,10,50", "--seconds", "2"]),
