@@ -237,6 +237,7 @@ class ThrusterAllocator(_HealthMixin):
         "_g",
         "_half",
         "_half_l",
+        "_healthy_l",
         "_hi",
         "_hi_l",
         "_lo",
@@ -268,6 +269,7 @@ class ThrusterAllocator(_HealthMixin):
         # Working bounds pin failed thrusters to 0; the strict fast-path test |f - mid| < half ignores them.
         self._lo, self._hi = np.where(ok, g.lo, 0.0), np.where(ok, g.hi, 0.0)
         self._lo_l, self._hi_l = self._lo.tolist(), self._hi.tolist()
+        self._healthy_l = ok.tolist()
         self._mid = np.where(ok, (g.lo + g.hi) / 2, 0.0)
         self._half = np.where(ok, (g.hi - g.lo) / 2, np.inf)
         self._mid_l, self._half_l = self._mid.tolist(), self._half.tolist()
@@ -316,15 +318,34 @@ class ThrusterAllocator(_HealthMixin):
             raise ValueError(f"tau must have shape ({g.B.shape[0]},); got {tau.shape}.")
         if not isfinite(tau @ tau):
             raise ValueError(f"tau must be finite (and |tau| < 1e150); got {tau!r}.")
+        return self._allocate(tau)[0]
+
+    def allocate_lists(self, tau: Array, tau_l: list[float]) -> tuple[AllocationResult, list[float], list[float]]:
+        """`allocate` for one (n,) float64 array built by the caller (shape not checked), given also as
+        the list ``tau_l``: the result, and its forces and unallocated wrench as lists (one-vehicle hot
+        path). Raises ValueError for a non-finite tau as `allocate` does."""
+        square = 0.0
+        for t in tau_l:
+            square += t * t
+        if not isfinite(square):
+            raise ValueError(f"tau must be finite (and |tau| < 1e150); got {tau!r}.")
+        result, forces = self._allocate(tau)
+        return result, forces, result.wrench_unallocated.tolist()
+
+    def _allocate(self, tau: Array) -> tuple[AllocationResult, list[float]]:
+        """`allocate` of a checked tau, with the forces also as a list."""
+        g = self._g
         f = g.P @ tau
         # strictly inside, |f - mid| < half for every thruster: nothing saturates (scalar code: for N ~ 8
         # one loop costs less than the four numpy calls of the array form)
-        for fi, mid, half in zip(f.tolist(), self._mid_l, self._half_l, strict=True):
+        forces = f.tolist()
+        for fi, mid, half in zip(forces, self._mid_l, self._half_l, strict=True):
             if not abs(fi - mid) < half:
                 break
         else:
             achieved = g.B @ f
-            return AllocationResult(f, achieved, tau - achieved, np.zeros(f.shape, bool), self._ones.copy())
+            return (AllocationResult(f, achieved, tau - achieved, np.zeros(f.shape, bool), self._ones.copy()),
+                    forces)
 
         # Saturated path. Scalar Python on lists: for N ~ 8 this is several times faster than
         # small-array numpy calls; only the matrix-vector products stay in numpy.
@@ -369,10 +390,13 @@ class ThrusterAllocator(_HealthMixin):
                 free &= ~(1 << j)
             alphas[k] = min(done, 1.0)
 
-        f = np.minimum(np.maximum(np.array(fl), self._lo), self._hi)  # rounding overshoot, exact 0 if failed
+        # clamp off rounding overshoot (np.minimum(np.maximum(f, lo), hi) for finite f; exact 0 if failed)
+        forces = [lo_i if fi < lo_i else hi_i if fi > hi_i else fi for fi, lo_i, hi_i in zip(fl, lo, hi, strict=True)]
+        f = np.array(forces)
         achieved = B @ f
-        saturated = ((f >= self._hi) | (f <= self._lo)) & g.healthy
-        return AllocationResult(f, achieved, tau - achieved, saturated, np.array(alphas))
+        saturated = np.array([ok and (fi >= hi_i or fi <= lo_i)
+                              for fi, lo_i, hi_i, ok in zip(forces, lo, hi, self._healthy_l, strict=True)])
+        return AllocationResult(f, achieved, tau - achieved, saturated, np.array(alphas)), forces
 
 
 class PseudoInverseAllocator(_HealthMixin):

@@ -139,26 +139,36 @@ class VelocityController:
                      nu_d_dot: Array | None, dt: float) -> ControlStep:
         """`compute` for one vehicle in scalar code (the same operations in the same order), with one
         conversion to numpy at the end."""
-        assert self.law.scalar_wrench is not None
-        nu_l, nu_d_l = nu.tolist(), np.asarray(nu_d, dtype=float).tolist()
+        nu_l = nu.tolist()
         filtered = state.setpoint_filtered
-        if nu_d_dot is not None:
-            filtered_l, rate = nu_d_l, np.asarray(nu_d_dot, dtype=float).tolist()
-        elif filtered is None:
-            filtered_l, rate = nu_d_l, [0.0] * len(nu_d_l)
-        elif dt > 0:
-            alpha = first_order_gain(self.derivative_cutoff_hz, dt)
-            old = filtered.tolist()
-            filtered_l = [f + alpha * (x - f) for f, x in zip(old, nu_d_l, strict=True)]
-            rate = [(a - b) / dt for a, b in zip(filtered_l, old, strict=True)]
-        else:
-            filtered_l, rate = filtered.tolist(), state.setpoint_rate.tolist()
-        z_dot = [(x - y) * i for x, y, i in zip(nu_d_l, nu_l, state.integrating.tolist(), strict=True)]
-        flat = self.law.scalar_wrench(nu_l, nu_d_l, rate, state.z.tolist(), z_dot, R_NB[2].tolist())
+        flat, rate, filtered_l = self.compute_lists(
+            nu_l, np.asarray(nu_d, dtype=float).tolist(), None if nu_d_dot is None else
+            np.asarray(nu_d_dot, dtype=float).tolist(), state.z.tolist(), state.integrating.tolist(),
+            None if filtered is None else filtered.tolist(), state.setpoint_rate.tolist(), R_NB[2].tolist(), dt)
         n = len(nu_l)
         out = array_of(flat + rate + filtered_l)
         law_out = LawOutput.of(out[:n], nu, out[n:2 * n], out[2 * n:3 * n], out[3 * n:4 * n], out[4 * n:5 * n])
         return ControlStep.of(law_out, out[5 * n:6 * n], out[6 * n:])
+
+    def compute_lists(self, nu: list[float], nu_d: list[float], nu_d_dot: list[float] | None, z: list[float],
+                      integrating: list[bool], filtered: list[float] | None, last_rate: list[float],
+                      down: list[float], dt: float) -> tuple[list[float], list[float], list[float]]:
+        """`compute` for one vehicle on lists (the state's fields as lists, ``down`` = R_NB[2, :]): the law's
+        [τ, ν̃, s, ν_r, ν̇_r] flattened, ν̇_d and the new setpoint filter state. Needs `scalar_wrench`."""
+        wrench = self.law.scalar_wrench
+        assert wrench is not None
+        if nu_d_dot is not None:
+            filtered_l, rate = nu_d, nu_d_dot
+        elif filtered is None:
+            filtered_l, rate = nu_d, [0.0] * len(nu_d)
+        elif dt > 0:
+            alpha = first_order_gain(self.derivative_cutoff_hz, dt)
+            filtered_l = [f + alpha * (x - f) for f, x in zip(filtered, nu_d, strict=True)]
+            rate = [(a - b) / dt for a, b in zip(filtered_l, filtered, strict=True)]
+        else:
+            filtered_l, rate = filtered, last_rate
+        z_dot = [(x - y) * i for x, y, i in zip(nu_d, nu, integrating, strict=True)]
+        return wrench(nu, nu_d, rate, z, z_dot, down), rate, filtered_l
 
     def integration_mask(self, step: ControlStep, unallocated: Array | None) -> BoolArray:
         """Which DOFs integrate given the wrench the allocator could not deliver (see module docstring)."""
@@ -176,25 +186,43 @@ class VelocityController:
 
     def _mask_one(self, step: ControlStep, unallocated: Array) -> BoolArray:
         """`integration_mask` for one vehicle in scalar code (the same comparisons)."""
-        assert self.law.scalar_integral_push is not None
+        mask = self.mask_lists(step.law.nu.tolist(), step.law.nu_error.tolist(), step.law.tau.tolist(),
+                               unallocated.tolist())
+        return self._all_true(step.law.nu_error.shape) if mask is None else np.array(mask)
+
+    def mask_lists(self, nu: list[float], nu_error: list[float], tau: list[float],
+                   unallocated: list[float] | None) -> list[bool] | None:
+        """`integration_mask` for one vehicle on lists; None means every DOF integrates."""
+        if self.anti_windup == "none" or unallocated is None:
+            return None
+        push_of = self.law.scalar_integral_push
+        assert push_of is not None
         tol = self.unallocated_tolerance
-        short_l = unallocated.tolist()
-        short = [abs(u) > tol * (1.0 + abs(t)) for u, t in zip(short_l, step.law.tau.tolist(), strict=True)]
+        short = [abs(u) > tol * (1.0 + abs(t)) for u, t in zip(unallocated, tau, strict=True)]
         if not any(short):
-            return self._all_true(step.law.nu_error.shape)
-        push = self.law.scalar_integral_push(step.law.nu.tolist(), step.law.nu_error.tolist())
-        return np.array([not (sh and _same_sign(u, p)) for sh, u, p in zip(short, short_l, push, strict=True)])
+            return None
+        push = push_of(nu, nu_error)
+        return [not (sh and _same_sign(u, p)) for sh, u, p in zip(short, unallocated, push, strict=True)]
+
+    def all_integrating(self, n: int) -> BoolArray:
+        """The shared read-only mask of a state whose every DOF integrates."""
+        return self._all_true((n,))
+
+    @staticmethod
+    def integrate_lists(z: list[float], nu_error: list[float], integrating: list[bool], dt: float) -> list[float]:
+        """`advance`'s integration of z for one vehicle on lists (the same operations)."""
+        h = max(dt, 0.0)
+        return [zi + h * e * i for zi, e, i in zip(z, nu_error, integrating, strict=True)]
 
     def advance(self, state: ControllerState, step: ControlStep, unallocated: Array | None,
                 dt: float) -> ControllerState:
         """Commit one period: integrate z over dt with the mask `compute` used (so z advances by exactly
         the ż that entered ν̇_r), then decide from this period's allocation which DOFs integrate next."""
-        h = max(dt, 0.0)
         if state.z.ndim == 1:   # one vehicle: scalar code, the same operations in the same order
-            z = np.array([zi + h * e * i for zi, e, i in zip(state.z.tolist(), step.law.nu_error.tolist(),
-                                                              state.integrating.tolist(), strict=True)])
+            z = np.array(self.integrate_lists(state.z.tolist(), step.law.nu_error.tolist(),
+                                              state.integrating.tolist(), dt))
         else:
-            z = state.z + h * step.law.nu_error * state.integrating
+            z = state.z + max(dt, 0.0) * step.law.nu_error * state.integrating
         integrating = self.integration_mask(step, unallocated)
         return ControllerState.of(z, integrating, step.setpoint_filtered, step.nu_d_dot)
 

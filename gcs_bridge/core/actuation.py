@@ -12,6 +12,7 @@ commands as esc.RawCommand).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from math import isfinite
 from typing import Protocol
 
 import numpy as np
@@ -23,6 +24,7 @@ from gcs_bridge.control.controller import ControllerState
 from gcs_bridge.core.assembly import Actuation
 from gcs_bridge.core.telemetry import TelemetrySample
 from gcs_bridge.model import VehicleParams
+from gcs_bridge.model.straight_line import array_of
 from protocols.mavlink import events as ev
 from protocols.mavlink.enums import HIL_CHANNELS, MavCmd, MavModeFlag
 
@@ -39,6 +41,9 @@ OUTPUTS = ("hil", "do_set_actuator", "dronecan")
 
 ZERO_CHANNELS = np.zeros(HIL_CHANNELS)
 ZERO_CHANNELS.flags.writeable = False
+
+#: a controller state and its fields as lists: z, integrating, setpoint_filtered, setpoint_rate
+_StateLists = tuple[ControllerState, list[float], list[bool], list[float] | None, list[float]]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -115,15 +120,25 @@ def channels_used(params: VehicleParams, n_dof: int) -> int:
 
 
 class ActuationChain:
-    """Controller state, allocator (with the thrusters' health) and thrust curves of one vehicle."""
+    """Controller state, allocator (with the thrusters' health) and thrust curves of one vehicle.
 
-    def __init__(self, params: VehicleParams, actuation: Actuation, controller: VelocityController) -> None:
+    ``fused=False`` runs every step as the separate `compute`, `allocate`, `advance` and curve calls (the
+    reference the fused one-vehicle step is tested against)."""
+
+    def __init__(self, params: VehicleParams, actuation: Actuation, controller: VelocityController, *,
+                 fused: bool = True) -> None:
         self.params = params
+        self.fused = fused
         self.actuation = actuation
         self.healthy: BoolArray = np.ones(actuation.n_thrusters, dtype=bool)
         self.controller_state: ControllerState = controller.initial_state()
         self._esc_index = np.array([t.esc_index for t in params.thrusters], dtype=int)
         self._direction = np.array([t.direction for t in params.thrusters], dtype=float)
+        self._esc_index_l: list[int] = self._esc_index.tolist()
+        self._direction_l: list[float] = self._direction.tolist()
+        # the controller state of the last fused step and its fields as lists, so the next step need not
+        # read them back out of numpy
+        self._state_lists: _StateLists | None = None
 
     def reset(self, controller: VelocityController) -> None:
         """Forget the integral state (arming, a failsafe, another law)."""
@@ -132,6 +147,8 @@ class ActuationChain:
     def step(self, controller: VelocityController, sample: TelemetrySample, nu_d: Array, nu_d_dot: Array,
              dt: float) -> ControlResult:
         """One control period, armed: τ from the law, allocated, turned into channels."""
+        if self.fused and self.fusable(controller) and sample.nu.ndim == 1 and np.ndim(nu_d) == 1:
+            return self._step_one(controller, sample, nu_d, nu_d_dot, dt)
         step = controller.compute(self.controller_state, sample.nu, sample.R_NB, nu_d, nu_d_dot, dt)
         result = self.actuation.allocator.allocate(step.law.tau)
         self.controller_state = controller.advance(self.controller_state, step, result.wrench_unallocated, dt)
@@ -140,6 +157,60 @@ class ActuationChain:
         channels = np.clip(channels, -1.0, 1.0) if finite else ZERO_CHANNELS
         return ControlResult(step.law.tau, result, ActuatorCommand(sample.time_usec, channels, True),
                              non_finite=not finite)
+
+    def fusable(self, controller: VelocityController) -> bool:
+        """Whether `step` can run as one fused scalar step: one vehicle with straight-line law code,
+        thruster geometry with curves and the thruster allocator."""
+        law = controller.law
+        return (law.scalar_wrench is not None and law.scalar_integral_push is not None
+                and self.actuation.curves is not None and isinstance(self.actuation.allocator, ThrusterAllocator)
+                and self.controller_state.z.ndim == 1)
+
+    def _step_one(self, controller: VelocityController, sample: TelemetrySample, nu_d: Array,
+                  nu_d_dot: Array | None, dt: float) -> ControlResult:
+        """`step` for one vehicle fused: `compute` → `allocate` → `advance` → thrust curves on Python
+        floats, the same operations in the same order as the separate calls; arrays only for what leaves
+        the step (τ, the allocation, the channels, the controller state)."""
+        state = self.controller_state
+        lists = self._state_lists
+        if lists is None or lists[0] is not state:
+            filtered = state.setpoint_filtered
+            lists = (state, state.z.tolist(), state.integrating.tolist(),
+                     None if filtered is None else filtered.tolist(), state.setpoint_rate.tolist())
+        _, z, integrating, filtered_l, last_rate = lists
+        nu_l = sample.nu.tolist()
+        flat, rate, new_filtered = controller.compute_lists(
+            nu_l, nu_d.tolist(), None if nu_d_dot is None else nu_d_dot.tolist(), z, integrating, filtered_l,
+            last_rate, sample.R_NB[2].tolist(), dt)
+        n = len(nu_l)
+        tau_l, nu_error = flat[:n], flat[n:2 * n]
+        new_z = controller.integrate_lists(z, nu_error, integrating, dt)
+        packed = array_of(tau_l + new_z + new_filtered + rate)
+        tau = packed[:n]
+        allocator = self.actuation.allocator
+        assert isinstance(allocator, ThrusterAllocator)
+        result, forces, unallocated = allocator.allocate_lists(tau, tau_l)
+        mask = controller.mask_lists(nu_l, nu_error, tau_l, unallocated)
+        new_state = ControllerState.of(packed[n:2 * n],
+                                       controller.all_integrating(n) if mask is None else np.array(mask),
+                                       packed[2 * n:3 * n], packed[3 * n:])
+        self.controller_state = new_state
+        self._state_lists = (new_state, new_z, [True] * n if mask is None else mask, new_filtered, rate)
+
+        curves = self.actuation.curves
+        assert curves is not None
+        resolution = THRUST_RESOLUTION_N
+        forces = [0.0 if abs(f) < resolution else f for f in forces]
+        if not isfinite(sum(forces)):
+            curves.command_from_force(np.array(forces))   # raises as the array form does
+        channels = [0.0] * HIL_CHANNELS
+        for esc, direction, command in zip(self._esc_index_l, self._direction_l,
+                                           curves.command_from_force_list(forces), strict=True):
+            channels[esc] = direction * command
+        finite = isfinite(sum(channels))   # a sum of values in [-1, 1] is finite iff each one is
+        out = array_of([-1.0 if c < -1.0 else 1.0 if c > 1.0 else c for c in channels]) if finite \
+            else ZERO_CHANNELS
+        return ControlResult(tau, result, ActuatorCommand(sample.time_usec, out, True), non_finite=not finite)
 
     def _channels(self, result: AllocationResult) -> Array:
         channels = np.zeros(HIL_CHANNELS)

@@ -198,8 +198,12 @@ class ThrustCurveSet:
     def command_from_force(self, forces_N: ArrayLike) -> Array:
         """(N,) normalised commands for (N,) thrusts, N (`ThrustCurve.command_from_force` per thruster,
         in scalar code: the same doubles)."""
+        return np.array(self.command_from_force_list(self._scalars(forces_N, "force_N")))
+
+    def command_from_force_list(self, forces_N: list[float]) -> list[float]:
+        """`command_from_force` on a list of N finite floats (not checked), for scalar hot paths."""
         out = []
-        for f, (lo, hi, zero, pos, neg) in zip(self._scalars(forces_N, "force_N"), self._inverse, strict=True):
+        for f, (lo, hi, zero, pos, neg) in zip(forces_N, self._inverse, strict=True):
             f = lo if f < lo else hi if f > hi else f
             out.append(_interp(f, pos) if f > 0 else _interp(f, neg) if f < 0 else zero)
-        return np.array(out)
+        return out
