@@ -28,7 +28,9 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 import callgrind_segments  # noqa: E402
 
+from gcs_bridge.core.actuation import ActuationChain  # noqa: E402
 from gcs_bridge.core.assembly import build_vehicle  # noqa: E402
+from gcs_bridge.core.telemetry import TelemetrySample  # noqa: E402
 from gcs_bridge.model import load_vehicle  # noqa: E402
 from gcs_bridge.model.kinematics import rotation_zyx  # noqa: E402
 
@@ -80,6 +82,7 @@ def cases() -> tuple[dict[str, Callable[[], object]], list[str]]:
         u = np.minimum(np.maximum(P @ tau, lo), hi)
         bool(np.isfinite(u).all())
 
+    sample = TelemetrySample(1_000_000, nu, R_NB, 0.0, R_NB @ nu[:3], None)
     timed: dict[str, Callable[[], object]] = {"floor: bare numpy P step + pinv + clamp": floor}
     order = []
     for label, nu_d in setpoints.items():
@@ -103,7 +106,18 @@ def cases() -> tuple[dict[str, Callable[[], object]], list[str]]:
             curves.command_from_force(r.forces_N)
             ctl.advance(state, s, r.wrench_unallocated, DT_S)
 
+        fused = ActuationChain(setup.params, setup.actuation, ctl)
+        separate = ActuationChain(setup.params, setup.actuation, ctl, fused=False)
+
+        def chain_step(chain: ActuationChain, state=state, nu_d=nu_d) -> None:
+            chain.controller_state = state      # the same state every call (read back out of numpy each time)
+            chain.step(ctl, sample, nu_d, None, DT_S)
+
         parts: dict[str, Callable[[], object]] = {
+            f"control step, {label}, fused (ActuationChain.step: law + allocation + curves + channels)":
+                lambda chain=fused, step=chain_step: step(chain),
+            f"control step, {label}, separate calls (ActuationChain fused=False)":
+                lambda chain=separate, step=chain_step: step(chain),
             f"control step, {label} (law + allocation)": full,
             f"control step, {label}, + thrust curves": full_curves,
             f"  {label}: controller.compute": lambda state=state, nu_d=nu_d: ctl.compute(state, nu, R_NB, nu_d, None,

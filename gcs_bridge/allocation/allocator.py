@@ -33,12 +33,14 @@ thruster off a bound. Each group takes at most (healthy thrusters + 1) steps.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from math import isfinite
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from gcs_bridge.model.straight_line import compile_function, unpack
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -240,6 +242,7 @@ class ThrusterAllocator(_HealthMixin):
         "_healthy_l",
         "_hi",
         "_hi_l",
+        "_inside",
         "_lo",
         "_lo_l",
         "_mid",
@@ -273,6 +276,7 @@ class ThrusterAllocator(_HealthMixin):
         self._mid = np.where(ok, (g.lo + g.hi) / 2, 0.0)
         self._half = np.where(ok, (g.hi - g.lo) / 2, np.inf)
         self._mid_l, self._half_l = self._mid.tolist(), self._half.tolist()
+        self._inside = _strictly_inside(self._mid_l, self._half_l)
         self._dirs = tuple(g.R * m for m in g.members)  # tau -> d_k = R tau_k
         self._ones = np.ones(len(g.groups))
         cache[self._bits] = (g.P, g.rank)
@@ -339,10 +343,7 @@ class ThrusterAllocator(_HealthMixin):
         # strictly inside, |f - mid| < half for every thruster: nothing saturates (scalar code: for N ~ 8
         # one loop costs less than the four numpy calls of the array form)
         forces = f.tolist()
-        for fi, mid, half in zip(forces, self._mid_l, self._half_l, strict=True):
-            if not abs(fi - mid) < half:
-                break
-        else:
+        if self._inside(forces):
             achieved = g.B @ f
             return (AllocationResult(f, achieved, tau - achieved, np.zeros(f.shape, bool), self._ones.copy()),
                     forces)
@@ -397,6 +398,17 @@ class ThrusterAllocator(_HealthMixin):
         saturated = np.array([ok and (fi >= hi_i or fi <= lo_i)
                               for fi, lo_i, hi_i, ok in zip(forces, lo, hi, self._healthy_l, strict=True)])
         return AllocationResult(f, achieved, tau - achieved, saturated, np.array(alphas)), forces
+
+
+def _strictly_inside(mid: list[float], half: list[float]) -> Callable[[list[float]], bool]:
+    """``f -> all(|f_i - mid_i| < half_i)`` as compiled straight-line code with the bounds as literals
+    (the same comparisons; an unbounded (failed) thruster's half-width is inf, written 1e999)."""
+    names = [f"f{i}" for i in range(len(mid))]
+    tests = [f"abs({x} - {m!r}) < {h!r}" if isfinite(h) else f"abs({x} - {m!r}) < 1e999"
+             for x, m, h in zip(names, mid, half, strict=True)]
+    inside: Callable[[list[float]], bool] = compile_function("strictly_inside", ["f"],
+                                                             [unpack(names, "f"), f"return {' and '.join(tests)}"])
+    return inside
 
 
 class PseudoInverseAllocator(_HealthMixin):

@@ -141,34 +141,26 @@ class VelocityController:
         conversion to numpy at the end."""
         nu_l = nu.tolist()
         filtered = state.setpoint_filtered
-        flat, rate, filtered_l = self.compute_lists(
+        flat = self.compute_lists(
             nu_l, np.asarray(nu_d, dtype=float).tolist(), None if nu_d_dot is None else
             np.asarray(nu_d_dot, dtype=float).tolist(), state.z.tolist(), state.integrating.tolist(),
             None if filtered is None else filtered.tolist(), state.setpoint_rate.tolist(), R_NB[2].tolist(), dt)
         n = len(nu_l)
-        out = array_of(flat + rate + filtered_l)
+        out = array_of(flat[:7 * n])
         law_out = LawOutput.of(out[:n], nu, out[n:2 * n], out[2 * n:3 * n], out[3 * n:4 * n], out[4 * n:5 * n])
         return ControlStep.of(law_out, out[5 * n:6 * n], out[6 * n:])
 
     def compute_lists(self, nu: list[float], nu_d: list[float], nu_d_dot: list[float] | None, z: list[float],
                       integrating: list[bool], filtered: list[float] | None, last_rate: list[float],
-                      down: list[float], dt: float) -> tuple[list[float], list[float], list[float]]:
-        """`compute` for one vehicle on lists (the state's fields as lists, ``down`` = R_NB[2, :]): the law's
-        [τ, ν̃, s, ν_r, ν̇_r] flattened, ν̇_d and the new setpoint filter state. Needs `scalar_wrench`."""
-        wrench = self.law.scalar_wrench
-        assert wrench is not None
-        if nu_d_dot is not None:
-            filtered_l, rate = nu_d, nu_d_dot
-        elif filtered is None:
-            filtered_l, rate = nu_d, [0.0] * len(nu_d)
-        elif dt > 0:
-            alpha = first_order_gain(self.derivative_cutoff_hz, dt)
-            filtered_l = [f + alpha * (x - f) for f, x in zip(filtered, nu_d, strict=True)]
-            rate = [(a - b) / dt for a, b in zip(filtered_l, filtered, strict=True)]
-        else:
-            filtered_l, rate = filtered, last_rate
-        z_dot = [(x - y) * i for x, y, i in zip(nu_d, nu, integrating, strict=True)]
-        return wrench(nu, nu_d, rate, z, z_dot, down), rate, filtered_l
+                      down: list[float], dt: float) -> list[float]:
+        """`compute` and `advance`'s integration for one vehicle on lists (the state's fields as lists,
+        ``down`` = R_NB[2, :]): [τ, ν̃, s, ν_r, ν̇_r, ν̇_d, setpoint filter, z after the period] flattened
+        (`VelocityLaw.scalar_period`). Needs a one-vehicle law."""
+        period = self.law.scalar_period
+        assert period is not None
+        alpha = first_order_gain(self.derivative_cutoff_hz, dt) if nu_d_dot is None and filtered is not None \
+            and dt > 0 else 0.0
+        return period(nu, nu_d, nu_d_dot, filtered, last_rate, alpha, dt, z, integrating, down, max(dt, 0.0))
 
     def integration_mask(self, step: ControlStep, unallocated: Array | None) -> BoolArray:
         """Which DOFs integrate given the wrench the allocator could not deliver (see module docstring)."""

@@ -120,6 +120,16 @@ class VelocityLaw:
             f = self._scalar["push"] = _cached(self._scalar_key("push"), self._straight_line_push)
         return f
 
+    @property
+    def scalar_period(self) -> Callable[..., list[float]] | None:
+        """One controller period of one vehicle on lists (see `_straight_line_period`); None for a batch."""
+        if not self._one_vehicle:
+            return None
+        f = self._scalar.get("period")
+        if f is None:
+            f = self._scalar["period"] = _cached(self._scalar_key("period"), self._straight_line_period)
+        return f
+
     def _scalar_key(self, what: str) -> bytes:
         return b"|".join([what.encode(), self.model.straight_line_key(), self._linear.tobytes(), self.K_D.tobytes(),
                           self.gains.Lambda.tobytes(), self.gains.k_I.tobytes()])
@@ -147,6 +157,43 @@ class VelocityLaw:
         body += [f"t{i} = {sum_of_products(linear[i] + velocity[i])}" for i in range(n)]
         body.append(f"return [{', '.join([*(f't{i}' for i in range(n)), *e, *s, *r, *rd])}]")
         return compile_function("law_wrench", ["nu", "nu_d", "nu_d_dot", "z", "z_dot", "down"], body)
+
+    def _straight_line_period(self) -> Callable[..., list[float]]:
+        """`VelocityController`'s period for one vehicle as compiled scalar code:
+        ``f(ν, ν_d, ν̇_d or None, filtered or None, last_rate, α, dt, z, integrating, d, h)`` on lists
+        (d = R_NB[2, :], α the setpoint filter's gain for dt, h = max(dt, 0)) returns
+        [τ, ν̃, s, ν_r, ν̇_r, ν̇_d, setpoint filter, z after the period] flattened. The setpoint filter,
+        ż = ν̃·integrating and z + h·ν̃·integrating are the controller's elementwise steps in the same
+        order; τ is `_straight_line_wrench`'s."""
+        n = self.model.n_dof
+        u, d, dd, z, zd, r, e, s, rd, f, o, i = ([f"{p}{k}" for k in range(n)] for p in (
+            "u", "d", "dd", "z", "zd", "r", "e", "s", "rd", "f", "o", "i"))
+        down = ["g0", "g1", "g2"]
+        lam = self.gains.Lambda.tolist()
+        one = "," if n == 1 else ""
+        body = [unpack(u, "nu"), unpack(d, "nu_d"), unpack(z, "z"), unpack(i, "integrating"), unpack(down, "down")]
+        zeros = ", ".join(["0.0"] * n) + one
+        body += ["if nu_d_dot is not None:", f"    {unpack(dd, 'nu_d_dot')}", f"    {unpack(f, 'nu_d')}",
+                 "elif filtered is None:", f"    {unpack(dd, zeros)}", f"    {unpack(f, 'nu_d')}",
+                 "elif dt > 0:", f"    {unpack(o, 'filtered')}"]
+        body += [f"    {f[k]} = {o[k]} + alpha * ({d[k]} - {o[k]})" for k in range(n)]
+        body += [f"    {dd[k]} = ({f[k]} - {o[k]}) / dt" for k in range(n)]
+        body += ["else:", f"    {unpack(f, 'filtered')}", f"    {unpack(dd, 'last_rate')}"]
+        body += [f"{e[k]} = {d[k]} - {u[k]}" for k in range(n)]
+        body += [f"lz{k} = {lam[k]!r} * {z[k]}" for k in range(n)]
+        body += [f"{r[k]} = {d[k]} + lz{k}" for k in range(n)]
+        body += [f"{s[k]} = {e[k]} + lz{k}" for k in range(n)]
+        body += [f"{zd[k]} = {e[k]} * {i[k]}" for k in range(n)]
+        body += [f"{rd[k]} = {dd[k]} + {lam[k]!r} * {zd[k]}" for k in range(n)]
+        lines, velocity = self.model.straight_line_terms(u, r, down)
+        body += lines
+        linear = linear_terms(self._linear, [*rd, *s, *z])
+        body += [f"t{k} = {sum_of_products(linear[k] + velocity[k])}" for k in range(n)]
+        body += [f"nz{k} = {z[k]} + h * {e[k]} * {i[k]}" for k in range(n)]
+        returned = [*(f"t{k}" for k in range(n)), *e, *s, *r, *rd, *dd, *f, *(f"nz{k}" for k in range(n))]
+        body.append(f"return [{', '.join(returned)}]")
+        return compile_function("law_period", ["nu", "nu_d", "nu_d_dot", "filtered", "last_rate", "alpha", "dt", "z",
+                                               "integrating", "down", "h"], body)
 
     def _straight_line_push(self) -> Callable[[list[float], list[float]], list[float]]:
         """`integral_push` for one vehicle as compiled scalar code on lists: ``f(ν, v)``."""

@@ -179,12 +179,11 @@ class ActuationChain:
                      None if filtered is None else filtered.tolist(), state.setpoint_rate.tolist())
         _, z, integrating, filtered_l, last_rate = lists
         nu_l = sample.nu.tolist()
-        flat, rate, new_filtered = controller.compute_lists(
-            nu_l, nu_d.tolist(), None if nu_d_dot is None else nu_d_dot.tolist(), z, integrating, filtered_l,
-            last_rate, sample.R_NB[2].tolist(), dt)
+        flat = controller.compute_lists(nu_l, nu_d.tolist(), None if nu_d_dot is None else nu_d_dot.tolist(), z,
+                                        integrating, filtered_l, last_rate, sample.R_NB[2].tolist(), dt)
         n = len(nu_l)
         tau_l, nu_error = flat[:n], flat[n:2 * n]
-        new_z = controller.integrate_lists(z, nu_error, integrating, dt)
+        rate, new_filtered, new_z = flat[5 * n:6 * n], flat[6 * n:7 * n], flat[7 * n:]
         packed = array_of(tau_l + new_z + new_filtered + rate)
         tau = packed[:n]
         allocator = self.actuation.allocator
