@@ -124,3 +124,24 @@ def test_fused_step_rejects_a_non_finite_wrench_as_the_allocator_does() -> None:
         chain = ActuationChain(setup.params, setup.actuation, controller, fused=fused)
         with pytest.raises(ValueError, match="tau must be finite"):
             chain.step(controller, sample, np.zeros(6), None, 0.01)
+
+
+@pytest.mark.parametrize("vehicle", THRUSTER_VEHICLES)
+def test_compiled_inverse_curves_give_the_same_doubles(vehicle: str) -> None:
+    """The straight-line inverse curves equal `ThrustCurveSet.command_from_force` exactly, at random
+    forces, at every table point and beyond the table."""
+    from gcs_bridge.model.straight_line import compile_function, unpack
+
+    curves = build_vehicle(load_vehicle(VEHICLES / f"{vehicle}.toml")).actuation.curves
+    assert curves is not None
+    n = len(curves)
+    forces, commands = [f"f{k}" for k in range(n)], [f"c{k}" for k in range(n)]
+    compiled = compile_function("commands", ["forces"], [unpack(forces, "forces"),
+                                                         *curves.straight_line_commands(forces, commands),
+                                                         f"return [{', '.join(commands)}]"])
+    rng = np.random.default_rng(3)
+    points = np.unique(np.concatenate([c.force_N for c in curves.curves]))
+    trials = [rng.uniform(1.2 * curves.force_min_N, 1.2 * curves.force_max_N) for _ in range(300)]
+    trials += [rng.choice(points, size=n) for _ in range(100)] + [np.zeros(n), -np.zeros(n)]
+    for f in trials:
+        assert compiled(f.tolist()) == curves.command_from_force(f).tolist()

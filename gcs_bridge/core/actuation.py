@@ -11,6 +11,7 @@ commands as esc.RawCommand).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from math import isfinite
 from typing import Protocol
@@ -24,7 +25,8 @@ from gcs_bridge.control.controller import ControllerState
 from gcs_bridge.core.assembly import Actuation
 from gcs_bridge.core.telemetry import TelemetrySample
 from gcs_bridge.model import VehicleParams
-from gcs_bridge.model.straight_line import array_of
+from gcs_bridge.model.straight_line import array_of, compile_function, unpack
+from gcs_bridge.model.thrust_curve import ThrustCurveSet
 from protocols.mavlink import events as ev
 from protocols.mavlink.enums import HIL_CHANNELS, MavCmd, MavModeFlag
 
@@ -114,6 +116,25 @@ def encoder_for(output: str, channels_used: int) -> ActuatorEncoder:
     raise ValueError(f"output must be one of {OUTPUTS}, got {output!r}")
 
 
+def _straight_line_channels(curves: ThrustCurveSet, esc_index: list[int],
+                            direction: list[float]) -> Callable[[list[float]], list[float]]:
+    """`ActuationChain._channels` for one vehicle's thruster forces (finite) as compiled straight-line
+    code: forces below THRUST_RESOLUTION_N to 0, the inverse thrust curves, the direction, the ESC order,
+    the clip to [-1, 1]; the same operations as the array form."""
+    n = len(esc_index)
+    forces, commands = [f"f{k}" for k in range(n)], [f"c{k}" for k in range(n)]
+    body = [unpack(forces, "forces")]
+    body += [f"{f} = 0.0 if abs({f}) < {THRUST_RESOLUTION_N!r} else {f}" for f in forces]
+    body += curves.straight_line_commands(forces, commands)
+    out = ["0.0"] * HIL_CHANNELS
+    for k, (esc, d) in enumerate(zip(esc_index, direction, strict=True)):
+        body.append(f"h{k} = {d!r} * {commands[k]}")
+        out[esc] = f"(-1.0 if h{k} < -1.0 else 1.0 if h{k} > 1.0 else h{k})"
+    body.append(f"return [{', '.join(out)}]")
+    channels: Callable[[list[float]], list[float]] = compile_function("channels_of_forces", ["forces"], body)
+    return channels
+
+
 def channels_used(params: VehicleParams, n_dof: int) -> int:
     """How many output channels carry a command: the highest ESC index + 1 (or one per DOF)."""
     return (max(t.esc_index for t in params.thrusters) + 1) if params.thrusters else n_dof
@@ -139,6 +160,8 @@ class ActuationChain:
         # the controller state of the last fused step and its fields as lists, so the next step need not
         # read them back out of numpy
         self._state_lists: _StateLists | None = None
+        self._channels_of = None if actuation.curves is None else _straight_line_channels(
+            actuation.curves, self._esc_index_l, self._direction_l)
 
     def reset(self, controller: VelocityController) -> None:
         """Forget the integral state (arming, a failsafe, another law)."""
@@ -196,19 +219,13 @@ class ActuationChain:
         self.controller_state = new_state
         self._state_lists = (new_state, new_z, [True] * n if mask is None else mask, new_filtered, rate)
 
-        curves = self.actuation.curves
-        assert curves is not None
-        resolution = THRUST_RESOLUTION_N
-        forces = [0.0 if abs(f) < resolution else f for f in forces]
         if not isfinite(sum(forces)):
-            curves.command_from_force(np.array(forces))   # raises as the array form does
-        channels = [0.0] * HIL_CHANNELS
-        for esc, direction, command in zip(self._esc_index_l, self._direction_l,
-                                           curves.command_from_force_list(forces), strict=True):
-            channels[esc] = direction * command
-        finite = isfinite(sum(channels))   # a sum of values in [-1, 1] is finite iff each one is
-        out = array_of([-1.0 if c < -1.0 else 1.0 if c > 1.0 else c for c in channels]) if finite \
-            else ZERO_CHANNELS
+            assert self.actuation.curves is not None
+            self.actuation.curves.command_from_force(np.array(forces))   # raises as the array form does
+        assert self._channels_of is not None
+        channels = self._channels_of(forces)
+        finite = isfinite(sum(channels))   # a sum of commands in [-1, 1] is finite iff each one is
+        out = array_of(channels) if finite else ZERO_CHANNELS
         return ControlResult(tau, result, ActuatorCommand(sample.time_usec, out, True), non_finite=not finite)
 
     def _channels(self, result: AllocationResult) -> Array:

@@ -50,6 +50,17 @@ def _interp(x: float, table: _Table) -> float:
     return slopes[j] * (x - xp[j]) + fp[j]
 
 
+def _interp_lines(x: str, out: str, table: _Table, indent: str) -> list[str]:
+    """`_interp` of the float named ``x`` into ``out`` as source lines with the table as literals:
+    bisect_right(xp, x) - 1 is the first j with x < xp[j + 1], found by comparing in order."""
+    xp, fp, slopes = table
+    lines = [f"if {x} <= {xp[0]!r}:", f"    {out} = {fp[0]!r}", f"elif {x} >= {xp[-1]!r}:", f"    {out} = {fp[-1]!r}"]
+    for j in range(len(xp) - 1):
+        lines += [f"elif {x} < {xp[j + 1]!r}:",
+                  f"    {out} = {fp[j]!r} if {x} == {xp[j]!r} else {slopes[j]!r} * ({x} - {xp[j]!r}) + {fp[j]!r}"]
+    return [indent + line for line in lines]
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class ThrustCurve:
     """One thruster's static curve, from a table.
@@ -199,6 +210,18 @@ class ThrustCurveSet:
         """(N,) normalised commands for (N,) thrusts, N (`ThrustCurve.command_from_force` per thruster,
         in scalar code: the same doubles)."""
         return np.array(self.command_from_force_list(self._scalars(forces_N, "force_N")))
+
+    def straight_line_commands(self, forces: Sequence[str], commands: Sequence[str]) -> list[str]:
+        """Source lines (for `gcs_bridge.model.straight_line`) setting ``commands[k]`` to
+        `command_from_force` of the finite float named ``forces[k]``: the same clamp, branch and
+        interpolation as `_interp`, its table search written as a chain of comparisons with the table
+        values as literals (so the same doubles)."""
+        lines = []
+        for f, c, (lo, hi, zero, pos, neg) in zip(forces, commands, self._inverse, strict=True):
+            lines += [f"if {f} < {lo!r}:", f"    {f} = {lo!r}", f"elif {f} > {hi!r}:", f"    {f} = {hi!r}",
+                      f"if {f} > 0:", *_interp_lines(f, c, pos, "    "), f"elif {f} < 0:",
+                      *_interp_lines(f, c, neg, "    "), "else:", f"    {c} = {zero!r}"]
+        return lines
 
     def command_from_force_list(self, forces_N: list[float]) -> list[float]:
         """`command_from_force` on a list of N finite floats (not checked), for scalar hot paths."""
