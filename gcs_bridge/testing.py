@@ -183,6 +183,11 @@ class MemoryLink:
         """When the next queued datagram arrives (inf if none)."""
         return self._queue[0][0] if self._queue else math.inf
 
+    def ready(self, now: float) -> bool:
+        """Whether a datagram is due by ``now`` (what `due` would hand out, without building the list)."""
+        queue = self._queue
+        return bool(queue) and queue[0][0] <= now
+
     def due(self, now: float) -> list[bytes]:
         out: list[bytes] = []
         while self._queue and self._queue[0][0] <= now:
@@ -460,27 +465,34 @@ class SystemPair:
 
     def deliver(self) -> None:
         """Hand every datagram due by now to its receiver, until no link has anything due."""
+        now = self.now
+        gcs_in, vehicle_in, vehicle_out, gcs_out = (self.gcs_to_bridge, self.vehicle_to_bridge, self.bridge_to_vehicle,
+                                                    self.bridge_to_gcs)
         while True:
             moved = False
-            for data in self.gcs_to_bridge.due(self.now):
+            if gcs_in.ready(now):
                 moved = True
-                for event in self.bridge_gcs_codec.feed(data, self.now) if self.bridge_alive else ():
-                    self._emit(self.core.on_gcs(event, self.now))
-            for data in self.vehicle_to_bridge.due(self.now):
+                for data in gcs_in.due(now):
+                    for event in self.bridge_gcs_codec.feed(data, now) if self.bridge_alive else ():
+                        self._emit(self.core.on_gcs(event, now))
+            if vehicle_in.ready(now):
                 moved = True
-                for event in self.bridge_vehicle_codec.feed(data, self.now) if self.bridge_alive else ():
-                    self._emit(self.core.on_vehicle(event, self.now))
-            for data in self.bridge_to_vehicle.due(self.now):
+                for data in vehicle_in.due(now):
+                    for event in self.bridge_vehicle_codec.feed(data, now) if self.bridge_alive else ():
+                        self._emit(self.core.on_vehicle(event, now))
+            if vehicle_out.ready(now):
                 moved = True
-                for event in self.sim_codec.feed(data, self.now):
-                    if isinstance(event, ev.HilActuatorControls):
-                        self.vehicle_commands.append((self.now, event))
-                        self.vehicle.receive(event, self.now)
-                        if event.time_usec == self._awaited_usec:
-                            self._awaited_usec = None
-            for data in self.bridge_to_gcs.due(self.now):
+                for data in vehicle_out.due(now):
+                    for event in self.sim_codec.feed(data, now):
+                        if isinstance(event, ev.HilActuatorControls):
+                            self.vehicle_commands.append((now, event))
+                            self.vehicle.receive(event, now)
+                            if event.time_usec == self._awaited_usec:
+                                self._awaited_usec = None
+            if gcs_out.ready(now):
                 moved = True
-                self.gcs.receive(data, self.now)
+                for data in gcs_out.due(now):
+                    self.gcs.receive(data, now)
             if not moved:
                 return
 
