@@ -145,3 +145,39 @@ def test_compiled_inverse_curves_give_the_same_doubles(vehicle: str) -> None:
     trials += [rng.choice(points, size=n) for _ in range(100)] + [np.zeros(n), -np.zeros(n)]
     for f in trials:
         assert compiled(f.tolist()) == curves.command_from_force(f).tolist()
+
+
+def _ratio_move_loop(lo: list[float], hi: list[float], f: list[float], step: list[float],
+                     du: float) -> tuple[list[float], float, int]:
+    """The greedy pass's ratio test and move as a loop over thrusters (what the compiled form replaces)."""
+    j = -1
+    for i, s in enumerate(step):
+        if s > 0.0:
+            r = (hi[i] - f[i]) / s
+        elif s < 0.0:
+            r = (lo[i] - f[i]) / s
+        else:
+            continue
+        if r < du:
+            du, j = r, i
+    return ([a + du * b for a, b in zip(f, step, strict=True)] if du > 0.0 else f), du, j
+
+
+def test_compiled_ratio_test_equals_the_loop() -> None:
+    from gcs_bridge.allocation.allocator import _ratio_move
+
+    rng = np.random.default_rng(5)
+    lo, hi = (-rng.uniform(1, 50, size=8)).tolist(), rng.uniform(1, 60, size=8).tolist()
+    lo[2] = hi[2] = 0.0                                   # a failed thruster: pinned at 0, never moves
+    compiled = _ratio_move(lo, hi)
+    blocked = 0
+    for _ in range(2000):
+        f = [float(rng.uniform(a, b)) for a, b in zip(lo, hi, strict=True)]
+        step = rng.normal(size=8) * rng.uniform(0, 200)
+        step[2] = 0.0
+        step[rng.random(8) < 0.2] = 0.0
+        du = float(rng.uniform(0, 1))
+        got, want = compiled(f, step.tolist(), du), _ratio_move_loop(lo, hi, f, step.tolist(), du)
+        assert got == want
+        blocked += got[2] >= 0
+    assert blocked > 500

@@ -249,6 +249,7 @@ class ThrusterAllocator(_HealthMixin):
         "_mid_l",
         "_n_free",
         "_ones",
+        "_ratio_move",
     )
 
     def __init__(self, B: ArrayLike, force_min_N: ArrayLike, force_max_N: ArrayLike, *,
@@ -277,6 +278,7 @@ class ThrusterAllocator(_HealthMixin):
         self._half = np.where(ok, (g.hi - g.lo) / 2, np.inf)
         self._mid_l, self._half_l = self._mid.tolist(), self._half.tolist()
         self._inside = _strictly_inside(self._mid_l, self._half_l)
+        self._ratio_move = _ratio_move(self._lo_l, self._hi_l)
         self._dirs = tuple(g.R * m for m in g.members)  # tau -> d_k = R tau_k
         self._ones = np.ones(len(g.groups))
         cache[self._bits] = (g.P, g.rank)
@@ -351,6 +353,7 @@ class ThrusterAllocator(_HealthMixin):
         # Saturated path. Scalar Python on lists: for N ~ 8 this is several times faster than
         # small-array numpy calls; only the matrix-vector products stay in numpy.
         B, lo, hi, N = g.B, self._lo_l, self._hi_l, g.B.shape[1]
+        ratio_move = self._ratio_move
         fl = [0.0] * N
         alphas = [1.0] * len(self._dirs)
         for k, dir_map in enumerate(self._dirs):
@@ -369,20 +372,8 @@ class ThrusterAllocator(_HealthMixin):
                     if r @ r > _SPAN_RTOL**2 * dd:
                         break
                 step = step_arr.tolist()
-                # Ratio test: largest du with lo <= f + du*step <= hi.
-                du, j = 1.0 - done, -1
-                for i in range(N):
-                    s = step[i]
-                    if s > 0.0:
-                        r_i = (hi[i] - fl[i]) / s
-                    elif s < 0.0:
-                        r_i = (lo[i] - fl[i]) / s
-                    else:
-                        continue
-                    if r_i < du:
-                        du, j = r_i, i
+                fl, du, j = ratio_move(fl, step, 1.0 - done)
                 if du > 0.0:
-                    fl = [fi + du * si for fi, si in zip(fl, step, strict=True)]
                     done += du
                 if j < 0:  # whole group delivered
                     done = 1.0
@@ -409,6 +400,26 @@ def _strictly_inside(mid: list[float], half: list[float]) -> Callable[[list[floa
     inside: Callable[[list[float]], bool] = compile_function("strictly_inside", ["f"],
                                                              [unpack(names, "f"), f"return {' and '.join(tests)}"])
     return inside
+
+
+def _ratio_move(lo: list[float], hi: list[float]) -> Callable[[list[float], list[float], float],
+                                                               tuple[list[float], float, int]]:
+    """The greedy pass's ratio test and move as compiled straight-line code with the bounds as literals:
+    ``(f, step, du) -> (f', du', j)`` with du' the largest move ≤ du keeping lo ≤ f + du'·step ≤ hi, j the
+    thruster that blocks it (-1: none), f' = f + du'·step when du' > 0 (else f itself). The same
+    operations in the same order as the loop over thrusters it replaces."""
+    n = len(lo)
+    f, s = [f"f{i}" for i in range(n)], [f"s{i}" for i in range(n)]
+    body = [unpack(f, "f"), unpack(s, "step"), "j = -1"]
+    for i in range(n):
+        body += [f"if {s[i]} > 0.0:", f"    r = ({hi[i]!r} - {f[i]}) / {s[i]}", "    if r < du:", "        du = r",
+                 f"        j = {i}", f"elif {s[i]} < 0.0:", f"    r = ({lo[i]!r} - {f[i]}) / {s[i]}", "    if r < du:",
+                 "        du = r", f"        j = {i}"]
+    body += ["if du > 0.0:", f"    return [{', '.join(f'{a} + du * {b}' for a, b in zip(f, s, strict=True))}], du, j",
+             "return f, du, j"]
+    move: Callable[[list[float], list[float], float], tuple[list[float], float, int]] = compile_function(
+        "ratio_move", ["f", "step", "du"], body)
+    return move
 
 
 class PseudoInverseAllocator(_HealthMixin):
