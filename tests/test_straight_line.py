@@ -120,3 +120,18 @@ def test_thrust_curve_sets_give_numpys_doubles_exactly():
         curves.command_from_force([np.nan] + [0.0] * 7)
     with pytest.raises(ValueError, match="shape"):
         curves.force_from_command([0.0] * 7)
+
+
+def test_compiled_rk4_step_equals_the_stage_by_stage_step(setup):
+    """The RK4 step with its four stages compiled into one function gives the same doubles as the
+    stage-by-stage scalar step (`_step_one`), which the batch check above compares with the array form."""
+    from gcs_bridge.model.plant import _scalar_derivative, _step_one, _step_one_compiled
+
+    rng = np.random.default_rng(11)
+    f = _scalar_derivative(setup.model)
+    for _ in range(200):
+        x = initial_state(rng.normal(size=3), rng.uniform(-1, 1, size=3), rng.normal(size=6))
+        tau = rng.normal(size=setup.model.n_dof) * 40
+        dt = float(rng.choice([0.001, 0.01, 0.05]))
+        want = _step_one(f, x.tolist(), tau.tolist(), dt)
+        assert _step_one_compiled(setup.model, x.tolist(), tau.tolist(), dt) == want

@@ -9,6 +9,7 @@ hold, as a digital controller applies it).
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from weakref import WeakKeyDictionary
 
@@ -97,7 +98,7 @@ def rk4_step(f: Callable[[Array], Array], x: Array, dt: float) -> Array:
 def step_plant(model: VehicleModel, x: Array, tau: Array, dt: float) -> Array:
     """Advance the plant by dt under a held τ; the quaternion is renormalised after the step."""
     if x.ndim == 1 and model.M.ndim == 2 and np.ndim(tau) == 1:
-        return np.array(_step_one(_scalar_derivative(model), x.tolist(), np.asarray(tau, dtype=float).tolist(), dt))
+        return np.array(_step_one_compiled(model, x.tolist(), np.asarray(tau, dtype=float).tolist(), dt))
     x_next = rk4_step(lambda s: plant_derivative(model, s, tau), x, dt)
     x_next[..., Q_NB] /= np.linalg.norm(x_next[..., Q_NB], axis=-1, keepdims=True)
     return x_next
@@ -117,6 +118,25 @@ def _step_one(f: ScalarDerivative, x: list[float], tau: list[float], dt: float) 
     k4 = f([a + dt * b for a, b in zip(x, k3, strict=True)], tau)
     c = dt / 6.0
     out = [a + c * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)]
+    q0, q1, q2, q3 = out[3:7]
+    norm = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    out[3:7] = q0 / norm, q1 / norm, q2 / norm, q3 / norm
+    return out
+
+
+ScalarStep = Callable[[list[float], list[float], float], list[float]]
+_SCALAR_STEPS: dict[ScalarDerivative, ScalarStep] = {}
+
+
+def _step_one_compiled(model: VehicleModel, x: list[float], tau: list[float], dt: float) -> list[float]:
+    """`_step_one` with the RK4 stages compiled into one function (`_compile_rk4`): the same doubles."""
+    derivative = _scalar_derivative(model)
+    rk4 = _SCALAR_STEPS.get(derivative)
+    if rk4 is None:
+        if len(_SCALAR_STEPS) > 256:
+            _SCALAR_STEPS.clear()
+        rk4 = _SCALAR_STEPS[derivative] = _compile_rk4(derivative)
+    out = rk4(x, tau, dt)
     q0, q1, q2, q3 = out[3:7]
     norm = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
     out[3:7] = q0 / norm, q1 / norm, q2 / norm, q3 / norm
@@ -163,3 +183,35 @@ def _compile_derivative(model: VehicleModel) -> ScalarDerivative:
         "0.5 * (q3 * v3 + qn * v4 - q1 * v5)", "0.5 * (-q2 * v3 + q1 * v4 + qn * v5)", *dv]) + "]")
     derivative: ScalarDerivative = compile_function("plant_derivative", ["x", "tau"], body)
     return derivative
+
+
+_NAME = re.compile(r"\b[A-Za-z_]\w*\b")
+_TAU_NAME = re.compile(r"t\d+")
+
+
+def _compile_rk4(derivative: ScalarDerivative) -> ScalarStep:
+    """`_step_one`'s RK4 before the renormalisation as one compiled straight-line function: the four
+    derivative bodies inlined (their local names suffixed per stage, τ's shared) and the RK4
+    combinations written out, the same operations in the same order as `_step_one` with ``derivative``."""
+    source: str = derivative.source  # type: ignore[attr-defined]
+    state_unpack, tau_unpack, *core, ret = [line[4:] for line in source.splitlines()[1:]]
+    assert state_unpack.endswith(" = x") and tau_unpack.endswith(" = tau") and ret.startswith("return [")
+    state_names = state_unpack[: -len(" = x")]
+    outputs = ret[len("return ["):-1]
+
+    def rename(text: str, k: int) -> str:
+        return _NAME.sub(lambda m: m.group(0) if m.group(0) == "abs" or _TAU_NAME.fullmatch(m.group(0))
+                         else f"{m.group(0)}_{k}", text)
+
+    n = STATE_SIZE
+    body = ["h = 0.5 * dt", unpack([f"x{i}" for i in range(n)], "x"), tau_unpack]
+    for k, combine in enumerate(("", "x{i} + h * k1_{i}", "x{i} + h * k2_{i}", "x{i} + dt * k3_{i}"), start=1):
+        state = [f"x{i}" if k == 1 else combine.format(i=i) for i in range(n)]
+        body.append(f"{rename(state_names, k)} = {', '.join(state)}")
+        body += [rename(line, k) for line in core]
+        body.append(f"{', '.join(f'k{k}_{i}' for i in range(n))} = {rename(outputs, k)}")
+    body.append("c = dt / 6.0")
+    combined = [f"x{i} + c * (k1_{i} + 2.0 * k2_{i} + 2.0 * k3_{i} + k4_{i})" for i in range(n)]
+    body.append(f"return [{', '.join(combined)}]")
+    step: ScalarStep = compile_function("plant_rk4", ["x", "tau", "dt"], body)
+    return step
