@@ -14,13 +14,14 @@ value returned is the exact mean of the lagged force over the step, so the plant
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from gcs_bridge.model.effectiveness import effectiveness_matrix
+from gcs_bridge.model.straight_line import compile_function, unpack
 from gcs_bridge.model.thrust_curve import ThrustCurve, ThrustCurveSet
 from gcs_bridge.model.vehicle_file import ThrustCurveTable, ThrusterParams, VehicleParams
 from protocols.mavlink.enums import HIL_CHANNELS, MavModeFlag
@@ -99,6 +100,11 @@ class FirstOrderLag:
         self.value = np.array([t + decay * g for t, g in zip(target, gaps, strict=True)])
         return [t + weight * g for t, g in zip(target, gaps, strict=True)]
 
+    @property
+    def decay_and_mean_weight(self) -> tuple[float, float]:
+        """The per-step factors: the gap to the target decays by the first, its mean by the second."""
+        return self._decay, self._mean_weight
+
     def reset(self) -> None:
         self.value = np.zeros_like(self.value)
 
@@ -128,6 +134,7 @@ class ThrusterBank:
         self.curves = ThrustCurveSet([ThrustCurve.from_table(curves[t.curve].command, curves[t.curve].force_N)
                                       for t in thrusters])
         self._lag = FirstOrderLag(len(thrusters), time_constant_s, dt_s)
+        self._step_code = _straight_line_step(self.curves, self._channel_map, self._lag)
         self._failures = tuple(sorted(failures, key=lambda f: f.time_s))
         self.healthy = np.ones(len(thrusters), dtype=bool)
 
@@ -153,16 +160,37 @@ class ThrusterBank:
         if command is None or not command.armed:
             self._lag.reset()
             return ActuationOutput(np.zeros(self.B.shape[0]), np.zeros(self.n_thrusters), False)
-        # scalar code for one vehicle's N thrusters: the same operations as the array form, per element
-        controls = command.controls.tolist()
-        target = self.curves.force_from_command_list([controls[i] * d for i, d in self._channel_map])
+        # compiled scalar code for one vehicle's N thrusters: the same operations as the array form
         healthy = self.healthy.tolist()
-        mean_l = self._lag.step_list([f if ok else 0.0 for f, ok in zip(target, healthy, strict=True)])
+        mean_l, value = self._step_code(command.controls.tolist(), self._lag.value.tolist(), healthy)
+        self._lag.value = np.array(value)
         mean = np.array(mean_l)
         if not all(healthy):
             self._lag.value[~self.healthy] = 0.0
             mean[~self.healthy] = 0.0
         return ActuationOutput(self.B @ mean, mean, True)
+
+
+def _straight_line_step(curves: ThrustCurveSet, channel_map: Sequence[tuple[int, float]],
+                        lag: FirstOrderLag) -> Callable[[list[float], list[float], list[bool]],
+                                                        tuple[list[float], list[float]]]:
+    """`ThrusterBank.step`'s arithmetic as compiled straight-line code: ``(controls, lag value, healthy)
+    -> (mean force over the step, lag value after it)``, each thruster's channel times its direction
+    through its truth curve (0 if failed), then `FirstOrderLag.step_list`; the same operations."""
+    n = len(channel_map)
+    commands, targets, values = ([f"{p}{k}" for k in range(n)] for p in ("c", "t", "v"))
+    body = [unpack([f"u{i}" for i in range(HIL_CHANNELS)], "controls"), unpack(values, "value"),
+            unpack([f"ok{k}" for k in range(n)], "healthy")]
+    body += [f"{commands[k]} = u{esc} * {direction!r}" for k, (esc, direction) in enumerate(channel_map)]
+    body += curves.straight_line_forces(commands, targets)
+    body += [f"{targets[k]} = {targets[k]} if ok{k} else 0.0" for k in range(n)]
+    body += [f"g{k} = {values[k]} - {targets[k]}" for k in range(n)]
+    decay, weight = lag.decay_and_mean_weight
+    body.append(f"return [{', '.join(f'{t} + {weight!r} * g{k}' for k, t in enumerate(targets))}], "
+                f"[{', '.join(f'{t} + {decay!r} * g{k}' for k, t in enumerate(targets))}]")
+    step: Callable[[list[float], list[float], list[bool]], tuple[list[float], list[float]]] = compile_function(
+        "thruster_bank_step", ["controls", "value", "healthy"], body)
+    return step
 
 
 class WrenchBox:

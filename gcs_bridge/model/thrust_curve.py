@@ -211,6 +211,14 @@ class ThrustCurveSet:
         in scalar code: the same doubles)."""
         return np.array(self.command_from_force_list(self._scalars(forces_N, "force_N")))
 
+    def straight_line_forces(self, commands: Sequence[str], forces: Sequence[str]) -> list[str]:
+        """Source lines setting ``forces[k]`` to `force_from_command` of the finite float named
+        ``commands[k]`` (`_interp` on the forward table, written out as in `straight_line_commands`)."""
+        lines = []
+        for c, f, table in zip(commands, forces, self._forward, strict=True):
+            lines += _interp_lines(c, f, table, "")
+        return lines
+
     def straight_line_commands(self, forces: Sequence[str], commands: Sequence[str]) -> list[str]:
         """Source lines (for `gcs_bridge.model.straight_line`) setting ``commands[k]`` to
         `command_from_force` of the finite float named ``forces[k]``: the same clamp, branch and
