@@ -33,12 +33,14 @@ thruster off a bound. Each group takes at most (healthy thrusters + 1) steps.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from math import isfinite
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from gcs_bridge.model.straight_line import compile_function, unpack
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -237,14 +239,17 @@ class ThrusterAllocator(_HealthMixin):
         "_g",
         "_half",
         "_half_l",
+        "_healthy_l",
         "_hi",
         "_hi_l",
+        "_inside",
         "_lo",
         "_lo_l",
         "_mid",
         "_mid_l",
         "_n_free",
         "_ones",
+        "_ratio_move",
     )
 
     def __init__(self, B: ArrayLike, force_min_N: ArrayLike, force_max_N: ArrayLike, *,
@@ -268,9 +273,12 @@ class ThrusterAllocator(_HealthMixin):
         # Working bounds pin failed thrusters to 0; the strict fast-path test |f - mid| < half ignores them.
         self._lo, self._hi = np.where(ok, g.lo, 0.0), np.where(ok, g.hi, 0.0)
         self._lo_l, self._hi_l = self._lo.tolist(), self._hi.tolist()
+        self._healthy_l = ok.tolist()
         self._mid = np.where(ok, (g.lo + g.hi) / 2, 0.0)
         self._half = np.where(ok, (g.hi - g.lo) / 2, np.inf)
         self._mid_l, self._half_l = self._mid.tolist(), self._half.tolist()
+        self._inside = _strictly_inside(self._mid_l, self._half_l)
+        self._ratio_move = _ratio_move(self._lo_l, self._hi_l)
         self._dirs = tuple(g.R * m for m in g.members)  # tau -> d_k = R tau_k
         self._ones = np.ones(len(g.groups))
         cache[self._bits] = (g.P, g.rank)
@@ -316,19 +324,36 @@ class ThrusterAllocator(_HealthMixin):
             raise ValueError(f"tau must have shape ({g.B.shape[0]},); got {tau.shape}.")
         if not isfinite(tau @ tau):
             raise ValueError(f"tau must be finite (and |tau| < 1e150); got {tau!r}.")
+        return self._allocate(tau)[0]
+
+    def allocate_lists(self, tau: Array, tau_l: list[float]) -> tuple[AllocationResult, list[float], list[float]]:
+        """`allocate` for one (n,) float64 array built by the caller (shape not checked), given also as
+        the list ``tau_l``: the result, and its forces and unallocated wrench as lists (one-vehicle hot
+        path). Raises ValueError for a non-finite tau as `allocate` does."""
+        square = 0.0
+        for t in tau_l:
+            square += t * t
+        if not isfinite(square):
+            raise ValueError(f"tau must be finite (and |tau| < 1e150); got {tau!r}.")
+        result, forces = self._allocate(tau)
+        return result, forces, result.wrench_unallocated.tolist()
+
+    def _allocate(self, tau: Array) -> tuple[AllocationResult, list[float]]:
+        """`allocate` of a checked tau, with the forces also as a list."""
+        g = self._g
         f = g.P @ tau
         # strictly inside, |f - mid| < half for every thruster: nothing saturates (scalar code: for N ~ 8
         # one loop costs less than the four numpy calls of the array form)
-        for fi, mid, half in zip(f.tolist(), self._mid_l, self._half_l, strict=True):
-            if not abs(fi - mid) < half:
-                break
-        else:
+        forces = f.tolist()
+        if self._inside(forces):
             achieved = g.B @ f
-            return AllocationResult(f, achieved, tau - achieved, np.zeros(f.shape, bool), self._ones.copy())
+            return (AllocationResult(f, achieved, tau - achieved, np.zeros(f.shape, bool), self._ones.copy()),
+                    forces)
 
         # Saturated path. Scalar Python on lists: for N ~ 8 this is several times faster than
         # small-array numpy calls; only the matrix-vector products stay in numpy.
         B, lo, hi, N = g.B, self._lo_l, self._hi_l, g.B.shape[1]
+        ratio_move = self._ratio_move
         fl = [0.0] * N
         alphas = [1.0] * len(self._dirs)
         for k, dir_map in enumerate(self._dirs):
@@ -347,20 +372,8 @@ class ThrusterAllocator(_HealthMixin):
                     if r @ r > _SPAN_RTOL**2 * dd:
                         break
                 step = step_arr.tolist()
-                # Ratio test: largest du with lo <= f + du*step <= hi.
-                du, j = 1.0 - done, -1
-                for i in range(N):
-                    s = step[i]
-                    if s > 0.0:
-                        r_i = (hi[i] - fl[i]) / s
-                    elif s < 0.0:
-                        r_i = (lo[i] - fl[i]) / s
-                    else:
-                        continue
-                    if r_i < du:
-                        du, j = r_i, i
+                fl, du, j = ratio_move(fl, step, 1.0 - done)
                 if du > 0.0:
-                    fl = [fi + du * si for fi, si in zip(fl, step, strict=True)]
                     done += du
                 if j < 0:  # whole group delivered
                     done = 1.0
@@ -369,10 +382,44 @@ class ThrusterAllocator(_HealthMixin):
                 free &= ~(1 << j)
             alphas[k] = min(done, 1.0)
 
-        f = np.minimum(np.maximum(np.array(fl), self._lo), self._hi)  # rounding overshoot, exact 0 if failed
+        # clamp off rounding overshoot (np.minimum(np.maximum(f, lo), hi) for finite f; exact 0 if failed)
+        forces = [lo_i if fi < lo_i else hi_i if fi > hi_i else fi for fi, lo_i, hi_i in zip(fl, lo, hi, strict=True)]
+        f = np.array(forces)
         achieved = B @ f
-        saturated = ((f >= self._hi) | (f <= self._lo)) & g.healthy
-        return AllocationResult(f, achieved, tau - achieved, saturated, np.array(alphas))
+        saturated = np.array([ok and (fi >= hi_i or fi <= lo_i)
+                              for fi, lo_i, hi_i, ok in zip(forces, lo, hi, self._healthy_l, strict=True)])
+        return AllocationResult(f, achieved, tau - achieved, saturated, np.array(alphas)), forces
+
+
+def _strictly_inside(mid: list[float], half: list[float]) -> Callable[[list[float]], bool]:
+    """``f -> all(|f_i - mid_i| < half_i)`` as compiled straight-line code with the bounds as literals
+    (the same comparisons; an unbounded (failed) thruster's half-width is inf, written 1e999)."""
+    names = [f"f{i}" for i in range(len(mid))]
+    tests = [f"abs({x} - {m!r}) < {h!r}" if isfinite(h) else f"abs({x} - {m!r}) < 1e999"
+             for x, m, h in zip(names, mid, half, strict=True)]
+    inside: Callable[[list[float]], bool] = compile_function("strictly_inside", ["f"],
+                                                             [unpack(names, "f"), f"return {' and '.join(tests)}"])
+    return inside
+
+
+def _ratio_move(lo: list[float], hi: list[float]) -> Callable[[list[float], list[float], float],
+                                                               tuple[list[float], float, int]]:
+    """The greedy pass's ratio test and move as compiled straight-line code with the bounds as literals:
+    ``(f, step, du) -> (f', du', j)`` with du' the largest move ≤ du keeping lo ≤ f + du'·step ≤ hi, j the
+    thruster that blocks it (-1: none), f' = f + du'·step when du' > 0 (else f itself). The same
+    operations in the same order as the loop over thrusters it replaces."""
+    n = len(lo)
+    f, s = [f"f{i}" for i in range(n)], [f"s{i}" for i in range(n)]
+    body = [unpack(f, "f"), unpack(s, "step"), "j = -1"]
+    for i in range(n):
+        body += [f"if {s[i]} > 0.0:", f"    r = ({hi[i]!r} - {f[i]}) / {s[i]}", "    if r < du:", "        du = r",
+                 f"        j = {i}", f"elif {s[i]} < 0.0:", f"    r = ({lo[i]!r} - {f[i]}) / {s[i]}", "    if r < du:",
+                 "        du = r", f"        j = {i}"]
+    body += ["if du > 0.0:", f"    return [{', '.join(f'{a} + du * {b}' for a, b in zip(f, s, strict=True))}], du, j",
+             "return f, du, j"]
+    move: Callable[[list[float], list[float], float], tuple[list[float], float, int]] = compile_function(
+        "ratio_move", ["f", "step", "du"], body)
+    return move
 
 
 class PseudoInverseAllocator(_HealthMixin):

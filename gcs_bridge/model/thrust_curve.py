@@ -50,6 +50,17 @@ def _interp(x: float, table: _Table) -> float:
     return slopes[j] * (x - xp[j]) + fp[j]
 
 
+def _interp_lines(x: str, out: str, table: _Table, indent: str) -> list[str]:
+    """`_interp` of the float named ``x`` into ``out`` as source lines with the table as literals:
+    bisect_right(xp, x) - 1 is the first j with x < xp[j + 1], found by comparing in order."""
+    xp, fp, slopes = table
+    lines = [f"if {x} <= {xp[0]!r}:", f"    {out} = {fp[0]!r}", f"elif {x} >= {xp[-1]!r}:", f"    {out} = {fp[-1]!r}"]
+    for j in range(len(xp) - 1):
+        lines += [f"elif {x} < {xp[j + 1]!r}:",
+                  f"    {out} = {fp[j]!r} if {x} == {xp[j]!r} else {slopes[j]!r} * ({x} - {xp[j]!r}) + {fp[j]!r}"]
+    return [indent + line for line in lines]
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class ThrustCurve:
     """One thruster's static curve, from a table.
@@ -198,8 +209,32 @@ class ThrustCurveSet:
     def command_from_force(self, forces_N: ArrayLike) -> Array:
         """(N,) normalised commands for (N,) thrusts, N (`ThrustCurve.command_from_force` per thruster,
         in scalar code: the same doubles)."""
+        return np.array(self.command_from_force_list(self._scalars(forces_N, "force_N")))
+
+    def straight_line_forces(self, commands: Sequence[str], forces: Sequence[str]) -> list[str]:
+        """Source lines setting ``forces[k]`` to `force_from_command` of the finite float named
+        ``commands[k]`` (`_interp` on the forward table, written out as in `straight_line_commands`)."""
+        lines = []
+        for c, f, table in zip(commands, forces, self._forward, strict=True):
+            lines += _interp_lines(c, f, table, "")
+        return lines
+
+    def straight_line_commands(self, forces: Sequence[str], commands: Sequence[str]) -> list[str]:
+        """Source lines (for `gcs_bridge.model.straight_line`) setting ``commands[k]`` to
+        `command_from_force` of the finite float named ``forces[k]``: the same clamp, branch and
+        interpolation as `_interp`, its table search written as a chain of comparisons with the table
+        values as literals (so the same doubles)."""
+        lines = []
+        for f, c, (lo, hi, zero, pos, neg) in zip(forces, commands, self._inverse, strict=True):
+            lines += [f"if {f} < {lo!r}:", f"    {f} = {lo!r}", f"elif {f} > {hi!r}:", f"    {f} = {hi!r}",
+                      f"if {f} > 0:", *_interp_lines(f, c, pos, "    "), f"elif {f} < 0:",
+                      *_interp_lines(f, c, neg, "    "), "else:", f"    {c} = {zero!r}"]
+        return lines
+
+    def command_from_force_list(self, forces_N: list[float]) -> list[float]:
+        """`command_from_force` on a list of N finite floats (not checked), for scalar hot paths."""
         out = []
-        for f, (lo, hi, zero, pos, neg) in zip(self._scalars(forces_N, "force_N"), self._inverse, strict=True):
+        for f, (lo, hi, zero, pos, neg) in zip(forces_N, self._inverse, strict=True):
             f = lo if f < lo else hi if f > hi else f
             out.append(_interp(f, pos) if f > 0 else _interp(f, neg) if f < 0 else zero)
-        return np.array(out)
+        return out
