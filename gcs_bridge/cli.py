@@ -44,9 +44,11 @@ def _progress_bar(label: str) -> Callable[[float], None]:
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, object]:
-    from gcs_bridge.paper.runs import AS_PRINTED_OVERRIDES
+    overrides: dict[str, object] = {}
+    if getattr(args, "as_printed", False):
+        from gcs_bridge.paper.runs import AS_PRINTED_OVERRIDES
 
-    overrides: dict[str, object] = dict(AS_PRINTED_OVERRIDES) if getattr(args, "as_printed", False) else {}
+        overrides.update(AS_PRINTED_OVERRIDES)
     for text in args.set or []:
         key, value = parse_override(text)
         overrides[key] = value
@@ -333,7 +335,13 @@ def _load_profile(path: str) -> dict[str, object]:
     return dict(table)
 
 
-def build_parser() -> argparse.ArgumentParser:
+#: subcommands whose parsers live in their own (heavier) modules: loaded only when named, or for the full help
+LAZY_SUBCOMMANDS = ("excite", "identify", "tune")
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The whole parser; with ``command`` (the subcommand about to run) the subcommands of
+    `LAZY_SUBCOMMANDS` other than it are left out, so that `gcs-bridge run` does not import the tuner."""
     parser = argparse.ArgumentParser(prog="gcs-bridge", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -408,24 +416,39 @@ def build_parser() -> argparse.ArgumentParser:
     add_zenoh_arguments(run)
     run.set_defaults(func=cmd_run, as_printed=False)
 
-    from gcs_bridge.excite import add_excite_parser
-    from gcs_bridge.identify import add_identify_parser
+    if command in LAZY_SUBCOMMANDS:
+        wanted: tuple[str, ...] = (command,)
+    elif command is not None and command in sub.choices:
+        wanted = ()
+    else:                   # no subcommand or an unknown one: argparse's message lists them all
+        wanted = LAZY_SUBCOMMANDS
+    if "excite" in wanted:
+        from gcs_bridge.excite import add_excite_parser
 
-    add_excite_parser(sub)
-    add_identify_parser(sub)
+        add_excite_parser(sub)
+    if "identify" in wanted:
+        from gcs_bridge.identify import add_identify_parser
 
-    from gcs_bridge.tuning.command import add_tune_arguments
+        add_identify_parser(sub)
+    if "tune" in wanted:
+        from gcs_bridge.tuning.command import add_tune_arguments
 
-    tune = sub.add_parser("tune", help="tune the gains by differential evolution over the sampled loop "
-                          "(docs/tuning.md)")
-    add_tune_arguments(tune)
-    tune.set_defaults(func=cmd_tune)
+        tune = sub.add_parser("tune", help="tune the gains by differential evolution over the sampled loop "
+                              "(docs/tuning.md)")
+        add_tune_arguments(tune)
+        tune.set_defaults(func=cmd_tune)
     return parser
 
 
+def _subcommand(argv: Sequence[str]) -> str | None:
+    """The subcommand named on the command line (the first word that is not an option), if any."""
+    return next((word for word in argv if not word.startswith("-")), None)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    words = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(_subcommand(words))
+    args = parser.parse_args(words)
     try:
         return int(args.func(args))
     except (UsageError, VehicleFileError, LinkError) as exc:

@@ -26,7 +26,6 @@ from numpy.typing import NDArray
 from gcs_bridge.core import ActuatorCommand, BridgeConfig, BridgeCore, Outputs
 from gcs_bridge.core import vehicle_state as vs
 from gcs_bridge.core.publish_schedule import PublishSchedule
-from gcs_bridge.identification.flight_log import DeliveredWrench, identification_columns, quaternion_from_rotation
 from gcs_bridge.model import VehicleParams
 from gcs_bridge.transports.udp import LinkSpec, UdpLink
 from protocols.mavlink import events as ev
@@ -98,6 +97,8 @@ class _StepLog:
     identification reads (docs/identification.md): τ delivered by the channels sent, attitude."""
 
     def __init__(self, path: Path, core: BridgeCore, params: VehicleParams) -> None:
+        from gcs_bridge.identification.flight_log import DeliveredWrench, identification_columns
+
         self._file: TextIO = open(path, "w", newline="", buffering=1)  # noqa: SIM115 - line-buffered: readable live
         self._writer = csv.writer(self._file)
         d = core.dofs
@@ -113,6 +114,8 @@ class _StepLog:
         if tel is None:
             return
         tau = view.tau_achieved if view.tau_achieved is not None else self._zero_tau
+        from gcs_bridge.identification.flight_log import quaternion_from_rotation
+
         delivered = self._delivered.of(command.channels, command.armed, view.healthy)
         q = quaternion_from_rotation(tel.R_NB)
         euler = (math.atan2(tel.R_NB[2, 1], tel.R_NB[2, 2]), math.asin(max(-1.0, min(1.0, -tel.R_NB[2, 0]))),

@@ -23,9 +23,10 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import zenoh
+if TYPE_CHECKING:
+    import zenoh
 
 MODES = ("peer", "client", "router")
 _ENDPOINT = re.compile(r"[a-z][a-z0-9+-]*/\S+")
@@ -125,6 +126,8 @@ class ZenohSettings:
         return doc
 
     def config(self) -> zenoh.Config:
+        import zenoh  # here, not at the top: a process that only parses its flags never loads the native module
+
         try:
             if not self.config_file:
                 return zenoh.Config.from_json5(json.dumps(self.as_json()))
@@ -156,6 +159,8 @@ def settings_from(mode: str = "peer", connect: Sequence[str] = (), listen: Seque
 
 def open_session(settings: ZenohSettings) -> zenoh.Session:
     """Open a session; raises ZenohSessionError with one sentence (e.g. no router for a client)."""
+    import zenoh
+
     config = settings.config()
     try:
         return zenoh.open(config)
@@ -167,6 +172,8 @@ def open_session(settings: ZenohSettings) -> zenoh.Session:
 
 def connected_routers(session: zenoh.Session) -> int:
     """How many routers the session is connected to right now."""
+    import zenoh
+
     try:
         return len(session.info.routers_zid())
     except zenoh.ZError:
