@@ -5,7 +5,6 @@ datagrams out. Nothing here decides anything; it moves bytes and keeps time.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import csv
 import dataclasses
 import functools
@@ -79,12 +78,36 @@ class LinkSigningCounters:
         return f"{self.unsigned} unsigned, {self.bad_signature} bad signature, {self.replayed} replayed refused"
 
 
+#: a tick that left its own deadline in the past (a clock reading that rounds onto a strict deadline) is
+#: retried this much later rather than at once, so that no deadline can spin the loop
+RETICK_GUARD_S = 1e-4
+#: the largest datagram the bridge packs several frames for a GCS into (MAVSDK reads 2048 bytes per datagram;
+#: this stays under a 1500-byte Ethernet MTU)
+MAX_GCS_DATAGRAM = 1200
+
+
+def pack_frames(frames: list[bytes], limit: int) -> list[bytes]:
+    """Whole frames, in order, joined into as few datagrams of at most ``limit`` bytes as they fit in (a
+    frame longer than ``limit`` goes alone)."""
+    datagrams: list[bytes] = []
+    batch: list[bytes] = []
+    size = 0
+    for frame in frames:
+        if batch and size + len(frame) > limit:
+            datagrams.append(b"".join(batch))
+            batch, size = [], 0
+        batch.append(frame)
+        size += len(frame)
+    if batch:
+        datagrams.append(b"".join(batch))
+    return datagrams
+
+
 @dataclass(frozen=True)
 class ServiceConfig:
     gcs_links: tuple[LinkSpec, ...]
     vehicle_link: LinkSpec
     bridge: BridgeConfig = field(default_factory=BridgeConfig)
-    tick_period_s: float = 0.005
     duration_s: float | None = None        # stop after this long (demos, tests); None = until a signal
     log_path: Path | None = None           # CSV of every control step
     zenoh: ZenohOptions | None = None      # the optional zenoh data plane
@@ -158,19 +181,12 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
     def encode_for_gcs(event: ev.MavlinkEvent) -> bytes:
         return gcs_codec.encode(event, time.time()) if signing is not None else gcs_codec.encode(event)
 
+    # the frames for each GCS link that one callback produced, sent as one datagram (or a few, each at
+    # most MAX_GCS_DATAGRAM bytes) when the callback ends: the actuator datagram does not wait for them
+    gcs_pending: list[list[bytes]] = [[] for _ in config.gcs_links]
+
     def emit(out: Outputs, now: float) -> None:
-        for event in out.to_gcs:
-            if isinstance(event, ev.SysStatus) and signing is not None:
-                # each link's own refusals, in the autopilot-specific error counters
-                for link, counters in zip(gcs_links, signing_counters, strict=True):
-                    link.send(encode_for_gcs(dataclasses.replace(event, errors_count=(
-                        counters.unsigned, counters.bad_signature, counters.replayed, event.errors_count[3]))))
-                continue
-            data = encode_for_gcs(event)
-            for link in gcs_links:
-                link.send(data)
-        for event in out.to_vehicle:
-            data = vehicle_codec.encode(event)
+        for data in (vehicle_codec.encode(event) for event in out.to_vehicle):
             for link in vehicle_links:
                 link.send(data)
         for command in out.actuator_commands:
@@ -178,6 +194,53 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
                 can_link.send_commands(command.channels.tolist(), command.armed, now)
             if log is not None:
                 log.write(now, core, command)
+        for event in out.to_gcs:
+            if isinstance(event, ev.SysStatus) and signing is not None:
+                # each link's own refusals, in the autopilot-specific error counters
+                for pending, counters in zip(gcs_pending, signing_counters, strict=True):
+                    pending.append(encode_for_gcs(dataclasses.replace(event, errors_count=(
+                        counters.unsigned, counters.bad_signature, counters.replayed, event.errors_count[3]))))
+                continue
+            data = encode_for_gcs(event)
+            for pending in gcs_pending:
+                pending.append(data)
+
+    def flush_gcs() -> None:
+        for link, pending in zip(gcs_links, gcs_pending, strict=True):
+            if pending:
+                for datagram in pack_frames(pending, MAX_GCS_DATAGRAM):
+                    link.send(datagram)
+                pending.clear()
+
+    # the core's timers run when they are due (`BridgeCore.next_tick_s`), not on a fixed tick
+    tick_handle: asyncio.TimerHandle | None = None
+    tick_at = math.inf
+
+    def schedule_tick(due: float) -> None:
+        nonlocal tick_handle, tick_at
+        if due < tick_at:
+            if tick_handle is not None:
+                tick_handle.cancel()
+            tick_at, tick_handle = due, loop.call_at(due, on_tick)
+
+    def on_tick() -> None:
+        nonlocal tick_handle, tick_at
+        tick_handle, tick_at = None, math.inf
+        now = loop.time()
+        emit(core.tick(now), now)
+        flush_gcs()
+        save_signing_if_due()
+        due = core.next_tick_s()
+        schedule_tick(due if due > now else now + RETICK_GUARD_S)
+
+    def after_event() -> None:
+        """What every callback that fed the core ends with."""
+        flush_gcs()
+        schedule_tick(core.next_tick_s())
+
+    def save_signing_if_due() -> None:
+        if signing is not None and state_path is not None and signing.checker.save_due():
+            _save_signing_state(signing, state_path)
 
     def on_gcs(index: int, data: bytes) -> None:
         now = loop.time()
@@ -194,6 +257,9 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
             emit(out, now)
             if arbiter is not None and out.setpoint_accepted:
                 arbiter.mavlink_setpoint(now)   # a live MAVLink stream has priority over zenoh
+        after_event()
+        if signing is not None and signing.checker.new_streams_unsaved:
+            save_signing_if_due()            # a new stream is on disk before anything else can happen
 
     def _count_refusals(link: UdpLink, counters: LinkSigningCounters, before: MavlinkStats,
                         after: MavlinkStats, now: float) -> None:
@@ -223,14 +289,20 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
                 if can_link is not None:
                     zenoh_link.can_counters = can_link.zenoh_counters()
                 zenoh_link.publish(core, now, arbiter)   # ... then the zenoh snapshot, at publish_rate_hz
+        after_event()                                    # ... then what goes to the GCS
+
+    def emit_elsewhere(out: Outputs, now: float) -> None:
+        """`emit` for the CAN and zenoh callbacks, which feed the core outside a datagram callback."""
+        emit(out, now)
+        after_event()
 
     for index, spec in enumerate(config.gcs_links):
         gcs_links.append(await UdpLink.open(spec, functools.partial(on_gcs, index), learn_peers=False))
     vehicle_links.append(await UdpLink.open(config.vehicle_link, on_vehicle))
     if config.can is not None:
-        can_link = await _start_can(config.can, core, emit, loop)
+        can_link = await _start_can(config.can, core, emit_elsewhere, loop)
     if config.zenoh is not None:
-        zenoh_link, arbiter = _start_zenoh(config.zenoh, core, emit, loop)
+        zenoh_link, arbiter = _start_zenoh(config.zenoh, core, emit_elsewhere, loop)
 
     stop = asyncio.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -240,15 +312,14 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
     if ready is not None:
         ready.set()
     try:
-        while not stop.is_set():
-            emit(core.tick(loop.time()), loop.time())
-            if signing is not None and state_path is not None and signing.checker.save_due():
-                _save_signing_state(signing, state_path)
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(stop.wait(), config.tick_period_s)
+        on_tick()
+        await stop.wait()
     finally:
+        if tick_handle is not None:
+            tick_handle.cancel()
         now = loop.time()
         emit(core.shutdown(now), now)
+        flush_gcs()
         if can_link is not None:
             await can_link.close()  # sends the zero command first
             print(f"gcs-bridge: {can_link.stats.summary()}", file=sys.stderr)

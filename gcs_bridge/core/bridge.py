@@ -33,6 +33,7 @@ from gcs_bridge.core.operator import GCS_LOSS_TIMEOUT_S, OperatorControl
 from gcs_bridge.core.parameters import PILOT_LOSS_DISARM, PILOT_LOSS_WARN, ParameterService, Settings
 from gcs_bridge.core.personality import LOSS_ACTION_DISARM, LOSS_ACTION_STOP, Personality, personality_for
 from gcs_bridge.core.reporting import (
+    CLOCK_EPS_S,
     StatusTexts,
     autopilot_version,
     elapsed,
@@ -642,6 +643,50 @@ class BridgeCore:
             out.to_gcs.append(ev.ActuatorOutputStatus(time_usec=tel.time_usec if tel else 0, active=HIL_CHANNELS,
                                                       actuator=(*channels, *([0.0] * HIL_CHANNELS))))
         return out
+
+    @staticmethod
+    def _first_reading(since: float, span_s: float, *, strict: bool) -> float:
+        """The first clock reading ``now`` at which ``now - since > span_s`` (``strict``) or ``>= span_s``
+        holds, as the float arithmetic of the checks computes it."""
+        now = since + span_s
+        while now - since < span_s or (strict and now - since == span_s):
+            now = math.nextafter(now, math.inf)
+        return now
+
+    #: the streams `tick` sends (the telemetry streams go out with the telemetry)
+    _TICK_STREAMS = (MessageId.SYS_STATUS, MessageId.CONTROL_STATUS, MessageId.EXTENDED_SYS_STATE,
+                     MessageId.ACTUATOR_OUTPUT_STATUS)
+
+    def next_tick_s(self) -> float:
+        """The earliest time at which `tick` has something to do, as things stand (inf: nothing until the
+        next event; a time already past: at once). A shell that ticks then, and asks again after every
+        event and tick, sends every heartbeat, status message, failsafe and command-floor re-send when it is
+        due, without ticking in between; a tick before this time finds nothing to do."""
+        state, s = self.state, self.settings
+        due = math.inf
+        received = self._setpoints.received_s
+        if state.setpoint is vs.SetpointStream.LIVE and received is not None:    # `expired`: strictly later
+            due = self._first_reading(received, self._stream_timeout_s(), strict=True)
+        tel, last = self._telemetry, self._last_command
+        if tel is not None:
+            live = state.telemetry_live
+            if live:
+                due = min(due, self._first_reading(tel.received_s, s.telemetry_timeout_s, strict=True))
+            if last is not None and self._last_command_s is not None and (not state.armed or not live or last.armed):
+                due = min(due, self._first_reading(self._last_command_s, 1.0 / self.config.floor_rate_hz - CLOCK_EPS_S,
+                                                   strict=False))
+        if self._last_heartbeat_s is None:
+            return -math.inf
+        due = min(due, self._first_reading(self._last_heartbeat_s, self.config.heartbeat_period_s - CLOCK_EPS_S,
+                                           strict=False))
+        for message_id in self._TICK_STREAMS:
+            due = min(due, self._streams.next_due_s(message_id))
+        owner = self.operator.owner
+        if owner is not None:
+            due = min(due, self._first_reading(owner.heard_s, self.operator.loss_timeout_s, strict=True))
+        elif self._gcs_lost_s is not None:
+            due = min(due, self._first_reading(self._gcs_lost_s, self.config.gcs_loss_disarm_s, strict=False))
+        return due
 
     def _check_gcs_loss(self, now: float, out: Outputs) -> None:
         """GCS-loss failsafe: the owner's heartbeat is silent — hold at once, disarm after a while unless a

@@ -79,6 +79,16 @@ class MessageStreams:
             schedule = self._schedules[message_id] = PublishSchedule(period)
         return schedule.due(now)
 
+    def next_due_s(self, message_id: int) -> float:
+        """The time at which `due` says yes at the latest (it may say yes a little earlier, by the
+        schedule's early allowance): the deadline; -inf before the first message, inf when stopped."""
+        if self.periods_s[message_id] == STOPPED:
+            return math.inf
+        schedule = self._schedules.get(message_id)
+        if schedule is None or schedule.deadline_s is None:
+            return -math.inf
+        return schedule.deadline_s
+
     def set_interval(self, message_id: int, interval_us: float) -> MavResult:
         if message_id == MessageId.HEARTBEAT:
             return MavResult.DENIED
