@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import signal
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, NoReturn, TextIO
 
 from gcs_bridge.model import VehicleFileError, VehicleParams, load_vehicle
@@ -89,7 +90,50 @@ def build_parser() -> argparse.ArgumentParser:
     add_zenoh_arguments(p)
     p.add_argument("--truth-log", default=None, metavar="FILE",
                    help="ground-truth CSV (never sent to the bridge)")
+    p.add_argument("--vehicles", type=int, default=1, metavar="N",
+                   help="simulate N vehicles in this one process, vehicle i on the --link port + i (each its "
+                        "own plant, link and bridge; a fleet on few cores); not with --can, --truth-log or "
+                        "--zenoh-truth (default 1)")
     return p
+
+
+MAX_VEHICLES = 1000
+
+
+def fleet_links(link: LinkSpec, n: int) -> list[LinkSpec]:
+    """The links of ``n`` vehicles: ``link`` and the next ``n - 1`` ports (one sentence if they run out)."""
+    if not 1 <= n <= MAX_VEHICLES:
+        raise UsageError(f"--vehicles must be between 1 and {MAX_VEHICLES}, got {n}")
+    if link.port == 0 and n > 1:
+        raise UsageError("--vehicles needs a link with a port number (vehicle i uses port + i)")
+    if link.port + n - 1 > 65535:
+        raise UsageError(f"--vehicles {n} from port {link.port} runs past port 65535")
+    return [LinkSpec(link.mode, link.host, link.port + i) for i in range(n)]
+
+
+async def run_fleet(nodes: Sequence[VehicleNode], on_open: Callable[[], None]) -> list[RunSummary]:
+    """Run several nodes in one event loop until each ends; SIGINT/SIGTERM stop them all."""
+    loop = asyncio.get_running_loop()
+
+    def stop_all() -> None:
+        for node in nodes:
+            node.stop(by_signal=True)
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop_all)
+    try:
+        opened = 0
+
+        def one_open() -> None:
+            nonlocal opened
+            opened += 1
+            if opened == len(nodes):
+                on_open()
+
+        return list(await asyncio.gather(*(node.run(on_open=one_open) for node in nodes)))
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(sig)
 
 
 def scenario_from_args(args: argparse.Namespace) -> SimConfig:
@@ -176,9 +220,43 @@ def _truth_publisher(args: argparse.Namespace, vehicle: SimulatedVehicle,
     return publisher
 
 
+def main_fleet(args: argparse.Namespace) -> int:
+    """``--vehicles N``: N vehicles, each with its own plant and link, in one process and one event loop."""
+    try:
+        if args.can is not None or args.truth_log is not None or args.zenoh_truth or args.fail_esc:
+            raise UsageError("--vehicles runs plain MAVLink vehicles: not with --can, --fail-esc, --truth-log "
+                             "or --zenoh-truth")
+        config = scenario_from_args(args)
+        params = vehicle_from_args(args)
+        links = fleet_links(parse_link(args.link), args.vehicles)
+        nodes = [VehicleNode(SimulatedVehicle(params, config), link, install_signal_handlers=False)
+                 for link in links]
+    except (UsageError, ScenarioError, VehicleFileError, LinkError) as exc:
+        return _fail(str(exc))
+
+    def banner() -> None:
+        print(_banner(nodes[0].vehicle, links[0]) + f"; {len(nodes)} vehicles on ports {links[0].port}.."
+              f"{links[-1].port}", file=sys.stderr)
+
+    try:
+        summaries = asyncio.run(run_fleet(nodes, banner))
+    except LinkError as exc:
+        return _fail(str(exc))
+    except PlantDiverged as exc:
+        print(f"{PROG}: stopped: {exc}.", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 0
+    for link, summary in zip(links, summaries, strict=True):
+        print(f"{_summary_line(summary)} [{link}]", file=sys.stderr)
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
+        if args.vehicles != 1:
+            return main_fleet(args)
         config = scenario_from_args(args)
         params = vehicle_from_args(args)
         link = parse_link(args.link)

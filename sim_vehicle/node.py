@@ -62,9 +62,11 @@ class VehicleNode:
     """Runs one `SimulatedVehicle` on one link until its duration is simulated or it is stopped."""
 
     def __init__(self, vehicle: SimulatedVehicle, link: LinkSpec, truth_log: TextIO | None = None,
-                 can: EscCanNode | None = None, truth_zenoh: TruthPublisher | None = None) -> None:
+                 can: EscCanNode | None = None, truth_zenoh: TruthPublisher | None = None, *,
+                 install_signal_handlers: bool = True) -> None:
         """``can``: the thrusters take their commands from emulated DroneCAN ESCs on this bus (real time
-        only; HIL_ACTUATOR_CONTROLS is then ignored)."""
+        only; HIL_ACTUATOR_CONTROLS is then ignored). ``install_signal_handlers=False``: SIGINT/SIGTERM are
+        the caller's (several nodes in one loop)."""
         if can is not None and vehicle.config.lockstep:
             raise ValueError("CAN ESC emulation runs in real time only")
         self.vehicle = vehicle
@@ -83,6 +85,7 @@ class VehicleNode:
         self._t_first_s: float | None = None
         self._error: PlantDiverged | None = None
         self._t_last_s = 0.0
+        self._signals = install_signal_handlers
 
     # --- lifecycle -------------------------------------------------------------------------------
 
@@ -145,13 +148,16 @@ class VehicleNode:
         return s
 
     def _install_signal_handlers(self, loop: asyncio.AbstractEventLoop) -> None:
+        if not self._signals:
+            return
         for sig in (signal.SIGINT, signal.SIGTERM):
             # not the main thread / platform
             with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
                 loop.add_signal_handler(sig, self.stop, True)
 
-    @staticmethod
-    def _remove_signal_handlers(loop: asyncio.AbstractEventLoop) -> None:
+    def _remove_signal_handlers(self, loop: asyncio.AbstractEventLoop) -> None:
+        if not self._signals:
+            return
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
                 loop.remove_signal_handler(sig)

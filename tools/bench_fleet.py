@@ -2,7 +2,7 @@
 grows from 1 to 100 (a benchmark, not a test).
 
     python tools/bench_fleet.py [--counts 1,10,25,50,100] [--seconds 4]
-    python tools/bench_fleet.py --processes [--counts 10,25,50,100] [--rate 50] [--seconds 20]
+    python tools/bench_fleet.py --processes [--counts 10,25,50,100] [--rate 50] [--seconds 20] [--batch 1]
 
 In one process: N bridges (a BridgeCore fed ODOMETRY + a ZenohLink client session each, as
 `gcs-bridge run --zenoh` does per telemetry sample) stepped every 20 ms; a subscriber session counts the
@@ -10,12 +10,14 @@ state messages that come back through the router. Reports per N: work per vehicl
 the cycle's share of its 20 ms budget, cycles that overran, and the fraction of states delivered.
 One process is a lower bound on cost (no per-process interpreter); N real bridges also pay N processes.
 
-``--processes``: N separate `gcs-bridge run --zenoh` processes, each with its own `sim-vehicle` in real time
+``--processes``: N separate `gcs-bridge run --zenoh` processes, each with its own simulated vehicle in real time
 at ``--rate`` Hz, all through one router, armed in OFFBOARD and streaming a velocity setpoint at 20 Hz (one
 GCS process holds the N MAVLink links). Over ``--seconds`` after every vehicle is armed: CPU (% of one core,
 from /proc utime + stime) and RSS per bridge and per simulator, zenoh states delivered of those the bridges
 publish at their 50 Hz, actuator commands received per simulator step, and the simulators' real-time
-overruns and actuator timeouts. 127.0.0.1 only; every process started here is ended here, by its PID.
+overruns and actuator timeouts. ``--batch K`` hosts K vehicles in each `sim-vehicle --vehicles K` process
+(one UDP port each), so that the bridges, not N simulator interpreters, are what is measured; simulator CPU
+and RSS are then per vehicle. 127.0.0.1 only; every process started here is ended here, by its PID.
 """
 
 from __future__ import annotations
@@ -159,8 +161,31 @@ def _wait(condition: Callable[[], bool], timeout_s: float) -> bool:
     return condition()
 
 
-def processes(n: int, rate_hz: float, seconds: float, endpoint: str) -> dict[str, float]:
-    """N bridge + simulator process pairs through the router; see the module docstring."""
+def _free_udp_ports(count: int) -> int:
+    """The first of ``count`` consecutive UDP ports on 127.0.0.1 that are free now."""
+    import random
+
+    for _ in range(200):
+        base = random.randrange(20000, 60000 - count)
+        socks = []
+        try:
+            for port in range(base, base + count):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", port))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError(f"no {count} consecutive free UDP ports")
+
+
+def processes(n: int, rate_hz: float, seconds: float, endpoint: str, batch: int = 1,
+              bridge_root: Path = ROOT) -> dict[str, float]:
+    """N bridge processes and their simulators (``batch`` vehicles per `sim-vehicle --vehicles` process)
+    through the router; see the module docstring."""
     vehicle = "configs/vehicles/bluerov2_heavy.toml"
     conf = zenoh.Config()
     conf.insert_json5("mode", '"client"')
@@ -187,19 +212,23 @@ def processes(n: int, rate_hz: float, seconds: float, endpoint: str) -> dict[str
     gcss: list[Any] = []
     gcs_thread: threading.Thread | None = None
     try:
-        for i in range(n):
-            gcs, veh = _free_udp_port(), _free_udp_port()
-            gcs_ports.append(gcs)
-            with open(Path(logs.name) / f"bridge{i}.err", "wb") as err:
-                bridges.append(subprocess.Popen(
-                    [sys.executable, "-m", "gcs_bridge.cli", "run", "--vehicle", vehicle, "--gcs",
-                     f"udpout:127.0.0.1:{gcs}", "--vehicle-link", f"udpin:127.0.0.1:{veh}", "--zenoh",
-                     "--zenoh-mode", "client", "--zenoh-connect", endpoint, "--zenoh-name", f"p{i}"],
-                    cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err))
-            with open(Path(logs.name) / f"sim{i}.err", "wb") as err:
+        for first in range(0, n, batch):
+            count = min(batch, n - first)
+            base = _free_udp_ports(count)
+            for i in range(first, first + count):
+                gcs = _free_udp_port()
+                gcs_ports.append(gcs)
+                with open(Path(logs.name) / f"bridge{i}.err", "wb") as err:
+                    bridges.append(subprocess.Popen(
+                        [sys.executable, "-m", "gcs_bridge.cli", "run", "--vehicle", vehicle, "--gcs",
+                         f"udpout:127.0.0.1:{gcs}", "--vehicle-link", f"udpin:127.0.0.1:{base + i - first}",
+                         "--zenoh", "--zenoh-mode", "client", "--zenoh-connect", endpoint, "--zenoh-name", f"p{i}"],
+                        cwd=bridge_root, stdout=subprocess.DEVNULL, stderr=err))
+            with open(Path(logs.name) / f"sim{len(sims)}.err", "wb") as err:
                 sims.append(subprocess.Popen(
                     [sys.executable, "-m", "sim_vehicle.cli", "--vehicle", vehicle, "--link",
-                     f"udpout:127.0.0.1:{veh}", "--rate", f"{rate_hz:g}", "--duration", "3600"],
+                     f"udpout:127.0.0.1:{base}", "--rate", f"{rate_hz:g}", "--duration", "3600",
+                     "--vehicles", str(count)],
                     cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err))
         t_start = time.monotonic()
 
@@ -238,8 +267,8 @@ def processes(n: int, rate_hz: float, seconds: float, endpoint: str) -> dict[str
             p.terminate()
         for p in bridges:
             p.wait(60)
-        sim_lines = [next((x for x in (Path(logs.name) / f"sim{i}.err").read_text().splitlines() if "steps" in x), "")
-                     for i in range(len(sims))]
+        sim_lines = [x for i in range(len(sims)) for x in (Path(logs.name) / f"sim{i}.err").read_text().splitlines()
+                     if "steps" in x]
         logs.cleanup()
         del sub
         session.close()
@@ -251,8 +280,12 @@ def processes(n: int, rate_hz: float, seconds: float, endpoint: str) -> dict[str
             steps, commands, timeouts = steps + int(m.group(1)), commands + int(m.group(2)), timeouts + int(m.group(3))
         o = re.search(r"(\d+) real-time overruns", line)
         overruns += int(o.group(1)) if o else 0
-    return {"n": n, "bridge_cpu_pct": float(np.median(cpu[:n])), "sim_cpu_pct": float(np.median(cpu[n:])),
-            "bridge_rss_mb": float(np.median(rss[:n])), "sim_rss_mb": float(np.median(rss[n:])),
+    per_sim = [min(batch, n - first) for first in range(0, n, batch)]
+    return {"n": n, "bridge_cpu_pct": float(np.median(cpu[:n])),
+            "sim_cpu_pct": sum(cpu[n:]) / n,    # per vehicle
+            "bridge_rss_mb": float(np.median(rss[:n])),
+            "sim_rss_mb": sum(rss[n:]) / n, "sim_processes": len(per_sim),
+            "bridge_cpu_sum_pct": sum(cpu[:n]),
             "delivered": delivered, "publishing": publishing_in_window, "armed": n_armed,
             "started_s": started_s if publishing else float("nan"),
             "commands_per_step": commands / steps if steps else float("nan"), "timeouts": timeouts,
@@ -265,9 +298,15 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=None, help="measured window (4; --processes 20)")
     parser.add_argument("--processes", action="store_true", help="separate gcs-bridge run + sim-vehicle processes")
     parser.add_argument("--rate", type=float, default=50.0, help="--processes: the simulators' rate, Hz")
+    parser.add_argument("--batch", type=int, default=1,
+                        help="--processes: vehicles per simulator process (sim-vehicle --vehicles; 1 = a "
+                             "simulator process per bridge)")
+    parser.add_argument("--root", type=Path, default=ROOT,
+                        help="--processes: the checkout whose gcs-bridge runs (another one gives a 'before')")
     args = parser.parse_args()
     if args.processes:
-        return main_processes(args.counts or "10,25,50,100", args.seconds or 20.0, args.rate)
+        return main_processes(args.counts or "10,25,50,100", args.seconds or 20.0, args.rate, args.batch,
+                              args.root.resolve())
     args.counts = args.counts or "1,10,25,50,100"
     args.seconds = args.seconds or 4.0
     port = free_tcp_port()
@@ -289,20 +328,22 @@ def main() -> int:
     return 0
 
 
-def main_processes(counts: str, seconds: float, rate_hz: float) -> int:
+def main_processes(counts: str, seconds: float, rate_hz: float, batch: int = 1, bridge_root: Path = ROOT) -> int:
     port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     router = subprocess.Popen([sys.executable, str(ROOT / "tools" / "zenoh_router.py"), "--listen", endpoint],
                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         router.stdout.readline()  # type: ignore[union-attr]
-        print(f"| processes (bridge + simulator at {rate_hz:g} Hz) | all up after s | armed | bridge CPU % of a core "
-              "| simulator CPU % "
-              "| all, % of a core | bridge RSS MB | simulator RSS MB | zenoh states received, % of 50 Hz "
-              "| commands per sim step | sim overruns / actuator timeouts |\n" + "|---" * 11 + "|")
+        print(f"| bridge processes (simulators at {rate_hz:g} Hz, {batch} per process) | load average at start "
+              "| all up after s | armed | bridge CPU % of a core, median (sum) | simulator CPU % per vehicle "
+              "| all, % of a core | bridge RSS MB | simulator RSS MB per vehicle | zenoh states received, % of 50 Hz "
+              "| commands per sim step | sim overruns / actuator timeouts |\n" + "|---" * 12 + "|")
         for n in (int(x) for x in counts.split(",")):
-            r = processes(n, rate_hz, seconds, endpoint)
-            print(f"| {n} | {r['started_s']:.0f} | {r['armed']}/{n} | {r['bridge_cpu_pct']:.1f} | "
+            load = os.getloadavg()[0]
+            r = processes(n, rate_hz, seconds, endpoint, batch, bridge_root)
+            print(f"| {n} ({r['sim_processes']:.0f} sim processes) | {load:.1f} | {r['started_s']:.0f} | "
+                  f"{r['armed']}/{n} | {r['bridge_cpu_pct']:.1f} ({r['bridge_cpu_sum_pct']:.0f}) | "
                   f"{r['sim_cpu_pct']:.1f} | "
                   f"{r['total_cpu_pct']:.0f} | {r['bridge_rss_mb']:.0f} | {r['sim_rss_mb']:.0f} | "
                   f"{100 * r['delivered']:.1f} % ({r['publishing']}/{n} publishing) | {r['commands_per_step']:.2f} | "
