@@ -3,9 +3,11 @@ on loopback UDP against a small test-double bridge built on the protocols codec.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
 import os
+import random
 import re
 import select
 import signal
@@ -552,6 +554,9 @@ def test_sigterm_ends_a_real_time_run_cleanly(tmp_path):
     ["--vehicle", "configs/vehicles/cybership2.toml", "--system-id", "300"],
     ["--vehicle", "configs/vehicles/cybership2.toml", "--truth-log", "/nonexistent/dir/t.csv"],
     ["--vehicle", "configs/vehicles/cybership2.toml", "--link", "udpin:192.0.2.1:14560"],   # not our address
+    ["--vehicle", "configs/vehicles/cybership2.toml", "--vehicles", "0"],
+    ["--vehicle", "configs/vehicles/cybership2.toml", "--vehicles", "2", "--link", "udpout:127.0.0.1:65535"],
+    ["--vehicle", "configs/vehicles/cybership2.toml", "--vehicles", "2", "--truth-log", "t.csv"],
 ])
 def test_bad_input_is_one_sentence_and_exit_2(argv, capsys, monkeypatch):
     monkeypatch.chdir(ROOT)
@@ -589,3 +594,39 @@ def test_bad_input_process_exits_2_with_one_line(tmp_path):
                            text=True, timeout=20)
         assert r.returncode == 2
         assert len(r.stderr.splitlines()) == 1 and "Traceback" not in r.stderr, r.stderr
+
+
+def test_vehicles_n_runs_n_vehicles_in_one_process_each_on_its_own_port(monkeypatch, capsys):
+    """``--vehicles 3``: three plants, each sending its telemetry to the --link port + i and to no other."""
+    monkeypatch.chdir(ROOT)
+    for _ in range(50):
+        base = random.randrange(20000, 60000)
+        socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(4)]
+        try:
+            for i, sock in enumerate(socks):
+                sock.bind(("127.0.0.1", base + i))
+            break
+        except OSError:
+            for sock in socks:
+                sock.close()
+    else:
+        pytest.skip("no 4 consecutive free UDP ports")
+    try:
+        assert main(["--vehicle", "configs/vehicles/bluerov2_heavy.toml", "--link", f"udpout:127.0.0.1:{base}",
+                     "--vehicles", "3", "--duration", "0.2", "--rate", "100"]) == 0
+        err = capsys.readouterr().err
+        for i in range(3):
+            assert f"[udpout:127.0.0.1:{base + i}]" in err and "20 steps" in err
+        received = []
+        for sock in socks:
+            sock.setblocking(False)
+            codec = MavlinkCodec(255, 190)
+            events = []
+            with contextlib.suppress(BlockingIOError):
+                while True:
+                    events += codec.feed(sock.recv(65536), 0.0)
+            received.append(sum(isinstance(e, Odometry) for e in events))
+        assert all(n >= 15 for n in received[:3]) and received[3] == 0, received
+    finally:
+        for sock in socks:
+            sock.close()
