@@ -81,28 +81,6 @@ class LinkSigningCounters:
 #: a tick that left its own deadline in the past (a clock reading that rounds onto a strict deadline) is
 #: retried this much later rather than at once, so that no deadline can spin the loop
 RETICK_GUARD_S = 1e-4
-#: the largest datagram the bridge packs several frames for a GCS into (MAVSDK reads 2048 bytes per datagram;
-#: this stays under a 1500-byte Ethernet MTU)
-MAX_GCS_DATAGRAM = 1200
-
-
-def pack_frames(frames: list[bytes], limit: int) -> list[bytes]:
-    """Whole frames, in order, joined into as few datagrams of at most ``limit`` bytes as they fit in (a
-    frame longer than ``limit`` goes alone)."""
-    datagrams: list[bytes] = []
-    batch: list[bytes] = []
-    size = 0
-    for frame in frames:
-        if batch and size + len(frame) > limit:
-            datagrams.append(b"".join(batch))
-            batch, size = [], 0
-        batch.append(frame)
-        size += len(frame)
-    if batch:
-        datagrams.append(b"".join(batch))
-    return datagrams
-
-
 @dataclass(frozen=True)
 class ServiceConfig:
     gcs_links: tuple[LinkSpec, ...]
@@ -181,8 +159,8 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
     def encode_for_gcs(event: ev.MavlinkEvent) -> bytes:
         return gcs_codec.encode(event, time.time()) if signing is not None else gcs_codec.encode(event)
 
-    # the frames for each GCS link that one callback produced, sent as one datagram (or a few, each at
-    # most MAX_GCS_DATAGRAM bytes) when the callback ends: the actuator datagram does not wait for them
+    # the frames for each GCS link that one callback produced, sent when the callback ends (one datagram
+    # each: MAVProxy, signed, loses frames that share a datagram): the actuator datagram does not wait for them
     gcs_pending: list[list[bytes]] = [[] for _ in config.gcs_links]
 
     def emit(out: Outputs, now: float) -> None:
@@ -208,8 +186,8 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
     def flush_gcs() -> None:
         for link, pending in zip(gcs_links, gcs_pending, strict=True):
             if pending:
-                for datagram in pack_frames(pending, MAX_GCS_DATAGRAM):
-                    link.send(datagram)
+                for frame in pending:
+                    link.send(frame)
                 pending.clear()
 
     # the core's timers run when they are due (`BridgeCore.next_tick_s`), not on a fixed tick
