@@ -46,7 +46,7 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def first_heartbeat_s() -> tuple[float, float]:
+def first_heartbeat_s(root: Path = ROOT) -> tuple[float, float]:
     """Seconds from spawning `gcs-bridge run` to its first HEARTBEAT on the GCS link, and the CPU seconds
     the bridge used until then (what a machine to itself would take, about)."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -54,7 +54,7 @@ def first_heartbeat_s() -> tuple[float, float]:
     sock.settimeout(10.0)
     codec = MavlinkCodec(255, 190)
     t0 = time.perf_counter()
-    bridge = subprocess.Popen(bridge_command(sock.getsockname()[1], free_port()), cwd=ROOT,
+    bridge = subprocess.Popen(bridge_command(sock.getsockname()[1], free_port()), cwd=root,
                               stderr=subprocess.DEVNULL)
     try:
         while True:
@@ -76,12 +76,12 @@ def python_pass_s() -> tuple[float, float]:
     return time.perf_counter() - t0, usage.ru_utime + usage.ru_stime
 
 
-def import_times(top: int = 8) -> list[tuple[str, float]]:
+def import_times(top: int = 8, root: Path = ROOT) -> list[tuple[str, float]]:
     """The top-level imports of a bridge start (``-X importtime``), cumulative ms, largest first."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     bridge = subprocess.Popen([*bridge_command(sock.getsockname()[1], free_port(), "-X", "importtime"),
-                               "--duration", "0.5"], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+                               "--duration", "0.5"], cwd=root, stderr=subprocess.PIPE, text=True)
     _, err = bridge.communicate(timeout=60)
     sock.close()
     rows: dict[str, float] = {}
@@ -95,9 +95,15 @@ def import_times(top: int = 8) -> list[tuple[str, float]]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--root", type=Path, default=ROOT,
+                        help="the checkout whose bridge starts (another one gives a 'before')")
     args = parser.parse_args()
-    floors = [python_pass_s() for _ in range(args.runs)]
-    starts = [first_heartbeat_s() for _ in range(args.runs)]
+    root = args.root.resolve()
+    print(f"load average {os.getloadavg()[0]:.1f}\n")
+    floors, starts = [], []
+    for _ in range(args.runs):     # interleaved: the machine's load moves both alike
+        floors.append(python_pass_s())
+        starts.append(first_heartbeat_s(root))
     floor, floor_cpu = (statistics.median(x) for x in zip(*floors, strict=True))
     start, start_cpu = (statistics.median(x) for x in zip(*starts, strict=True))
     print("| what | median wall s | median CPU s |\n|---|---|---|")
@@ -105,7 +111,7 @@ def main() -> int:
     print(f"| `gcs-bridge run` start → first HEARTBEAT | {start:.3f} | {start_cpu:.3f} |")
     print(f"\n{start / floor:.1f}x the floor by wall clock, {start_cpu / floor_cpu:.1f}x by CPU; target ≤ 1 s"
           "\n\n| top-level import | cumulative ms |\n|---|---|")
-    for name, ms in import_times():
+    for name, ms in import_times(root=root):
         print(f"| {name} | {ms:.0f} |")
     return 0
 
