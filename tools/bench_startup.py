@@ -51,7 +51,7 @@ def first_heartbeat_s(root: Path = ROOT) -> tuple[float, float]:
     the bridge used until then (what a machine to itself would take, about)."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
-    sock.settimeout(10.0)
+    sock.settimeout(30.0)   # a loaded shared machine starts Python slowly
     codec = MavlinkCodec(255, 190)
     t0 = time.perf_counter()
     bridge = subprocess.Popen(bridge_command(sock.getsockname()[1], free_port()), cwd=root,
