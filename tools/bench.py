@@ -34,8 +34,10 @@ WIRE_BENCHES: list[tuple[str, str, list[str], list[str]]] = [
     ("lockstep, armed, against a UDP ping-pong", "bench_lockstep.py", ["--sim-seconds", "60"], ["--sim-seconds", "10"]),
     ("1 kHz deadline and the collector", "bench_deadline.py", ["--samples", "3000"], ["--samples", "1000"]),
     ("start-up: gcs-bridge run to the first HEARTBEAT", "bench_startup.py", ["--runs", "5"], ["--runs", "3"]),
-    ("fleet of separate processes", "bench_fleet.py", ["--processes", "--counts", "10,25", "--seconds", "20"],
-     ["--processes", "--counts", "5", "--seconds", "10"]),
+    ("one bridge process, idle and at 50 Hz", "bench_idle.py", ["--seconds", "10"], ["--seconds", "5"]),
+    ("fleet of separate bridge processes, simulators 50 to a process", "bench_fleet.py",
+     ["--processes", "--counts", "10,25,50,100", "--batch", "50", "--seconds", "20"],
+     ["--processes", "--counts", "5", "--batch", "5", "--seconds", "10"]),
 ]
 
 
