@@ -79,7 +79,10 @@ def measure(root: Path, seconds: float, rate_hz: float) -> tuple[float, float]:
                         pass
                 time.sleep(1.0 / rate_hz if rate_hz > 0 else 0.1)
 
-        run_for(4.0)                      # start-up, first telemetry
+        gcs.settimeout(60.0)              # start-up (slow on a loaded machine): until the first datagram ...
+        gcs.recv(65536)
+        gcs.setblocking(False)
+        run_for(3.0)                      # ... and a little more: first telemetry, its answers
         cpu0, t0 = _cpu_s(bridge.pid), time.monotonic()
         run_for(seconds)
         cpu = (_cpu_s(bridge.pid) - cpu0) / (time.monotonic() - t0) * 100
