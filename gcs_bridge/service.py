@@ -191,12 +191,13 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
                 pending.clear()
 
     # the core's timers run when they are due (`BridgeCore.next_tick_s`), not on a fixed tick
+    stop = asyncio.Event()
     tick_handle: asyncio.TimerHandle | None = None
     tick_at = math.inf
 
     def schedule_tick(due: float) -> None:
         nonlocal tick_handle, tick_at
-        if due < tick_at:
+        if due < tick_at and not stop.is_set():      # no timers once the shutdown has begun
             if tick_handle is not None:
                 tick_handle.cancel()
             tick_at, tick_handle = due, loop.call_at(due, on_tick)
@@ -282,7 +283,6 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
     if config.zenoh is not None:
         zenoh_link, arbiter = _start_zenoh(config.zenoh, core, emit_elsewhere, loop)
 
-    stop = asyncio.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
     if config.duration_s is not None:
