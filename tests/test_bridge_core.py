@@ -458,3 +458,25 @@ def test_modes_the_bridge_cannot_fly_are_refused_not_mapped(rov, params, result)
         assert rov.heartbeat().custom_mode == before          # the heartbeat reports the mode really flown
     else:
         assert rov.heartbeat().custom_mode >> 16 & 0xFF == int(params[1])
+
+
+@pytest.mark.parametrize("wall_per_vehicle_s", [0.1, 3.0])
+def test_the_feed_forward_is_the_same_whether_the_vehicle_runs_faster_or_slower_than_real_time(wall_per_vehicle_s):
+    """A lockstep simulator's clock runs at any speed against the shell's: ν̇_d is taken on the vehicle's
+    clock, so the commands are those of a real-time run, step for step."""
+    def fly(wall_scale):
+        core = BridgeCore(load_vehicle(VEHICLES / "bluerov2_heavy.toml"))
+        armed_core(core)
+        taus = []
+        for k in range(1, 121):                                  # 100 Hz telemetry, a 20 Hz ramp of setpoints
+            t_vehicle = 0.01 * k
+            now = t_vehicle * wall_scale
+            core.on_vehicle(odometry(t_vehicle), now)
+            taus.append(core.view().tau_cmd.copy())
+            if k % 5 == 0:
+                core.on_gcs(velocity_body(0.002 * k, 0.0, 0.0), now + 0.2 * 0.01 * wall_scale)
+        return np.array(taus)
+
+    real_time = fly(1.0)
+    assert np.abs(np.diff(real_time[:, 0])).max() > 0        # the ramp's feed-forward is in the commands
+    np.testing.assert_allclose(fly(wall_per_vehicle_s), real_time, rtol=1e-12, atol=1e-12)

@@ -99,3 +99,13 @@ def test_what_a_velocity_controller_cannot_fly_is_named():
     assert "attitude" in (unflyable(attitude) or "")
     assert unflyable(velocity(0.3, r=0.1)) is None
     assert unflyable(RatesCommand(body_rates_rad_s=(0.0, 0.0, 0.1), thrust=0.5)) is None   # MAVSDK's thrust
+
+
+def test_on_the_vehicle_clock_the_rate_uses_its_interval_and_mixed_clocks_give_none():
+    s = stream()
+    s.accept(velocity(0.0), LIMIT, NONE, 100.0, vehicle_clock_s=7.0)
+    s.accept(velocity(0.1), LIMIT, LIVE, 100.005, vehicle_clock_s=7.05)    # 10x faster than real time
+    alpha = 1.0 - math.exp(-2.0 * math.pi * CUTOFF_HZ * 0.05)
+    np.testing.assert_allclose(s.nu_d_dot(LIVE, 1.0), [alpha * 0.1 / 0.05, 0.0, 0.0])
+    s.accept(velocity(0.3), LIMIT, LIVE, 100.010)                          # the shell's clock: no common interval
+    np.testing.assert_allclose(s.nu_d_dot(LIVE, 1.0), [alpha * 0.1 / 0.05, 0.0, 0.0])

@@ -151,6 +151,7 @@ class BridgeCore:
             telemetry_period_s=self.config.forward_period_s, sys_status_period_s=self.config.heartbeat_period_s,
             actuator_status_period_s=self.config.actuator_status_period_s))
         self._telemetry: TelemetrySample | None = None
+        self._telemetry_interval_s: float | None = None   # between the latest two samples, vehicle clock
         self._nu_d: Array = np.zeros(self.n_dof)
         self._last_control: _LastControl | None = None
         self._last_command: ActuatorCommand | None = None    # what was last sent, and when
@@ -432,7 +433,7 @@ class BridgeCore:
                     else f"setpoint ignored in {name(self.state.mode)}: only {self._offboard_name} follows setpoints")
             out.to_gcs.extend(say(now, f"ignored_{manual}", MavSeverity.NOTICE, text))
             return
-        intake = self._setpoints.accept(setpoint, self._max_twist_full, stream_before, now)
+        intake = self._setpoints.accept(setpoint, self._max_twist_full, stream_before, now, self._vehicle_clock_s(now))
         if intake.clamped:
             self.counters.setpoints_clamped += 1
             out.to_gcs.extend(say(now, "setpoint_clamped", MavSeverity.NOTICE, "setpoint clamped to MAX_* limits"))
@@ -535,6 +536,16 @@ class BridgeCore:
         out.to_gcs.append(change.echo)   # the echo carries the value now in force
 
     # ---------------------------------------------------------------- vehicle side
+    def _vehicle_clock_s(self, now: float) -> float | None:
+        """``now`` on the vehicle's clock: the latest sample's time plus what has passed since it arrived,
+        at most one telemetry interval (a lockstep simulator's clock does not run while it waits); None
+        until the vehicle's time has been seen to advance."""
+        tel, interval = self._telemetry, self._telemetry_interval_s
+        if tel is None or interval is None:
+            return None
+        since = min(max(now - tel.received_s, 0.0), interval)
+        return tel.time_usec * 1e-6 + since
+
     def on_vehicle(self, event: ev.MavlinkEvent, now: float) -> Outputs:
         out = Outputs()
         if isinstance(event, ev.BatteryStatus):       # passed on as the vehicle sent it
@@ -566,6 +577,8 @@ class BridgeCore:
         dt = 0.0 if prev is None else (sample.time_usec - prev.time_usec) * 1e-6
         if prev is not None and dt <= 0:
             self.counters.duplicate_telemetry += 1
+        elif prev is not None:
+            self._telemetry_interval_s = min(dt, self.config.max_control_dt_s)
         dt = min(max(dt, 0.0), self.config.max_control_dt_s)
         self._telemetry = sample
         self._fire(vs.Trigger.TELEMETRY, now, out)

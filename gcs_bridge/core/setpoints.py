@@ -13,6 +13,9 @@ yaw, an attitude target — is refused with the reason (`unflyable`), never drop
 
 ν̇_d is the stream's own derivative: the difference of successive setpoints over their arrival
 interval through the first-order filter of `gcs_bridge.control.rate_filter`, held between arrivals.
+The interval is measured on the vehicle's clock when the caller gives one (the bridge does once
+telemetry flows), so that a lockstep simulator running faster or slower than real time gets the
+same ν̇_d as in real time; arrivals stamped on different clocks give no rate.
 Differentiating the held ν_d at the control rate would turn every 20 Hz step into a pulse that M ν̇_d
 passes straight to the thrusters. A GCS's acceleration feed-forward, when it sends one, replaces the
 linear part.
@@ -68,8 +71,8 @@ class Intake:
 class SetpointStreamData:
     """The numbers of the setpoint stream; the caller says which `SetpointStream` state it is in."""
 
-    __slots__ = ("_derivative_cutoff_hz", "_reduce", "feed_forward", "lost_at_s", "received_s", "twist",
-                 "twist_at_loss", "twist_rate")
+    __slots__ = ("_derivative_cutoff_hz", "_reduce", "feed_forward", "lost_at_s", "rate_stamp", "received_s",
+                 "twist", "twist_at_loss", "twist_rate")
 
     def __init__(self, reduce: Reduce, derivative_cutoff_hz: float) -> None:
         self._reduce = reduce
@@ -78,13 +81,14 @@ class SetpointStreamData:
         self.twist_rate: Array = _ZERO6           # its filtered derivative
         self.feed_forward: Array | None = None    # the GCS's ν̇_d (controlled DOFs), when it sent one
         self.received_s: float | None = None      # arrival of the latest setpoint (shell clock)
+        self.rate_stamp: tuple[bool, float] | None = None   # (on the vehicle's clock, its time) for ν̇_d
         self.lost_at_s: float | None = None       # when the stream was declared lost
         self.twist_at_loss: Array = _ZERO6
 
     def accept(self, cmd: TwistCommand | RatesCommand | ManualTwist, limit: Array, stream: SetpointStream,
-               now: float) -> Intake:
+               now: float, vehicle_clock_s: float | None = None) -> Intake:
         """Merge one setpoint into the twist (``limit``: 6-DOF MAX_* values; ``stream``: the state
-        before this setpoint)."""
+        before this setpoint; ``vehicle_clock_s``: its arrival on the vehicle's clock, if known)."""
         live = stream is SetpointStream.LIVE
         twist = self.twist.copy() if live else np.zeros(6)
         feed_forward: Array | None = None
@@ -106,8 +110,9 @@ class SetpointStreamData:
             if r is not None:
                 twist[5] = r
         clamped = np.clip(twist, -limit, limit)
-        if live and self.received_s is not None:
-            gap = now - self.received_s
+        stamp = (True, vehicle_clock_s) if vehicle_clock_s is not None else (False, now)
+        if live and self.rate_stamp is not None and self.rate_stamp[0] == stamp[0]:
+            gap = stamp[1] - self.rate_stamp[1]
             if gap > MIN_RATE_INTERVAL_S:
                 alpha = first_order_gain(self._derivative_cutoff_hz, gap)
                 self.twist_rate = self.twist_rate + alpha * ((clamped - self.twist) / gap - self.twist_rate)
@@ -120,6 +125,7 @@ class SetpointStreamData:
         else:
             self.feed_forward = None
         self.received_s = now
+        self.rate_stamp = stamp
         self.lost_at_s = None
         return Intake(clamped=bool(np.any(clamped != twist)))
 
