@@ -129,12 +129,6 @@ def _rss_mb(pid: int) -> float:
     return float("nan")
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _gcs_thread(gcs_ports: list[int]) -> tuple[list[Any], threading.Thread]:
     """One GCS for every bridge, in a thread: arm each in OFFBOARD, then stream (0.3, 0, 0.1, 0, 0, 0.1) at
     20 Hz until its ``duration_s`` is set to 0."""
@@ -162,11 +156,12 @@ def _wait(condition: Callable[[], bool], timeout_s: float) -> bool:
 
 
 def _free_udp_ports(count: int) -> int:
-    """The first of ``count`` consecutive UDP ports on 127.0.0.1 that are free now."""
+    """The first of ``count`` consecutive UDP ports on 127.0.0.1 that are free now, below Linux's ephemeral
+    range (32768-60999), where the bridges' and simulators' own sockets land while the fleet starts."""
     import random
 
     for _ in range(200):
-        base = random.randrange(20000, 60000 - count)
+        base = random.randrange(10000, 32768 - count)
         socks = []
         try:
             for port in range(base, base + count):
@@ -211,12 +206,13 @@ def processes(n: int, rate_hz: float, seconds: float, endpoint: str, batch: int 
     gcs_ports = []
     gcss: list[Any] = []
     gcs_thread: threading.Thread | None = None
+    gcs_base = _free_udp_ports(n)
     try:
         for first in range(0, n, batch):
             count = min(batch, n - first)
             base = _free_udp_ports(count)
             for i in range(first, first + count):
-                gcs = _free_udp_port()
+                gcs = gcs_base + i
                 gcs_ports.append(gcs)
                 with open(Path(logs.name) / f"bridge{i}.err", "wb") as err:
                     bridges.append(subprocess.Popen(
