@@ -45,6 +45,8 @@ import zenoh
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from process_group import cpu_s, free_port, rss_mb  # noqa: E402
+
 from gcs_bridge.core.bridge import BridgeCore  # noqa: E402
 from gcs_bridge.model import load_vehicle  # noqa: E402
 from gcs_bridge.zenoh_link import ZenohLink  # noqa: E402
@@ -53,18 +55,17 @@ from protocols.mavlink import events as ev  # noqa: E402
 PERIOD_S = 0.02
 
 
-def free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def run(n: int, seconds: float, endpoint: str, params) -> dict[str, float]:  # type: ignore[no-untyped-def]
+def _client_session(endpoint: str) -> zenoh.Session:
+    """A zenoh client of the router at ``endpoint`` (no multicast scouting)."""
     conf = zenoh.Config()
     conf.insert_json5("mode", '"client"')
     conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
     conf.insert_json5("scouting/multicast/enabled", "false")
-    sub_session = zenoh.open(conf)
+    return zenoh.open(conf)
+
+
+def run(n: int, seconds: float, endpoint: str, params) -> dict[str, float]:  # type: ignore[no-untyped-def]
+    sub_session = _client_session(endpoint)
     counts: dict[str, int] = {}
     lock = threading.Lock()
 
@@ -112,21 +113,6 @@ def run(n: int, seconds: float, endpoint: str, params) -> dict[str, float]:  # t
     sub_session.close()
     return {"n": n, "per_vehicle_us": float(np.median(per_vehicle)), "budget_share": float(np.median(shares)),
             "overruns": overruns, "cycles": cycles, "delivered": delivered}
-
-
-def _cpu_s(pid: int) -> float:
-    """utime + stime of a process, s."""
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def _rss_mb(pid: int) -> float:
-    with open(f"/proc/{pid}/status") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024
-    return float("nan")
 
 
 def _gcs_thread(gcs_ports: list[int]) -> tuple[list[Any], threading.Thread]:
@@ -182,11 +168,7 @@ def processes(n: int, rate_hz: float, seconds: float, endpoint: str, batch: int 
     """N bridge processes and their simulators (``batch`` vehicles per `sim-vehicle --vehicles` process)
     through the router; see the module docstring."""
     vehicle = "configs/vehicles/bluerov2_heavy.toml"
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    session = zenoh.open(conf)
+    session = _client_session(endpoint)
     counts: dict[str, int] = {}
     seen: set[str] = set()
     lock = threading.Lock()
@@ -238,14 +220,14 @@ def processes(n: int, rate_hz: float, seconds: float, endpoint: str, batch: int 
         armed = lambda: sum(1 for g in gcss if g.acks.get(400) == 0)  # noqa: E731 - COMMAND_ACK of ARM accepted
         _wait(lambda: armed() >= n, 40.0)
         time.sleep(2.0)
-        cpu0 = [_cpu_s(p.pid) for p in (*bridges, *sims)]
+        cpu0 = [cpu_s(p.pid) for p in (*bridges, *sims)]
         t0 = time.monotonic()
         counting.set()
         time.sleep(seconds)
         counting.clear()
         window = time.monotonic() - t0
-        cpu1 = [_cpu_s(p.pid) for p in (*bridges, *sims)]
-        rss = [_rss_mb(p.pid) for p in (*bridges, *sims)]
+        cpu1 = [cpu_s(p.pid) for p in (*bridges, *sims)]
+        rss = [rss_mb(p.pid) for p in (*bridges, *sims)]
         n_armed = armed()
         with lock:
             delivered = sum(counts.get(f"p{i}", 0) for i in range(n)) / (n * min(rate_hz, 50.0) * window)
@@ -305,7 +287,7 @@ def main() -> int:
                               args.root.resolve())
     args.counts = args.counts or "1,10,25,50,100"
     args.seconds = args.seconds or 4.0
-    port = free_tcp_port()
+    port = free_port(socket.SOCK_STREAM)
     endpoint = f"tcp/127.0.0.1:{port}"
     router = subprocess.Popen([sys.executable, str(ROOT / "tools" / "zenoh_router.py"), "--listen", endpoint],
                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
@@ -325,7 +307,7 @@ def main() -> int:
 
 
 def main_processes(counts: str, seconds: float, rate_hz: float, batch: int = 1, bridge_root: Path = ROOT) -> int:
-    port = free_tcp_port()
+    port = free_port(socket.SOCK_STREAM)
     endpoint = f"tcp/127.0.0.1:{port}"
     router = subprocess.Popen([sys.executable, str(ROOT / "tools" / "zenoh_router.py"), "--listen", endpoint],
                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)

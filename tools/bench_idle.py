@@ -21,25 +21,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from process_group import cpu_s, rss_mb  # noqa: E402
+
 from protocols.mavlink import events as ev  # noqa: E402
 from protocols.mavlink.codec import MavlinkCodec  # noqa: E402
 from protocols.mavlink.enums import MavFrame  # noqa: E402
 
 BRIDGE_VEHICLE = "configs/vehicles/bluerov2_heavy.toml"
-
-
-def _cpu_s(pid: int) -> float:
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def _rss_mb(pid: int) -> float:
-    with open(f"/proc/{pid}/status") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024
-    return float("nan")
 
 
 def measure(root: Path, seconds: float, rate_hz: float) -> tuple[float, float]:
@@ -83,10 +71,10 @@ def measure(root: Path, seconds: float, rate_hz: float) -> tuple[float, float]:
         gcs.recv(65536)
         gcs.setblocking(False)
         run_for(3.0)                      # ... and a little more: first telemetry, its answers
-        cpu0, t0 = _cpu_s(bridge.pid), time.monotonic()
+        cpu0, t0 = cpu_s(bridge.pid), time.monotonic()
         run_for(seconds)
-        cpu = (_cpu_s(bridge.pid) - cpu0) / (time.monotonic() - t0) * 100
-        return cpu, _rss_mb(bridge.pid)
+        cpu = (cpu_s(bridge.pid) - cpu0) / (time.monotonic() - t0) * 100
+        return cpu, rss_mb(bridge.pid)
     finally:
         bridge.terminate()
         bridge.wait(10)

@@ -15,12 +15,13 @@ from __future__ import annotations
 import argparse
 import os
 import re
-import socket
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from process_group import cpu_s, free_port
 
 ROOT = Path(__file__).resolve().parent.parent
 VEHICLE = "configs/vehicles/bluerov2_heavy.toml"
@@ -74,12 +75,6 @@ asyncio.run(main())
 """
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 def pingpong_rate(seconds: float) -> tuple[float, float]:
     """Round trips per second of a bare asyncio UDP ping-pong between two processes, and the CPU time
     both spend per round trip (µs; user + system, what a quiet machine's rate would be bounded by)."""
@@ -97,12 +92,6 @@ def pingpong_rate(seconds: float) -> tuple[float, float]:
     finally:
         pong.terminate()
         pong.wait(10)
-
-
-def _cpu_s(pid: int) -> float:
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _run_cpu_s(argv: list[str], cwd: Path) -> tuple[float, str]:
@@ -133,10 +122,10 @@ def lockstep(sim_seconds: float, root: Path = ROOT) -> dict[str, object]:
         # the simulator's start-up CPU, to take off its total (a real-time run of one step, to a port
         # nobody listens on: the bridge must not see its telemetry)
         startup_cpu, _ = _run_cpu_s([*sim_argv[:-1], f"udpout:127.0.0.1:{free_port()}", "--duration", "0.01"], root)
-        bridge_cpu0 = _cpu_s(bridge.pid)
+        bridge_cpu0 = cpu_s(bridge.pid)
         sim_cpu, sim_err = _run_cpu_s([*sim_argv, "--lockstep", "--start-when-armed", "--duration", str(sim_seconds)],
                                       root)
-        bridge_cpu = _cpu_s(bridge.pid) - bridge_cpu0
+        bridge_cpu = cpu_s(bridge.pid) - bridge_cpu0
     finally:
         scripted.terminate()
         scripted.wait(10)

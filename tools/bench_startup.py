@@ -23,6 +23,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from process_group import cpu_s, free_port  # noqa: E402
+
 from protocols.mavlink import events as ev  # noqa: E402
 from protocols.mavlink.codec import MavlinkCodec  # noqa: E402
 
@@ -32,18 +34,6 @@ VEHICLE = "configs/vehicles/bluerov2_heavy.toml"
 def bridge_command(gcs_port: int, vehicle_port: int, *python_flags: str) -> list[str]:
     return [sys.executable, *python_flags, "-m", "gcs_bridge.cli", "run", "--vehicle", VEHICLE,
             "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--vehicle-link", f"udpin:127.0.0.1:{vehicle_port}"]
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _cpu_s(pid: int) -> float:
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def first_heartbeat_s(root: Path = ROOT) -> tuple[float, float]:
@@ -60,7 +50,7 @@ def first_heartbeat_s(root: Path = ROOT) -> tuple[float, float]:
         while True:
             data = sock.recv(65536)
             if any(isinstance(e, ev.Heartbeat) for e in codec.feed(data, 0.0)):
-                return time.perf_counter() - t0, _cpu_s(bridge.pid)
+                return time.perf_counter() - t0, cpu_s(bridge.pid)
     finally:
         bridge.terminate()
         bridge.wait(10)
