@@ -56,6 +56,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "byte for byte whenever the GCS arms)")
     p.add_argument("--lockstep", action="store_true",
                    help="advance only on the HIL_ACTUATOR_CONTROLS answering each ODOMETRY (deterministic)")
+    p.add_argument("--max-real-time-factor", type=float, default=None, metavar="X",
+                   help="with --lockstep: run no faster than X times real time (1 = real time), so that a "
+                        "ground station's setpoints meet the step they belong to (default: as fast as the "
+                        "bridge answers)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="simulated seconds to run, then exit 0 (default: until SIGINT/SIGTERM)")
     p.add_argument("--mass-scale", type=float, default=1.0, metavar="S",
@@ -142,7 +146,7 @@ def scenario_from_args(args: argparse.Namespace) -> SimConfig:
         thruster_time_constant_s=args.thruster_time_constant, actuator_timeout_s=args.actuator_timeout,
         noise=SensorNoise.parse(args.noise) if args.noise is not None else SensorNoise(), seed=args.seed,
         system_id=args.system_id, lockstep=args.lockstep, start_when_armed=args.start_when_armed,
-        duration_s=args.duration,
+        duration_s=args.duration, max_real_time_factor=args.max_real_time_factor,
         failures=tuple(ThrusterFailure.parse(f) for f in args.fail_thruster))
 
 
@@ -175,6 +179,8 @@ def _banner(vehicle: SimulatedVehicle, link: LinkSpec) -> str:
     n = vehicle.actuation.n_thrusters
     actuation = f"{n} thrusters" if n else "wrench box"
     mode = "lockstep" if config.lockstep else "real time"
+    if config.max_real_time_factor is not None:
+        mode += f" at most {config.max_real_time_factor:g}x real time"
     return f"{PROG}: {params.name} ({params.kind}, {actuation}) on {link}, {config.rate_hz:g} Hz, {mode}"
 
 

@@ -94,6 +94,7 @@ class SimConfig:
     lockstep: bool = False
     start_when_armed: bool = False   # lockstep: hold at t = 0 until the first armed command arrives
     lockstep_resend_s: float = 0.2
+    max_real_time_factor: float | None = None   # lockstep: no faster than this multiple of real time
     duration_s: float | None = None
     failures: tuple[ThrusterFailure, ...] = ()
 
@@ -117,12 +118,21 @@ class SimConfig:
                     raise ScenarioError(f"{name} {value:g} Hz is above the step rate {self.rate_hz:g} Hz")
         if self.duration_s is not None:
             positive("duration", self.duration_s)
+        if self.max_real_time_factor is not None:
+            positive("max real-time factor", self.max_real_time_factor)
+            if not self.lockstep:
+                raise ScenarioError("a max real-time factor paces lockstep only (real time runs at 1)")
         if not 1 <= self.system_id <= 255:
             raise ScenarioError(f"system id must be in 1..255, got {self.system_id}")
 
     @property
     def dt_s(self) -> float:
         return 1.0 / self.rate_hz
+
+    @property
+    def lockstep_pace_s(self) -> float:
+        """Least wall time between lockstep steps (0: as fast as the bridge answers)."""
+        return 0.0 if self.max_real_time_factor is None else self.dt_s / self.max_real_time_factor
 
     @property
     def odometry_rate_hz(self) -> float:

@@ -76,7 +76,7 @@ class VehicleNode:
         self.truth_zenoh = truth_zenoh   # a started TruthPublisher, or None (ground truth on zenoh)
         self.config = vehicle.config
         self.codec = MavlinkCodec(self.config.system_id, MavComponent.AUTOPILOT1)
-        self.gate = LockstepGate(self.config.lockstep_resend_s)
+        self.gate = LockstepGate(self.config.lockstep_resend_s, self.config.lockstep_pace_s)
         self.summary = RunSummary()
         self._link: UdpLink | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -185,7 +185,11 @@ class VehicleNode:
                 if self._t_first_s is None:
                     self._t_first_s = now
                 self.vehicle.receive(event, self.vehicle.t_s)
-                self._advance_lockstep()
+                delay = self.gate.release_s(now) - now
+                if delay > 0:
+                    self._loop.call_later(delay, self._advance_unless_stopping)
+                else:
+                    self._advance_lockstep()
         self.summary.busy_s += time.perf_counter() - busy_from
 
     def _loop_time(self) -> float:
@@ -234,6 +238,11 @@ class VehicleNode:
                 return
             if self._send_and_wait():
                 return
+
+    def _advance_unless_stopping(self) -> None:
+        """A paced step's release (the run may have ended while it waited)."""
+        if not self._stopping:
+            self._advance_lockstep()
 
     async def _resend_while_waiting(self) -> None:
         loop = self._loop

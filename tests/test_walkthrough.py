@@ -27,26 +27,27 @@ TUNE = ["--law", "transformed", "--cases", "nominal", "--budget", "1", "--popsiz
 HELD_OUT = ["--validation-only", "--validation", "20", "--amplitude", "1.0", "--seed", "5"]
 
 
-# ν̇_d from the setpoint stream is the setpoints' difference over their arrival interval on the bridge's
-# clock: in lockstep, some times faster than real time and by as much as the load allows, it is that many
-# times too large and lasts that many times too long in vehicle time. Both files fly with it all but off.
-DERIVATIVE_CUTOFF_HZ = 0.05
+# The GCS is outside the lockstep: it answers each ODOMETRY the bridge forwards with the setpoint of that
+# vehicle time, which must reach the bridge before the next step's telemetry. Paced at real time, it has
+# a whole 20 ms step for that, so a flight of a file is the same flight every time (docs/your-own-vehicle.md).
+PROFILE_REAL_TIME_FACTOR = 1.0
 
 
 def fly_profile(vehicle_file, sets, directory) -> np.ndarray:
     """The held-out profile through sim-vehicle (the perturbed truth) and `gcs-bridge run --vehicle
     vehicle_file`, in lockstep; returns the tracking error ν − ν_d (T, 6) of the bridge's log, armed rows.
 
-    The GCS is not in the lockstep: its setpoints meet the simulator's steps where the machine lets
-    them, so two flights of one file differ (docs/identification.md, "Run to run")."""
+    The simulator is paced at PROFILE_REAL_TIME_FACTOR: unpaced, the GCS's setpoints would meet the
+    simulator's steps where the machine lets them, and two flights of one file would differ."""
     directory.mkdir()
     gcs_port, vehicle_port = free_udp_port(), free_udp_port()
     log = directory / "profile.csv"
     sim = ["-m", "sim_vehicle.cli", "--vehicle", str(BLUEROV), "--link", f"udpout:127.0.0.1:{vehicle_port}",
-           "--lockstep", "--start-when-armed", "--rate", str(RATE_HZ), "--noise", NOISE, "--seed", "11", *sets]
+           "--lockstep", "--max-real-time-factor", str(PROFILE_REAL_TIME_FACTOR), "--start-when-armed",
+           "--rate", str(RATE_HZ), "--noise", NOISE, "--seed", "11", *sets]
     bridge = ["-m", "gcs_bridge.cli", "run", "--vehicle", str(vehicle_file), "--gcs", f"udpout:127.0.0.1:{gcs_port}",
               "--vehicle-link", f"udpin:127.0.0.1:{vehicle_port}", "--log", str(log), "--telemetry-timeout", "5",
-              "--setpoint-timeout", "3", "--set", f"controller.setpoint_derivative_cutoff_hz={DERIVATIVE_CUTOFF_HZ}"]
+              "--setpoint-timeout", "3"]
     with processes(("sim", sim), ("bridge", bridge), tmp=directory):
         gcs = start("excite", ["-m", "gcs_bridge.cli", "excite", "--vehicle", str(BLUEROV), "--link",
                                f"udpin:127.0.0.1:{gcs_port}", "--telemetry-silence", "5", *HELD_OUT], directory)
