@@ -146,11 +146,15 @@ class ExcitationGcs:
         self.target = target_system
         self.setpoint_period_s = 1.0 / setpoint_rate_hz
         self.link: UdpLink | None = None
+        self.new_telemetry = asyncio.Event()
 
     def on_datagram(self, data: bytes) -> None:
         now = time.monotonic()
+        latest = self.monitor.vehicle_time_s
         for event in self.codec.feed(data, now):
             self.monitor.observe(event, now)
+        if self.monitor.vehicle_time_s != latest:
+            self.new_telemetry.set()
 
     def send(self, event: ev.MavlinkEvent) -> None:
         assert self.link is not None
@@ -169,16 +173,20 @@ class ExcitationGcs:
         self.send(ev.Heartbeat(type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4))  # a GCS
 
     def twist(self, nu: Array, t_ms: int) -> None:
+        """The six components as a velocity and a body-rate setpoint in one datagram: the bridge then
+        takes both halves at one instant, whatever the machine's load."""
         from protocols.mavlink import events as ev
 
-        self.send(ev.SetPositionTargetLocalNed(time_boot_ms=t_ms % 2**32, coordinate_frame=FRAME_BODY_FRD,
-                                               type_mask=MASK_VELOCITY_YAW_RATE,
-                                               velocity_m_s=(float(nu[0]), float(nu[1]), float(nu[2])),
-                                               yaw_rate_rad_s=float(nu[5]), target_system=self.target,
-                                               target_component=1))
-        self.send(ev.SetAttitudeTarget(time_boot_ms=t_ms % 2**32, type_mask=MASK_ROLL_PITCH_RATES,
-                                       q=(0.0, 0.0, 0.0, 0.0), body_rates_rad_s=(float(nu[3]), float(nu[4]), 0.0),
-                                       thrust=0.0, target_system=self.target, target_component=1))
+        assert self.link is not None
+        velocity = self.codec.encode(ev.SetPositionTargetLocalNed(
+            time_boot_ms=t_ms % 2**32, coordinate_frame=FRAME_BODY_FRD, type_mask=MASK_VELOCITY_YAW_RATE,
+            velocity_m_s=(float(nu[0]), float(nu[1]), float(nu[2])), yaw_rate_rad_s=float(nu[5]),
+            target_system=self.target, target_component=1))
+        rates = self.codec.encode(ev.SetAttitudeTarget(
+            time_boot_ms=t_ms % 2**32, type_mask=MASK_ROLL_PITCH_RATES, q=(0.0, 0.0, 0.0, 0.0),
+            body_rates_rad_s=(float(nu[3]), float(nu[4]), 0.0), thrust=0.0, target_system=self.target,
+            target_component=1))
+        self.link.send(velocity + rates)
 
     async def run(self, link_text: str, stop: asyncio.Event) -> int:
         self.link = await UdpLink.open(parse_link(link_text), self.on_datagram)
@@ -219,7 +227,7 @@ class ExcitationGcs:
         duration = self.programme.duration_s
         print(f"gcs-bridge excite: armed; flying {len(self.programme.segments)} segments, {duration:g} s of "
               "vehicle time", file=sys.stderr)
-        last_sent_vehicle = -math.inf
+        last_sent_tick = -1
         last_sent_wall = last_heartbeat = time.monotonic()
         segment_shown = None
         while True:
@@ -235,14 +243,20 @@ class ExcitationGcs:
             if now - last_heartbeat >= 1.0:
                 last_heartbeat = now
                 self.heartbeat()
-            if t - last_sent_vehicle >= self.setpoint_period_s or now - last_sent_wall >= 0.1:
-                self.twist(self.programme.twist(t), int(1000 * t))
-                last_sent_vehicle, last_sent_wall = t, now
+            # setpoints on a fixed grid of vehicle time: a telemetry sample this GCS did not get to see in
+            # time delays a setpoint, it does not move the grid and change every value after it
+            tick = math.floor(t / self.setpoint_period_s + 1e-6)
+            if tick > last_sent_tick or now - last_sent_wall >= 0.1:
+                t_tick = tick * self.setpoint_period_s
+                self.twist(self.programme.twist(t_tick), round(1000 * t_tick))
+                last_sent_tick, last_sent_wall = tick, now
                 segment = next((s.label for s in self.programme.segments if s.start_s <= t < s.end_s), None)
                 if segment != segment_shown and segment is not None:
                     segment_shown = segment
                     print(f"gcs-bridge excite: t = {t:6.1f} s  {segment}", file=sys.stderr)
-            await _wait(stop, 0.002)
+            # answer each telemetry sample as it arrives (the next step may follow it within milliseconds)
+            self.new_telemetry.clear()
+            await _wait(self.new_telemetry, 0.02)
         stopped_by = mon.stop_reason
         mon.end_flying()
         for _ in range(5):
@@ -263,9 +277,9 @@ class ExcitationGcs:
             self.command(MavCmd.COMPONENT_ARM_DISARM, 0.0)
 
 
-async def _wait(stop: asyncio.Event, seconds: float) -> None:
+async def _wait(event: asyncio.Event, seconds: float) -> None:
     with contextlib.suppress(TimeoutError):
-        await asyncio.wait_for(stop.wait(), seconds)
+        await asyncio.wait_for(event.wait(), seconds)
 
 
 def add_excite_parser(sub: Any) -> None:
