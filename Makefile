@@ -34,11 +34,10 @@ paper: bytecode
 
 # lint and type checks first (seconds), then the suite on two workers
 test: lint
-	MPLBACKEND=Agg $(PY) -m pytest -n 2 --dist loadgroup -m "not identification_chain"
+	MPLBACKEND=Agg $(PY) -m pytest -n 2 --dist loadgroup
 
-# the process tests of docs/your-own-vehicle.md, sharing one excitation flight: excite -> identify, and on
-# to tune -> run. Out of `make test`: they passed 9 of 10 runs alone at load 5-11 on the shared 2 cores,
-# and failed inside a full suite at load 15 (docs/identification.md, "Run to run")
+# the process tests of docs/your-own-vehicle.md alone (they are in `make test` too), sharing one excitation
+# flight: excite -> identify, and on to tune -> run
 test-identification: bytecode
 	MPLBACKEND=Agg $(PY) -m pytest -m identification_chain tests/test_identification_chain.py tests/test_walkthrough.py
 

@@ -19,10 +19,15 @@ from gcs_bridge.model import load_vehicle
 from tests.identification_flight import BLUEROV, NOISE, RATE_HZ, identified_file, perturbed_flight
 from tests.sitl import free_udp_port, processes, start
 
-# tune: the sampled loop of this SITL (lockstep: no command delay; the simulator's 50 ms thruster lag),
-# one generation from around the identified file's gains, on the nominal (= identified) plant only
-TUNE = ["--law", "transformed", "--cases", "nominal", "--budget", "1", "--popsize", "1", "--duration", "6",
-        "--rate", str(RATE_HZ), "--delay", "0", "--seed", "0", "--no-figures", "--quiet"]
+# tune: the sampled loop of this SITL (lockstep: no command delay; the simulator's 50 ms thruster lag;
+# excite's 25 Hz setpoints), one generation on the identified plant only, for tracking alone at the
+# amplitude the profile flies. With the default weights a generation this short trades tracking for effort
+# and settling, and a 6 s training profile let one seed pick gains that fit it and little else
+# (docs/your-own-vehicle.md, "Tested").
+TUNE = ["--law", "transformed", "--cases", "nominal", "--budget", "1", "--popsize", "1", "--duration", "12",
+        "--amplitude", "1.0", "--rate", str(RATE_HZ), "--delay", "0", "--setpoint-rate", "25",
+        "--w-effort", "0", "--w-chatter", "0", "--w-saturation", "0", "--w-settling", "0",
+        "--seed", "0", "--no-figures", "--quiet"]
 # the held-out profile: every DOF at once, a multisine with phases neither identification nor tuning saw
 HELD_OUT = ["--validation-only", "--validation", "20", "--amplitude", "1.0", "--seed", "5"]
 
@@ -33,9 +38,10 @@ HELD_OUT = ["--validation-only", "--validation", "20", "--amplitude", "1.0", "--
 PROFILE_REAL_TIME_FACTOR = 1.0
 
 
-def fly_profile(vehicle_file, sets, directory) -> np.ndarray:
+def fly_profile(vehicle_file, sets, directory) -> tuple[np.ndarray, np.ndarray]:
     """The held-out profile through sim-vehicle (the perturbed truth) and `gcs-bridge run --vehicle
-    vehicle_file`, in lockstep; returns the tracking error ν − ν_d (T, 6) of the bridge's log, armed rows.
+    vehicle_file`, in lockstep; returns ν_d and the tracking error ν − ν_d (T, 6) of the bridge's log, from
+    the first setpoint to the last.
 
     The simulator is paced at PROFILE_REAL_TIME_FACTOR: unpaced, the GCS's setpoints would meet the
     simulator's steps where the machine lets them, and two flights of one file would differ."""
@@ -59,7 +65,8 @@ def fly_profile(vehicle_file, sets, directory) -> np.ndarray:
     flown = parse_flight_log(log.read_text(), log.name, load_vehicle(vehicle_file).dofs)
     moving = np.any(flown.nu_d != 0.0, axis=1)
     first, last = np.flatnonzero(moving)[[0, -1]]      # from the first setpoint to the last
-    return flown.nu[first:last + 1] - flown.nu_d[first:last + 1]
+    nu_d = flown.nu_d[first:last + 1]
+    return nu_d, flown.nu[first:last + 1] - nu_d
 
 
 def normalised_rms(error: np.ndarray, max_twist: np.ndarray) -> float:
@@ -79,12 +86,16 @@ def test_the_identified_and_tuned_file_tracks_a_held_out_profile_better_than_the
     tuned.write_text(with_fragment(identified.read_text(), gains.read_text(), str(gains)))
 
     base = load_vehicle(BLUEROV)
-    nominal_error = fly_profile(BLUEROV, flight.sets, tmp_path / "nominal")
-    tuned_error = fly_profile(tuned, flight.sets, tmp_path / "tuned")
+    nominal_setpoints, nominal_error = fly_profile(BLUEROV, flight.sets, tmp_path / "nominal")
+    tuned_setpoints, tuned_error = fly_profile(tuned, flight.sets, tmp_path / "tuned")
+    rows = min(len(nominal_setpoints), len(tuned_setpoints))
+    same_setpoints = float(np.mean(np.all(nominal_setpoints[:rows] == tuned_setpoints[:rows], axis=1)))
     nominal_rms = normalised_rms(nominal_error, base.max_twist)
     tuned_rms = normalised_rms(tuned_error, base.max_twist)
-    per_dof = {d: (float(np.sqrt(np.mean(nominal_error[:, i] ** 2))), float(np.sqrt(np.mean(tuned_error[:, i] ** 2))))
-               for i, d in enumerate(base.dofs)}
-    print(f"held-out RMS |nu - nu_d| / max_twist: nominal {nominal_rms:.4f}, identified + tuned {tuned_rms:.4f}; "
-          f"per DOF (nominal, tuned): {per_dof}")
-    assert tuned_rms < 0.95 * nominal_rms, (nominal_rms, tuned_rms, per_dof)
+    per_dof = {d: (round(float(np.sqrt(np.mean(nominal_error[:, i] ** 2))), 4),
+                   round(float(np.sqrt(np.mean(tuned_error[:, i] ** 2))), 4)) for i, d in enumerate(base.dofs)}
+    print(f"held-out RMS |nu - nu_d| / max_twist: nominal {nominal_rms:.4f}, identified + tuned {tuned_rms:.4f} "
+          f"({tuned_rms / nominal_rms - 1:+.1%}); per DOF (nominal, tuned): {per_dof}; setpoint rows the same in "
+          f"both flights: {same_setpoints:.1%}")
+    # flights of one file scatter by up to 3.4 % (docs/your-own-vehicle.md): the margin is three times that
+    assert tuned_rms < 0.9 * nominal_rms, (nominal_rms, tuned_rms, per_dof)
