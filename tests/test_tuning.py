@@ -150,3 +150,26 @@ def test_one_sample_delay_applies_each_command_one_period_later(heavy):
     # the delayed loop's second period runs under the first command
     first = run[1].commands[0, 0]
     assert np.any(first != 0)
+
+
+@pytest.mark.parametrize("name", ["bluerov2_heavy", "cybership2"])
+def test_state_major_steps_are_step_plant_member_by_member(name):
+    """The tuning loop's RK4 (`BatchPlant`, state-major) against `step_plant` of each scaled truth model."""
+    params = load_vehicle(VEHICLES / f"{name}.toml")
+    model = params.model()
+    cases = [CASES["nominal"], CASES["inertia0.5"], PlantCase("all", 1.2, 0.7, 0.8), PlantCase("heavy", 0.9, 1.3, 1.4)]
+    plants = truth_plants(model, cases)
+    rng = np.random.default_rng(7)
+    n = model.n_dof
+    x = np.stack([initial_state(euler_rad=rng.normal(0, 0.5, 3), nu=model.embed(rng.normal(0, 0.8, n)))
+                  for _ in cases])
+    tau = rng.normal(0, 30, (len(cases), n))
+    stepped = plants.state_major.step(np.ascontiguousarray(x.T), np.ascontiguousarray(tau.T), 0.005).T
+    for j, c in enumerate(cases):
+        s = c.damping_scale
+        truth = replace(model, M_RB_full=model.M_RB_full * c.rigid_body_scale,
+                        M_A_full=model.M_A_full * c.added_mass_scale, D_L_full=model.D_L_full * s,
+                        D_quadratic_full=model.D_quadratic_full * s, D_cubic_full=model.D_cubic_full * s)
+        ref = step_plant(truth, x[j], tau[j], 0.005)
+        assert np.abs(stepped[j] - ref).max() <= 1e-12 * np.abs(ref).max(), c.name
+        assert np.abs(stepped[j] - x[j]).max() > 1e-4      # the step moved the state

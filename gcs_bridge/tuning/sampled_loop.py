@@ -41,9 +41,9 @@ from gcs_bridge.control.rate_filter import first_order_gain
 from gcs_bridge.core.actuation import THRUST_RESOLUTION_N
 from gcs_bridge.core.assembly import make_controller
 from gcs_bridge.model import VehicleModel, VehicleParams
-from gcs_bridge.model.dynamics import coriolis_from_mass, matvec
 from gcs_bridge.model.effectiveness import effectiveness_matrix
 from gcs_bridge.model.plant import NU, Q_NB, STATE_SIZE, attitude_matrix, step_plant
+from gcs_bridge.tuning.batch_plant import BatchPlant
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -97,56 +97,24 @@ NOMINAL = PlantCase("nominal")
 class _PlantBatch(VehicleModel):
     """A batch of truth plants that differ from ``nominal`` only by the scales of `PlantCase`.
 
-    Every term is linear in what a case scales, so ν̇ is evaluated with a few shared matrix products
-    instead of per-member ones: C(ν)ν = s_RB·C_RB(ν)ν + s_A·C_A(ν)ν (C is linear in M, Fossen's `m2c`
-    form), D(ν)ν × s_D, g unchanged (the weight is kept); only M⁻¹ is per member. The base class holds
-    the batched M; tests check `acceleration` against `VehicleModel.acceleration` of each case."""
+    ν̇ and the RK4 steps are `BatchPlant`'s (gcs_bridge/tuning/batch_plant.py): shared products with the
+    nominal model's terms, each scaled per member, and M⁻¹ per member. The base class holds the batched
+    M; tests check `acceleration` against `VehicleModel.acceleration` and `BatchPlant.step` against
+    `step_plant` of each case."""
 
     nominal: VehicleModel | None = None
     scales: Array = field(default_factory=lambda: np.ones((1, 3)))    # (B, 3): s_RB, s_A, s_D
-    _coriolis_rb: Array = field(init=False, repr=False)   # (n·n, n): outer(ν, ν) -> C_RB(ν)ν
-    _coriolis_a: Array = field(init=False, repr=False)
-    _damping_linear: Array = field(init=False, repr=False)  # (n, n): ν -> D_L ν (transposed)
-    _drag: Array = field(init=False, repr=False)          # (2n·n, n): outer([|ν|, ν²], ν) -> the rest of D(ν)ν
-    _has_damping_terms: bool = field(init=False, repr=False)
-    _restoring: Array = field(init=False, repr=False)     # (3, n): body down axis -> g
+    state_major: BatchPlant = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        nominal = self.nominal
-        assert nominal is not None
-        sel = np.asarray(nominal.dof_indices)
-        n = len(sel)
-        eye = np.eye(6)
-
-        def bilinear(M: Array) -> Array:      # T[(j, k), i] = C(e_j)[i, k] over the controlled DOFs
-            T = np.stack([coriolis_from_mass(M, eye[j]) for j in range(6)])[np.ix_(sel, sel, sel)]
-            return np.transpose(T, (0, 2, 1)).reshape(n * n, n)
-
-        object.__setattr__(self, "_coriolis_rb", bilinear(nominal.M_RB_full))
-        object.__setattr__(self, "_coriolis_a", bilinear(nominal.M_A_full))
-        Q = nominal.D_quadratic_full[np.ix_(sel, sel, sel)]    # Q[k, i, j]: |ν_k| ν_j -> row i
-        K = nominal.D_cubic_full[np.ix_(sel, sel, sel)]        # K[k, i, j]: ν_k² ν_j -> row i
-        object.__setattr__(self, "_damping_linear", nominal.D_L_full[np.ix_(sel, sel)].T.copy())
-        object.__setattr__(self, "_drag", np.concatenate([np.transpose(a, (0, 2, 1)).reshape(n * n, n)
-                                                          for a in (Q, K)]))
-        object.__setattr__(self, "_has_damping_terms", bool(np.any(nominal.D_L_full) or np.any(Q) or np.any(K)))
-        down = np.zeros((3, 3, 3))
-        down[:, 2, :] = np.eye(3)            # R_NB whose third row is e_j: g is linear in that row
-        object.__setattr__(self, "_restoring", nominal.restoring(down))
+        assert self.nominal is not None
+        object.__setattr__(self, "state_major", BatchPlant(self.nominal, self.scales, self.M_inv))
 
     def acceleration(self, nu: object, R_NB: object, tau: object) -> Array:
-        v = np.asarray(nu, dtype=float)
-        b, n = v.shape
-        outer = (v[:, :, None] * v[:, None, :]).reshape(b, n * n)
-        s = self.scales
-        rhs = (np.asarray(tau, dtype=float) - s[:, :1] * (outer @ self._coriolis_rb)
-               - s[:, 1:2] * (outer @ self._coriolis_a) - np.asarray(R_NB)[:, 2, :] @ self._restoring)
-        if self._has_damping_terms:
-            basis = np.concatenate([np.abs(v), v * v], axis=-1)
-            drag = v @ self._damping_linear + (basis[:, :, None] * v[:, None, :]).reshape(b, -1) @ self._drag
-            rhs = rhs - s[:, 2:3] * drag
-        return matvec(self.M_inv, rhs)
+        accel = self.state_major.acceleration(np.asarray(nu, dtype=float).T, np.asarray(R_NB)[:, 2, :].T,
+                                              np.asarray(tau, dtype=float).T)
+        return np.ascontiguousarray(accel.T)
 
 
 def truth_plants(nominal: VehicleModel, cases: Sequence[PlantCase]) -> VehicleModel:
@@ -380,6 +348,7 @@ def simulate_loop(params: VehicleParams, controller: VelocityController, plant: 
     mean_weight = tc / sub_dt * (1.0 - decay) if tc > 0 else 0.0
 
     act = _Actuators(params, timing.thrust_resolution_N)
+    state_major = plant.state_major if isinstance(plant, _PlantBatch) else None
     x = np.zeros((batch, STATE_SIZE))
     x[:, Q_NB.start] = 1.0
     state = controller.initial_state((batch,))
@@ -436,11 +405,18 @@ def simulate_loop(params: VehicleParams, controller: VelocityController, plant: 
         if timing.delay_samples == 0:
             applied = commands
         target = act.force_target(applied)
+        if state_major is not None:
+            x_rows = np.ascontiguousarray(x.T)
         for _ in range(timing.plant_substeps):
             gap = lag - target
             mean = target + mean_weight * gap
             lag = target + decay * gap
-            x = step_plant(plant, x, act.wrench(mean), sub_dt)
+            if state_major is None:
+                x = step_plant(plant, x, act.wrench(mean), sub_dt)
+            else:
+                x_rows = state_major.step(x_rows, np.ascontiguousarray(act.wrench(mean).T), sub_dt)
+        if state_major is not None:
+            x = x_rows.T
         applied = commands
         bad = ~np.isfinite(x).all(axis=-1)
         if bad.any():          # a diverged member is frozen at rest and reported as not finite

@@ -1,0 +1,160 @@
+"""RK4 of many truth plants at once, in state-major layout (pure numpy, no I/O).
+
+The batch's state is X (13, B): row r is state component r of every member (`gcs_bridge.model.plant`'s
+order [p_N, q_NB, ν]), so every term of ẋ is either an elementwise operation on contiguous (B,) rows
+or one shared (rows × features) @ (features × B) product, which numpy hands to BLAS. The per-member
+stacked products of the (B, 13) layout (`matvec` over (B, 6, 6) stacks) are what that layout pays for.
+
+The members differ from the nominal model only by `PlantCase`'s scales (s_RB, s_A, s_D per member), and
+every term of M ν̇ is linear in what a case scales:
+    M_b ν̇ = τ − s_RB·C_RB(ν)ν − s_A·C_A(ν)ν − s_D·D(ν)ν − g(R_NB),
+so the bilinear terms of all members are one product of a fixed weight matrix with the features
+[ν_j ν_k, |ν_j| ν_k, ν_j² ν_k, ν, R_NB[2, :]] (only those with a nonzero weight), and only M_b⁻¹ is per
+member (inverted once). The sums run in another order than `plant_derivative`'s, so results agree with
+`step_plant` to rounding (tests/test_tuning.py: ~1e-12 relative), not to the bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs_bridge.model import VehicleModel
+from gcs_bridge.model.dynamics import coriolis_from_mass
+from gcs_bridge.model.kinematics import quaternion_rate
+from gcs_bridge.model.plant import NU, Q_NB, STATE_SIZE
+
+Array = NDArray[np.float64]
+IndexArray = NDArray[np.intp]
+
+_Q_ROWS = slice(Q_NB.start, Q_NB.stop)
+_V_ROWS = slice(NU.start, NU.start + 3)
+_W_ROWS = slice(NU.start + 3, NU.stop)
+
+
+def _quaternion_tensors() -> tuple[Array, Array]:
+    """flat R_NB = P · (q ⊗ q) (9, 16) and q̇ = Q · (q ⊗ ω) (4, 12), read off the explicit formulas at
+    basis vectors (R_NB as `plant._rotation_homogeneous`: the homogeneous quadratic, exact for unit q)."""
+    eye4, eye3 = np.eye(4), np.eye(3)
+
+    def rotation(q: Array) -> Array:
+        n, e1, e2, e3 = q
+        return np.array([
+            [n * n + e1 * e1 - e2 * e2 - e3 * e3, 2 * (e1 * e2 - e3 * n), 2 * (e1 * e3 + e2 * n)],
+            [2 * (e1 * e2 + e3 * n), n * n - e1 * e1 + e2 * e2 - e3 * e3, 2 * (e2 * e3 - e1 * n)],
+            [2 * (e1 * e3 - e2 * n), 2 * (e2 * e3 + e1 * n), n * n - e1 * e1 - e2 * e2 + e3 * e3],
+        ]).reshape(9)
+
+    P = np.zeros((9, 4, 4))
+    for i in range(4):
+        for j in range(4):
+            if i == j:
+                P[:, i, i] = rotation(eye4[i])
+            else:
+                P[:, i, j] = 0.5 * (rotation(eye4[i] + eye4[j]) - rotation(eye4[i]) - rotation(eye4[j]))
+    Q = np.stack([np.stack([quaternion_rate(eye4[i], eye3[k]) for k in range(3)], axis=-1) for i in range(4)],
+                 axis=1)  # (4 out, 4 q, 3 ω)
+    return P.reshape(9, 16), Q.reshape(4, 12)
+
+
+_ROTATION, _QUATERNION_RATE = _quaternion_tensors()
+
+
+class BatchPlant:
+    """ẋ and RK4 steps of B scaled copies of ``nominal`` in state-major layout (see the module docstring).
+
+    ``scales`` (B, 3): s_RB, s_A, s_D per member; ``M_inv`` (B, n, n): each member's inverse inertia."""
+
+    def __init__(self, nominal: VehicleModel, scales: Array, M_inv: Array) -> None:
+        sel = np.asarray(nominal.dof_indices)
+        n = len(sel)
+        self.n_dof = n
+        self.batch = int(scales.shape[0])
+        self._nu_rows: IndexArray | slice = slice(NU.start, NU.stop) if n == 6 else NU.start + sel
+        eye = np.eye(6)
+
+        def bilinear(M: Array) -> Array:      # T[i, j, k]: ν_j ν_k -> row i of C(ν)ν
+            T = np.stack([coriolis_from_mass(M, eye[j]) for j in range(6)], axis=1)   # (i, j, k) = C(e_j)[i, k]
+            reduced: Array = T[np.ix_(sel, sel, sel)]
+            return reduced
+
+        # basis rows S = [ν, |ν|, ν²] (3n); a pair (a, k) is the feature S_a ν_k; four blocks of outputs
+        pair_weight = np.zeros((4, n, 3 * n, n))
+        for block, M in enumerate((nominal.M_RB_full, nominal.M_A_full)):
+            T = bilinear(M)
+            sym = T + np.swapaxes(T, 1, 2)                  # ν_j ν_k = ν_k ν_j: keep j <= k
+            upper = np.triu(np.ones((n, n)), 1)
+            pair_weight[block, :, :n, :] = T * np.eye(n) + sym * upper
+        Qd = nominal.D_quadratic_full[np.ix_(sel, sel, sel)]   # Q[k, i, j]: |ν_k| ν_j -> row i
+        Kd = nominal.D_cubic_full[np.ix_(sel, sel, sel)]       # K[k, i, j]: ν_k² ν_j -> row i
+        pair_weight[2, :, n:2 * n, :] = np.transpose(Qd, (1, 0, 2))
+        pair_weight[2, :, 2 * n:, :] = np.transpose(Kd, (1, 0, 2))
+        used = np.any(pair_weight != 0.0, axis=(0, 1))          # (3n, n)
+        self._pair_basis, self._pair_nu = (np.asarray(a, dtype=np.intp) for a in np.nonzero(used))
+        self._has_drag_pairs = bool(np.any(self._pair_basis >= n))
+        linear = np.zeros((4, n, n))
+        linear[2] = nominal.D_L_full[np.ix_(sel, sel)]
+        down = np.zeros((3, 3, 3))
+        down[:, 2, :] = np.eye(3)             # R_NB whose third row is e_c: g is linear in that row
+        restoring = np.zeros((4, n, 3))
+        restoring[3] = nominal.restoring(down).T
+        weights = np.concatenate([pair_weight[:, :, used], linear, restoring], axis=-1)   # (4, n, features)
+        self._weights = np.ascontiguousarray(weights.reshape(4 * n, -1))
+        self._scales = np.ascontiguousarray(np.concatenate([scales, np.ones((self.batch, 1))], axis=1).T
+                                            [:, None, :])                                 # (4, 1, B)
+        self._M_inv = np.ascontiguousarray(np.transpose(np.broadcast_to(M_inv, (self.batch, n, n)), (1, 2, 0)))
+
+    def acceleration(self, nu: Array, down: Array, tau: Array) -> Array:
+        """ν̇ (n, B) for ν (n, B), the body-frame down axis R_NB[2, :] (3, B) and τ (n, B)."""
+        n, b = self.n_dof, nu.shape[1]
+        pairs = len(self._pair_basis)
+        features = np.empty((pairs + n + 3, b))
+        if self._has_drag_pairs:
+            basis = np.empty((3 * n, b))
+            basis[:n] = nu
+            np.abs(nu, out=basis[n:2 * n])
+            np.multiply(nu, nu, out=basis[2 * n:])
+        else:
+            basis = nu
+        np.multiply(basis[self._pair_basis], nu[self._pair_nu], out=features[:pairs])
+        features[pairs:pairs + n] = nu
+        features[pairs + n:] = down
+        terms = (self._weights @ features).reshape(4, n, b)
+        terms *= self._scales
+        rhs = tau - terms.sum(axis=0)
+        accel: Array = np.einsum("ijb,jb->ib", self._M_inv, rhs)
+        return accel
+
+    def derivative(self, x: Array, tau: Array) -> Array:
+        """ẋ (13, B) for states x (13, B) under τ (n, B) (eqs. 1–2, quaternion kinematics)."""
+        q = x[_Q_ROWS]
+        b = x.shape[1]
+        rotation = _ROTATION @ (q[:, None, :] * q[None, :, :]).reshape(16, b)            # (9, B), row-major R_NB
+        v = x[_V_ROWS]
+        dx = np.empty((STATE_SIZE, b))
+        if self.n_dof < 6:
+            dx[NU] = 0.0
+        np.einsum("ijb,jb->ib", rotation.reshape(3, 3, b), v, out=dx[0:3])
+        np.matmul(_QUATERNION_RATE, (q[:, None, :] * x[None, _W_ROWS]).reshape(12, b), out=dx[_Q_ROWS])
+        dx[self._nu_rows] = self.acceleration(x[self._nu_rows], rotation[6:9], tau)
+        return dx
+
+    def step(self, x: Array, tau: Array, dt: float) -> Array:
+        """One RK4 step of dt under a held τ (n, B), the quaternion renormalised (as `step_plant`)."""
+        h = 0.5 * dt
+        k1 = self.derivative(x, tau)
+        k2 = self.derivative(x + h * k1, tau)
+        k3 = self.derivative(x + h * k2, tau)
+        k4 = self.derivative(x + dt * k3, tau)
+        k2 += k3
+        k2 *= 2.0
+        k2 += k1
+        k2 += k4
+        k2 *= dt / 6.0
+        x_next = x + k2
+        q = x_next[_Q_ROWS]
+        q /= np.sqrt((q * q).sum(axis=0))
+        return x_next
+
+
+__all__ = ["BatchPlant"]
