@@ -13,6 +13,7 @@ from gcs_bridge.core.assembly import build_vehicle
 from gcs_bridge.core.closed_loop import simulate_closed_loop
 from gcs_bridge.model import load_vehicle
 from gcs_bridge.model.plant import NU, attitude_matrix, initial_state, step_plant
+from gcs_bridge.tuning.batch_law import BatchLaw
 from gcs_bridge.tuning.objective import CASES
 from gcs_bridge.tuning.sampled_loop import (
     BatchAllocator,
@@ -65,19 +66,29 @@ def test_batched_loop_equals_the_scalar_closed_loop(name, law):
     assert np.abs(trace.tau_cmd[:, 0] - log.tau_cmd).max() < 1e-9 * np.abs(log.tau_cmd).max()
 
 
+@pytest.mark.parametrize("name", ["bluerov2_heavy", "cybership2"])
 @pytest.mark.parametrize("kind", ["transformed", "classical"])
-def test_batched_gains_give_the_scalar_law_member_by_member(heavy, kind):
+def test_batched_gains_give_the_scalar_law_member_by_member(name, kind):
     rng = np.random.default_rng(3)
+    heavy = load_vehicle(VEHICLES / f"{name}.toml")
     model = heavy.model()
-    b, n = 7, 6
+    b, n = 7, model.n_dof
     k_D, k_I, lam = (np.exp(rng.normal(0, 1, (b, n))) for _ in range(3))
     nu, nu_d, nu_d_dot, z = (rng.normal(0, 0.5, (b, n)) for _ in range(4))
     x = np.tile(initial_state(euler_rad=(0.2, -0.1, 0.7)), (b, 1))
     R = attitude_matrix(x)
-    batched = batched_law_controller(kind, heavy, model, k_D, k_I, lam).law.wrench(nu, R, nu_d, nu_d_dot, z)
+    law = batched_law_controller(kind, heavy, model, k_D, k_I, lam).law
+    assert isinstance(law, BatchLaw)        # the tuning's own arithmetic is the one checked
+    batched = law.wrench(nu, R, nu_d, nu_d_dot, z)
+    push = law.integral_push(nu, nu_d_dot)
     for j in range(b):
-        scalar = make_law(kind, model, Gains(k_D[j], k_I[j], lam[j])).wrench(nu[j], R[j], nu_d[j], nu_d_dot[j], z[j])
+        one = make_law(kind, model, Gains(k_D[j], k_I[j], lam[j]))
+        scalar = one.wrench(nu[j], R[j], nu_d[j], nu_d_dot[j], z[j])
         assert np.abs(batched.tau[j] - scalar.tau).max() <= 1e-12 * (1 + np.abs(scalar.tau).max())
+        for got, want in ((batched.s, scalar.s), (batched.nu_r, scalar.nu_r), (batched.nu_r_dot, scalar.nu_r_dot)):
+            assert np.array_equal(got[j], want)
+        ref = one.integral_push(nu[j], nu_d_dot[j])
+        assert np.abs(push[j] - ref).max() <= 1e-12 * (1 + np.abs(ref).max())
 
 
 @pytest.mark.parametrize("name", ["bluerov2_heavy", "cybership2"])

@@ -60,6 +60,24 @@ def _quaternion_tensors() -> tuple[Array, Array]:
 _ROTATION, _QUATERNION_RATE = _quaternion_tensors()
 
 
+def coriolis_weights(M_full: Array, sel: IndexArray) -> Array:
+    """T (n, n, n) with C(ν)v = Σ_jk T[i, j, k] ν_j v_k over the DOFs ``sel`` (C is linear in ν:
+    T[:, j, :] = C(e_j), Fossen's form built from M)."""
+    eye = np.eye(6)
+    T = np.stack([coriolis_from_mass(M_full, eye[j]) for j in range(6)], axis=1)
+    reduced: Array = T[np.ix_(sel, sel, sel)]
+    return reduced
+
+
+def drag_weights(model: VehicleModel) -> Array:
+    """W (n, 2n, n) with (D(ν) − D_L)v = Σ_ak W[i, a, k] b_a v_k over the basis b = [|ν|, ν²] (reduced)."""
+    sel = np.asarray(model.dof_indices)
+    Qd = model.D_quadratic_full[np.ix_(sel, sel, sel)]   # Q[k, i, j]: |ν_k| v_j -> row i
+    Kd = model.D_cubic_full[np.ix_(sel, sel, sel)]       # K[k, i, j]: ν_k² v_j -> row i
+    weights: Array = np.concatenate([np.transpose(Qd, (1, 0, 2)), np.transpose(Kd, (1, 0, 2))], axis=1)
+    return weights
+
+
 class BatchPlant:
     """ẋ and RK4 steps of B scaled copies of ``nominal`` in state-major layout (see the module docstring).
 
@@ -71,24 +89,14 @@ class BatchPlant:
         self.n_dof = n
         self.batch = int(scales.shape[0])
         self._nu_rows: IndexArray | slice = slice(NU.start, NU.stop) if n == 6 else NU.start + sel
-        eye = np.eye(6)
-
-        def bilinear(M: Array) -> Array:      # T[i, j, k]: ν_j ν_k -> row i of C(ν)ν
-            T = np.stack([coriolis_from_mass(M, eye[j]) for j in range(6)], axis=1)   # (i, j, k) = C(e_j)[i, k]
-            reduced: Array = T[np.ix_(sel, sel, sel)]
-            return reduced
-
         # basis rows S = [ν, |ν|, ν²] (3n); a pair (a, k) is the feature S_a ν_k; four blocks of outputs
         pair_weight = np.zeros((4, n, 3 * n, n))
         for block, M in enumerate((nominal.M_RB_full, nominal.M_A_full)):
-            T = bilinear(M)
+            T = coriolis_weights(M, sel)
             sym = T + np.swapaxes(T, 1, 2)                  # ν_j ν_k = ν_k ν_j: keep j <= k
             upper = np.triu(np.ones((n, n)), 1)
             pair_weight[block, :, :n, :] = T * np.eye(n) + sym * upper
-        Qd = nominal.D_quadratic_full[np.ix_(sel, sel, sel)]   # Q[k, i, j]: |ν_k| ν_j -> row i
-        Kd = nominal.D_cubic_full[np.ix_(sel, sel, sel)]       # K[k, i, j]: ν_k² ν_j -> row i
-        pair_weight[2, :, n:2 * n, :] = np.transpose(Qd, (1, 0, 2))
-        pair_weight[2, :, 2 * n:, :] = np.transpose(Kd, (1, 0, 2))
+        pair_weight[2, :, n:, :] = drag_weights(nominal)
         used = np.any(pair_weight != 0.0, axis=(0, 1))          # (3n, n)
         self._pair_basis, self._pair_nu = (np.asarray(a, dtype=np.intp) for a in np.nonzero(used))
         self._has_drag_pairs = bool(np.any(self._pair_basis >= n))
@@ -157,4 +165,4 @@ class BatchPlant:
         return x_next
 
 
-__all__ = ["BatchPlant"]
+__all__ = ["BatchPlant", "coriolis_weights", "drag_weights"]

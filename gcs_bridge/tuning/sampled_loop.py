@@ -43,6 +43,7 @@ from gcs_bridge.core.assembly import make_controller
 from gcs_bridge.model import VehicleModel, VehicleParams
 from gcs_bridge.model.effectiveness import effectiveness_matrix
 from gcs_bridge.model.plant import NU, Q_NB, STATE_SIZE, attitude_matrix, step_plant
+from gcs_bridge.tuning.batch_law import BatchLaw
 from gcs_bridge.tuning.batch_plant import BatchPlant
 
 Array = NDArray[np.float64]
@@ -323,9 +324,11 @@ class LoopResult:
 def batched_law_controller(kind: str, params: VehicleParams, model: VehicleModel, k_D: Array, k_I: Array,
                            Lambda: Array) -> VelocityController:
     """The project's controller for law ``kind`` with one gain set per member (B, n): the law's arrays
-    broadcast over the leading axis (K_D = Φᵀ k_D Φ per member for the transformed law)."""
-    return make_controller(kind, model, Gains(np.asarray(k_D, float), np.asarray(k_I, float),
-                                              np.asarray(Lambda, float)), params)
+    broadcast over the leading axis (K_D = Φᵀ k_D Φ per member for the transformed law), evaluated
+    through `BatchLaw`'s shared products."""
+    controller = make_controller(kind, model, Gains(np.asarray(k_D, float), np.asarray(k_I, float),
+                                                    np.asarray(Lambda, float)), params)
+    return controller.with_law(BatchLaw.of(controller.law))
 
 
 def simulate_loop(params: VehicleParams, controller: VelocityController, plant: VehicleModel, profile: Profile,

@@ -1,0 +1,123 @@
+"""Law (11) over a batch of gain sets with shared products (pure numpy, no I/O).
+
+`VelocityLaw.wrench` evaluates a batch through stacked per-member products (`matvec` over (B, n, 3n)
+and (B, n, basis·n) stacks), numpy's slow path for small matrices. Here everything that is the same for
+every member (the nominal model's M, C(ν), D(ν), g) is one (B, features) @ (features, n) product over
+the features [b_a(ν) v_k, v, R_NB[2, :], ν̇_r] (only the pairs with a nonzero weight, b = [ν, |ν|, ν²]),
+and only K_D (per member) is an einsum. The same law in another summation order: tests/test_tuning.py
+checks it against the law member by member to 1e-12.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs_bridge.control.law import LawOutput, VelocityLaw
+from gcs_bridge.tuning.batch_plant import coriolis_weights, drag_weights
+
+Array = NDArray[np.float64]
+IndexArray = NDArray[np.intp]
+
+
+@dataclass(frozen=True, eq=False)
+class BatchLaw(VelocityLaw):
+    """``base`` (a law with batched gains over an unbatched nominal model) with `wrench` and
+    `integral_push` evaluated through shared products for batches; anything else is ``base``'s."""
+
+    base: VelocityLaw | None = None
+    _pair_basis: IndexArray = field(init=False, repr=False)
+    _pair_v: IndexArray = field(init=False, repr=False)
+    _has_drag_pairs: bool = field(init=False, repr=False)
+    _weights: Array = field(init=False, repr=False)    # (pairs + n + 3 + n, n): [pairs, v, down, ν̇_r] -> τ
+
+    @staticmethod
+    def of(law: VelocityLaw) -> VelocityLaw:
+        """``law`` with the batched arithmetic where it applies (an unbatched nominal model), else ``law``."""
+        if law.model.M.ndim != 2:
+            return law
+        return BatchLaw(model=law.model, gains=law.gains, base=law)
+
+    def __post_init__(self) -> None:
+        assert self.base is not None
+        object.__setattr__(self, "name", self.base.name)
+        super().__post_init__()
+        m = self.model
+        sel = np.asarray(m.dof_indices)
+        n = m.n_dof
+        pair_weight = np.zeros((n, 3 * n, n))                 # (i, basis a, k): b_a(ν) v_k -> τ_i
+        pair_weight[:, :n, :] = coriolis_weights(m.M_full, sel)
+        pair_weight[:, n:, :] = drag_weights(m)
+        used = np.any(pair_weight != 0.0, axis=0)
+        pair_basis, pair_v = (np.asarray(a, dtype=np.intp) for a in np.nonzero(used))
+        object.__setattr__(self, "_pair_basis", pair_basis)
+        object.__setattr__(self, "_pair_v", pair_v)
+        object.__setattr__(self, "_has_drag_pairs", bool(np.any(pair_basis >= n)))
+        down = np.zeros((3, 3, 3))
+        down[:, 2, :] = np.eye(3)             # R_NB whose third row is e_c: g is linear in that row
+        weights = np.concatenate([pair_weight[:, used], m.D_L_full[np.ix_(sel, sel)], m.restoring(down).T, m.M],
+                                 axis=1)
+        object.__setattr__(self, "_weights", np.ascontiguousarray(weights.T))
+
+    def gain_matrix(self) -> Array:
+        assert self.base is not None
+        return self.base.K_D
+
+    def _velocity_features(self, nu: Array, v: Array, extra: int) -> Array:
+        """[b_a(ν) v_k for the used pairs, v, then ``extra`` columns left for the caller] (B, features)."""
+        n, b = nu.shape[-1], nu.shape[0]
+        pairs = len(self._pair_basis)
+        if self._has_drag_pairs:
+            basis = np.empty((b, 3 * n))
+            basis[:, :n] = nu
+            np.abs(nu, out=basis[:, n:2 * n])
+            np.multiply(nu, nu, out=basis[:, 2 * n:])
+        else:
+            basis = nu
+        features = np.empty((b, pairs + n + extra))
+        np.multiply(basis[:, self._pair_basis], v[:, self._pair_v], out=features[:, :pairs])
+        features[:, pairs:pairs + n] = v
+        return features
+
+    def _batched(self, *arrays: Array) -> bool:
+        return all(np.ndim(a) == 2 for a in arrays) and self.gains.Lambda.ndim <= 2
+
+    def _times_K_D(self, v: Array) -> Array:
+        K_D = self.K_D
+        out: Array = np.einsum("bij,bj->bi", K_D, v) if K_D.ndim == 3 else v @ K_D.T
+        return out
+
+    def wrench(self, nu: Array, R_NB: Array, nu_d: Array, nu_d_dot: Array, z: Array,
+               z_dot: Array | None = None) -> LawOutput:
+        if not (self._batched(nu, nu_d, z, np.asarray(nu_d_dot)) and np.ndim(R_NB) == 3
+                and (z_dot is None or z_dot.ndim == 2)):
+            return super().wrench(nu, R_NB, nu_d, nu_d_dot, z, z_dot)
+        lam = self.gains.Lambda
+        nu_error = nu_d - nu
+        z_dot = nu_error if z_dot is None else z_dot
+        nu_r = nu_d + lam * z
+        s = nu_error + lam * z
+        nu_r_dot = nu_d_dot + lam * z_dot
+        n = nu.shape[-1]
+        features = self._velocity_features(nu, nu_r, 3 + n)
+        features[:, -3 - n:-n] = R_NB[:, 2, :]
+        features[:, -n:] = nu_r_dot
+        tau = features @ self._weights
+        tau += self._times_K_D(s)
+        tau += self.gains.k_I * z
+        return LawOutput.of(tau, nu, nu_error, s, nu_r, nu_r_dot)
+
+    def integral_push(self, nu: Array, v: Array) -> Array:
+        if not self._batched(nu, v):
+            return super().integral_push(nu, v)
+        lam_v = self.gains.Lambda * v
+        features = self._velocity_features(nu, lam_v, 0)
+        push: Array = features @ self._weights[:features.shape[1]]
+        push += self._times_K_D(lam_v)
+        push += self.gains.k_I * v
+        return push
+
+
+__all__ = ["BatchLaw"]
