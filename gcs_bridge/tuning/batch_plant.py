@@ -89,47 +89,53 @@ class BatchPlant:
         self.n_dof = n
         self.batch = int(scales.shape[0])
         self._nu_rows: IndexArray | slice = slice(NU.start, NU.stop) if n == 6 else NU.start + sel
-        # basis rows S = [ν, |ν|, ν²] (3n); a pair (a, k) is the feature S_a ν_k; four blocks of outputs
-        pair_weight = np.zeros((4, n, 3 * n, n))
-        for block, M in enumerate((nominal.M_RB_full, nominal.M_A_full)):
+        # features, each scaled per member: [ν_j ν_k]·s_RB, [ν_j ν_k]·s_A (j <= k, as ν_j ν_k = ν_k ν_j),
+        # [b_a ν_k, ν]·s_D with b = [|ν|, ν²], and R_NB[2, :] unscaled; one weight matrix maps them to C ν + D ν + g
+        upper = np.triu(np.ones((n, n)), 1)
+        coriolis = []
+        for M in (nominal.M_RB_full, nominal.M_A_full):
             T = coriolis_weights(M, sel)
-            sym = T + np.swapaxes(T, 1, 2)                  # ν_j ν_k = ν_k ν_j: keep j <= k
-            upper = np.triu(np.ones((n, n)), 1)
-            pair_weight[block, :, :n, :] = T * np.eye(n) + sym * upper
-        pair_weight[2, :, n:, :] = drag_weights(nominal)
-        used = np.any(pair_weight != 0.0, axis=(0, 1))          # (3n, n)
-        self._pair_basis, self._pair_nu = (np.asarray(a, dtype=np.intp) for a in np.nonzero(used))
-        self._has_drag_pairs = bool(np.any(self._pair_basis >= n))
-        linear = np.zeros((4, n, n))
-        linear[2] = nominal.D_L_full[np.ix_(sel, sel)]
+            coriolis.append(T * np.eye(n) + (T + np.swapaxes(T, 1, 2)) * upper)
+        used = np.any(np.stack(coriolis) != 0.0, axis=(0, 1))               # (n, n) pairs (j, k)
+        self._coriolis_j, self._coriolis_k = (np.asarray(a, dtype=np.intp) for a in np.nonzero(used))
+        drag = drag_weights(nominal)                                        # (n, 2n, n)
+        drag_used = np.any(drag != 0.0, axis=0)
+        self._drag_a, self._drag_k = (np.asarray(a, dtype=np.intp) for a in np.nonzero(drag_used))
+        self._needs_square = bool(np.any(self._drag_a >= n))
         down = np.zeros((3, 3, 3))
         down[:, 2, :] = np.eye(3)             # R_NB whose third row is e_c: g is linear in that row
-        restoring = np.zeros((4, n, 3))
-        restoring[3] = nominal.restoring(down).T
-        weights = np.concatenate([pair_weight[:, :, used], linear, restoring], axis=-1)   # (4, n, features)
-        self._weights = np.ascontiguousarray(weights.reshape(4 * n, -1))
-        self._scales = np.ascontiguousarray(np.concatenate([scales, np.ones((self.batch, 1))], axis=1).T
-                                            [:, None, :])                                 # (4, 1, B)
+        self._weights = np.ascontiguousarray(np.concatenate(
+            [coriolis[0][:, used], coriolis[1][:, used], drag[:, drag_used], nominal.D_L_full[np.ix_(sel, sel)],
+             nominal.restoring(down).T], axis=1))
+        pairs = len(self._coriolis_j)
+        self._rows_a = slice(pairs, 2 * pairs)
+        self._rows_drag = slice(2 * pairs, 2 * pairs + len(self._drag_a))
+        self._rows_damped = slice(2 * pairs, 2 * pairs + len(self._drag_a) + n)
+        self._rows_nu = slice(self._rows_drag.stop, self._rows_drag.stop + n)
+        self._rows_down = slice(self._rows_nu.stop, self._rows_nu.stop + 3)
+        self._scale_rb, self._scale_a, self._scale_d = (np.ascontiguousarray(scales[:, i]) for i in range(3))
         self._M_inv = np.ascontiguousarray(np.transpose(np.broadcast_to(M_inv, (self.batch, n, n)), (1, 2, 0)))
 
     def acceleration(self, nu: Array, down: Array, tau: Array) -> Array:
         """ν̇ (n, B) for ν (n, B), the body-frame down axis R_NB[2, :] (3, B) and τ (n, B)."""
-        n, b = self.n_dof, nu.shape[1]
-        pairs = len(self._pair_basis)
-        features = np.empty((pairs + n + 3, b))
-        if self._has_drag_pairs:
-            basis = np.empty((3 * n, b))
-            basis[:n] = nu
-            np.abs(nu, out=basis[n:2 * n])
-            np.multiply(nu, nu, out=basis[2 * n:])
-        else:
-            basis = nu
-        np.multiply(basis[self._pair_basis], nu[self._pair_nu], out=features[:pairs])
-        features[pairs:pairs + n] = nu
-        features[pairs + n:] = down
-        terms = (self._weights @ features).reshape(4, n, b)
-        terms *= self._scales
-        rhs = tau - terms.sum(axis=0)
+        pairs = self._rows_a.start
+        features = np.empty((self._weights.shape[1], nu.shape[1]))
+        rb = features[:pairs]
+        np.multiply(nu[self._coriolis_j], nu[self._coriolis_k], out=rb)
+        np.multiply(rb, self._scale_a, out=features[self._rows_a])
+        rb *= self._scale_rb
+        if len(self._drag_a):
+            n = self.n_dof
+            basis = np.empty((2 * n, nu.shape[1])) if self._needs_square else np.empty((n, nu.shape[1]))
+            np.abs(nu, out=basis[:n])
+            if self._needs_square:
+                np.multiply(nu, nu, out=basis[n:])
+            np.multiply(basis[self._drag_a], nu[self._drag_k], out=features[self._rows_drag])
+        features[self._rows_nu] = nu
+        features[self._rows_damped] *= self._scale_d
+        features[self._rows_down] = down
+        rhs = self._weights @ features
+        np.subtract(tau, rhs, out=rhs)
         accel: Array = np.einsum("ijb,jb->ib", self._M_inv, rhs)
         return accel
 
