@@ -7,9 +7,11 @@ BlueROV2 Heavy with its transformed-law gains, each member a truth plant of its 
 mass and damping scaled by up to ±20 %), a constant velocity setpoint streamed at 20 Hz, `LoopTiming`'s
 defaults (100 Hz control, 2 plant sub-steps, 50 ms thruster lag): the loop the tuning search flies.
 A vehicle-step is one control period of one member (law, allocation, thrust curves, 2 RK4 sub-steps).
-Reported: the best of ``--rounds`` wall-clock rounds and, beside it, a floor measured in the same
-run: a bare numpy step of the same batch shape (τ = K e, f = P τ, clamp,
-ẋ = A x + B f, one Euler step), so the ratio says how far the loop is from numpy's own throughput.
+Reported: the best of ``--rounds`` rounds by wall clock and by this process's CPU time (on a shared
+machine the CPU time is the steadier of the two) and, beside it, a floor measured in the same run: a bare
+numpy step of the same batch shape (τ = K e, f = P τ, clamp, ẋ = A x + B f, one Euler step), so the
+ratio says how far the loop is from numpy's own throughput. BLAS runs on one thread, as in
+`gcs-bridge tune`.
 The paper row is `gcs_bridge.paper.runs.simulate` (8 runs × ``--paper-seconds`` at 1 kHz, AS500).
 Target (issue 12): ≥ 200,000 vehicle-steps/s.
 """
@@ -22,6 +24,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -46,8 +49,9 @@ def _cases(count: int, seed: int = 0) -> list[PlantCase]:
     return [PlantCase(f"case{j}", *map(float, s)) for j, s in enumerate(scales)]
 
 
-def loop_rate(count: int, steps: int, rounds: int) -> tuple[float, bool]:
-    """Best vehicle-steps/s of `simulate_loop` for ``count`` members, and whether every member stayed finite."""
+def loop_rate(count: int, steps: int, rounds: int) -> tuple[float, float, bool]:
+    """Best vehicle-steps per wall second and per CPU second of `simulate_loop` for ``count`` members, and
+    whether every member stayed finite."""
     params = load_vehicle(VEHICLES / "bluerov2_heavy.toml")
     model = params.model()
     gains = params.gains["transformed"]
@@ -61,32 +65,34 @@ def loop_rate(count: int, steps: int, rounds: int) -> tuple[float, bool]:
         return nu_d, zero
 
     timing = LoopTiming()
-    best, finite = 0.0, True
+    best, best_cpu, finite = 0.0, 0.0, True
     for _ in range(rounds):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         result = simulate_loop(params, controller, plant, profile, duration_s=steps * timing.dt_s, timing=timing)
-        wall = time.perf_counter() - t0
-        best = max(best, count * steps / wall)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        best, best_cpu = max(best, count * steps / wall), max(best_cpu, count * steps / cpu)
         finite = finite and bool(result.stats.finite.all())
-    return best, finite
+    return best, best_cpu, finite
 
 
-def floor_rate(count: int, steps: int, rounds: int) -> float:
-    """vehicle-steps/s of a bare numpy step of the same batch shape (6 DOF, 8 thrusters, 13 states)."""
+def floor_rate(count: int, steps: int, rounds: int) -> tuple[float, float]:
+    """vehicle-steps per wall and per CPU second of a bare numpy step of the same batch shape (6 DOF,
+    8 thrusters, 13 states)."""
     rng = np.random.default_rng(1)
     K, P, A, Bx = (rng.normal(size=s) * 0.01 for s in ((6, 6), (6, 8), (13, 13), (8, 13)))
     lo, hi = np.full(8, -40.0), np.full(8, 51.5)
     x = np.zeros((count, 13))
     nu_d = np.tile(SETPOINT, (count, 1))
-    best = 0.0
+    best, best_cpu = 0.0, 0.0
     for _ in range(rounds):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(steps):
             tau = (nu_d - x[:, :6]) @ K
             f = np.minimum(np.maximum(tau @ P, lo), hi)
             x = x + 0.01 * (x @ A + f @ Bx)
         best = max(best, count * steps / (time.perf_counter() - t0))
-    return best
+        best_cpu = max(best_cpu, count * steps / (time.process_time() - c0))
+    return best, best_cpu
 
 
 def paper_rate(seconds: float) -> float:
@@ -107,19 +113,22 @@ def main() -> None:
     parser.add_argument("--paper-seconds", type=float, default=5.0, help="simulated seconds of the paper runs")
     args = parser.parse_args()
     print("| N vehicles (BlueROV2 Heavy, simulate_loop) | vehicle-steps/s | µs per step of the batch "
-          "| floor: bare numpy step, vehicle-steps/s | × floor | all finite |\n|---|---|---|---|---|---|")
+          "| floor: bare numpy step, vehicle-steps/s | × floor | by CPU time: vehicle-steps/s | CPU µs per step "
+          "| floor | × floor | all finite |\n|---|---|---|---|---|---|---|---|---|---|")
     best = 0.0
     for count in (int(c) for c in args.counts.split(",")):
-        rate, finite = loop_rate(count, args.steps, args.rounds)
-        floor = floor_rate(count, args.steps, args.rounds)
+        with threadpool_limits(limits=1, user_api="blas"):
+            rate, rate_cpu, finite = loop_rate(count, args.steps, args.rounds)
+            floor, floor_cpu = floor_rate(count, args.steps, args.rounds)
         best = max(best, rate)
         print(f"| {count} | {rate:,.0f} | {count / rate * 1e6:,.0f} | {floor:,.0f} | {floor / rate:.1f} "
+              f"| {rate_cpu:,.0f} | {count / rate_cpu * 1e6:,.0f} | {floor_cpu:,.0f} | {floor_cpu / rate_cpu:.1f} "
               f"| {'yes' if finite else 'NO'} |")
     if args.paper_seconds > 0:
         rate = paper_rate(args.paper_seconds)
         print(f"| paper: 8 runs batched (AS500, 1 kHz, {args.paper_seconds:g} s) | {rate:,.0f} "
-              f"| {8 / rate * 1e6:,.0f} | — | — | — |")
-    print(f"\nbest: {best:,.0f} vehicle-steps/s; target ≥ {TARGET:,} — {'met' if best >= TARGET else 'not met'}")
+              f"| {8 / rate * 1e6:,.0f} | — | — | — | — | — | — | — |")
+    print(f"\nbest by wall clock: {best:,.0f} vehicle-steps/s; target ≥ {TARGET:,} — {'met' if best >= TARGET else 'not met'}")
 
 
 if __name__ == "__main__":
