@@ -89,54 +89,54 @@ class BatchPlant:
         self.n_dof = n
         self.batch = int(scales.shape[0])
         self._nu_rows: IndexArray | slice = slice(NU.start, NU.stop) if n == 6 else NU.start + sel
-        # features, each scaled per member: [ν_j ν_k]·s_RB, [ν_j ν_k]·s_A (j <= k, as ν_j ν_k = ν_k ν_j),
-        # [b_a ν_k, ν]·s_D with b = [|ν|, ν²], and R_NB[2, :] unscaled; one weight matrix maps them to C ν + D ν + g
+        # features [ν_j ν_k (j <= k, as ν_j ν_k = ν_k ν_j) for C_RB, the same for C_A, b_a ν_k, ν, R_NB[2, :]]
+        # with b = [|ν|, ν²]; each scaled per member (s_RB, s_A, s_D, s_D, 1); one weight matrix maps them
+        # to C ν + D ν + g. A feature b_a ν_k is the product of rows ``pair_rows`` of [ν, |ν|, ν²].
         upper = np.triu(np.ones((n, n)), 1)
         coriolis = []
         for M in (nominal.M_RB_full, nominal.M_A_full):
             T = coriolis_weights(M, sel)
             coriolis.append(T * np.eye(n) + (T + np.swapaxes(T, 1, 2)) * upper)
         used = np.any(np.stack(coriolis) != 0.0, axis=(0, 1))               # (n, n) pairs (j, k)
-        self._coriolis_j, self._coriolis_k = (np.asarray(a, dtype=np.intp) for a in np.nonzero(used))
+        cj, ck = np.nonzero(used)
         drag = drag_weights(nominal)                                        # (n, 2n, n)
         drag_used = np.any(drag != 0.0, axis=0)
-        self._drag_a, self._drag_k = (np.asarray(a, dtype=np.intp) for a in np.nonzero(drag_used))
-        self._needs_square = bool(np.any(self._drag_a >= n))
+        da, dk = np.nonzero(drag_used)
+        self._basis_rows = n * (1 + (2 if np.any(da >= n) else 1 if len(da) else 0))
+        self._pair_rows = np.stack([np.concatenate([cj, cj, n + da]), np.concatenate([ck, ck, dk])]).astype(np.intp)
         down = np.zeros((3, 3, 3))
         down[:, 2, :] = np.eye(3)             # R_NB whose third row is e_c: g is linear in that row
         self._weights = np.ascontiguousarray(np.concatenate(
             [coriolis[0][:, used], coriolis[1][:, used], drag[:, drag_used], nominal.D_L_full[np.ix_(sel, sel)],
              nominal.restoring(down).T], axis=1))
-        pairs = len(self._coriolis_j)
-        self._rows_a = slice(pairs, 2 * pairs)
-        self._rows_drag = slice(2 * pairs, 2 * pairs + len(self._drag_a))
-        self._rows_damped = slice(2 * pairs, 2 * pairs + len(self._drag_a) + n)
-        self._rows_nu = slice(self._rows_drag.stop, self._rows_drag.stop + n)
-        self._rows_down = slice(self._rows_nu.stop, self._rows_nu.stop + 3)
-        self._scale_rb, self._scale_a, self._scale_d = (np.ascontiguousarray(scales[:, i]) for i in range(3))
+        pairs = self._pair_rows.shape[1]
+        self._rows_nu = slice(pairs, pairs + n)
+        self._rows_down = slice(pairs + n, pairs + n + 3)
+        s_rb, s_a, s_d = scales.T
+        self._feature_scales = np.ascontiguousarray(np.concatenate(
+            [np.repeat(s_rb[None], len(cj), 0), np.repeat(s_a[None], len(cj), 0),
+             np.repeat(s_d[None], len(da) + n, 0)]))
         self._M_inv = np.ascontiguousarray(np.transpose(np.broadcast_to(M_inv, (self.batch, n, n)), (1, 2, 0)))
 
-    def acceleration(self, nu: Array, down: Array, tau: Array) -> Array:
+    def acceleration(self, nu: Array, down: Array, tau: Array, out: Array | None = None) -> Array:
         """ν̇ (n, B) for ν (n, B), the body-frame down axis R_NB[2, :] (3, B) and τ (n, B)."""
-        pairs = self._rows_a.start
-        features = np.empty((self._weights.shape[1], nu.shape[1]))
-        rb = features[:pairs]
-        np.multiply(nu[self._coriolis_j], nu[self._coriolis_k], out=rb)
-        np.multiply(rb, self._scale_a, out=features[self._rows_a])
-        rb *= self._scale_rb
-        if len(self._drag_a):
-            n = self.n_dof
-            basis = np.empty((2 * n, nu.shape[1])) if self._needs_square else np.empty((n, nu.shape[1]))
-            np.abs(nu, out=basis[:n])
-            if self._needs_square:
-                np.multiply(nu, nu, out=basis[n:])
-            np.multiply(basis[self._drag_a], nu[self._drag_k], out=features[self._rows_drag])
+        n, b = self.n_dof, nu.shape[1]
+        basis = np.empty((self._basis_rows, b))
+        basis[:n] = nu
+        if self._basis_rows > n:
+            np.abs(nu, out=basis[n:2 * n])
+        if self._basis_rows > 2 * n:
+            np.multiply(nu, nu, out=basis[2 * n:])
+        features = np.empty((self._weights.shape[1], b))
+        left, right = basis[self._pair_rows]
+        scaled = features[:self._rows_nu.stop]
+        np.multiply(left, right, out=features[:self._rows_nu.start])
         features[self._rows_nu] = nu
-        features[self._rows_damped] *= self._scale_d
+        scaled *= self._feature_scales
         features[self._rows_down] = down
         rhs = self._weights @ features
         np.subtract(tau, rhs, out=rhs)
-        accel: Array = np.einsum("ijb,jb->ib", self._M_inv, rhs)
+        accel: Array = np.einsum("ijb,jb->ib", self._M_inv, rhs, out=out)
         return accel
 
     def derivative(self, x: Array, tau: Array) -> Array:
@@ -150,7 +150,10 @@ class BatchPlant:
             dx[NU] = 0.0
         np.einsum("ijb,jb->ib", rotation.reshape(3, 3, b), v, out=dx[0:3])
         np.matmul(_QUATERNION_RATE, (q[:, None, :] * x[None, _W_ROWS]).reshape(12, b), out=dx[_Q_ROWS])
-        dx[self._nu_rows] = self.acceleration(x[self._nu_rows], rotation[6:9], tau)
+        if isinstance(self._nu_rows, slice):
+            self.acceleration(x[self._nu_rows], rotation[6:9], tau, out=dx[self._nu_rows])
+        else:
+            dx[self._nu_rows] = self.acceleration(x[self._nu_rows], rotation[6:9], tau)
         return dx
 
     def step(self, x: Array, tau: Array, dt: float) -> Array:
