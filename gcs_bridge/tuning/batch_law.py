@@ -31,7 +31,8 @@ class BatchLaw(VelocityLaw):
     _pair_basis: IndexArray = field(init=False, repr=False)
     _pair_v: IndexArray = field(init=False, repr=False)
     _has_drag_pairs: bool = field(init=False, repr=False)
-    _weights: Array = field(init=False, repr=False)    # (pairs + n + 3 + n, n): [pairs, v, down, ν̇_r] -> τ
+    _weights: Array = field(init=False, repr=False)    # (n, pairs + n + 3 + n): [pairs, v, down, ν̇_r] -> τ
+    _K_D_rows: Array | None = field(init=False, repr=False)   # (n, n, B) per-member K_D, batch axis last
 
     @staticmethod
     def of(law: VelocityLaw) -> VelocityLaw:
@@ -59,34 +60,40 @@ class BatchLaw(VelocityLaw):
         down[:, 2, :] = np.eye(3)             # R_NB whose third row is e_c: g is linear in that row
         weights = np.concatenate([pair_weight[:, used], m.D_L_full[np.ix_(sel, sel)], m.restoring(down).T, m.M],
                                  axis=1)
-        object.__setattr__(self, "_weights", np.ascontiguousarray(weights.T))
+        object.__setattr__(self, "_weights", np.ascontiguousarray(weights))
+        K_D = self.K_D
+        object.__setattr__(self, "_K_D_rows", np.ascontiguousarray(np.transpose(K_D, (1, 2, 0))) if K_D.ndim == 3
+                           else None)
 
     def gain_matrix(self) -> Array:
         assert self.base is not None
         return self.base.K_D
 
     def _velocity_features(self, nu: Array, v: Array, extra: int) -> Array:
-        """[b_a(ν) v_k for the used pairs, v, then ``extra`` columns left for the caller] (B, features)."""
+        """[b_a(ν) v_k for the used pairs, v, then ``extra`` rows left for the caller] (features, B): the
+        batch axis last, so that picking the pairs copies whole rows."""
         n, b = nu.shape[-1], nu.shape[0]
         pairs = len(self._pair_basis)
+        basis = np.empty((3 * n if self._has_drag_pairs else n, b))
+        basis[:n] = nu.T
         if self._has_drag_pairs:
-            basis = np.empty((b, 3 * n))
-            basis[:, :n] = nu
-            np.abs(nu, out=basis[:, n:2 * n])
-            np.multiply(nu, nu, out=basis[:, 2 * n:])
-        else:
-            basis = nu
-        features = np.empty((b, pairs + n + extra))
-        np.multiply(basis[:, self._pair_basis], v[:, self._pair_v], out=features[:, :pairs])
-        features[:, pairs:pairs + n] = v
+            np.abs(basis[:n], out=basis[n:2 * n])
+            np.multiply(basis[:n], basis[:n], out=basis[2 * n:])
+        features = np.empty((pairs + n + extra, b))
+        v_rows = features[pairs:pairs + n]
+        v_rows[...] = v.T
+        np.multiply(basis[self._pair_basis], v_rows[self._pair_v], out=features[:pairs])
         return features
 
     def _batched(self, *arrays: Array) -> bool:
         return all(np.ndim(a) == 2 for a in arrays) and self.gains.Lambda.ndim <= 2
 
     def _times_K_D(self, v: Array) -> Array:
-        K_D = self.K_D
-        out: Array = np.einsum("bij,bj->bi", K_D, v) if K_D.ndim == 3 else v @ K_D.T
+        """K_D v (n, B) for v (B, n)."""
+        if self._K_D_rows is None:
+            out: Array = self.K_D @ v.T
+        else:
+            out = np.einsum("ijb,jb->ib", self._K_D_rows, np.ascontiguousarray(v.T))
         return out
 
     def wrench(self, nu: Array, R_NB: Array, nu_d: Array, nu_d_dot: Array, z: Array,
@@ -102,11 +109,12 @@ class BatchLaw(VelocityLaw):
         nu_r_dot = nu_d_dot + lam * z_dot
         n = nu.shape[-1]
         features = self._velocity_features(nu, nu_r, 3 + n)
-        features[:, -3 - n:-n] = R_NB[:, 2, :]
-        features[:, -n:] = nu_r_dot
-        tau = features @ self._weights
-        tau += self._times_K_D(s)
-        tau += self.gains.k_I * z
+        features[-3 - n:-n] = R_NB[:, 2, :].T
+        features[-n:] = nu_r_dot.T
+        tau_rows = self._weights @ features
+        tau_rows += self._times_K_D(s)
+        tau_rows += (self.gains.k_I * z).T
+        tau = np.ascontiguousarray(tau_rows.T)
         return LawOutput.of(tau, nu, nu_error, s, nu_r, nu_r_dot)
 
     def integral_push(self, nu: Array, v: Array) -> Array:
@@ -114,9 +122,10 @@ class BatchLaw(VelocityLaw):
             return super().integral_push(nu, v)
         lam_v = self.gains.Lambda * v
         features = self._velocity_features(nu, lam_v, 0)
-        push: Array = features @ self._weights[:features.shape[1]]
-        push += self._times_K_D(lam_v)
-        push += self.gains.k_I * v
+        push_rows = self._weights[:, :features.shape[0]] @ features
+        push_rows += self._times_K_D(lam_v)
+        push_rows += (self.gains.k_I * v).T
+        push = np.ascontiguousarray(push_rows.T)
         return push
 
 
