@@ -7,12 +7,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gcs_bridge.allocation import ThrusterAllocator
+from gcs_bridge.allocation import ThrustCurve, ThrusterAllocator
 from gcs_bridge.control import Gains, make_law
 from gcs_bridge.core.assembly import build_vehicle
 from gcs_bridge.core.closed_loop import simulate_closed_loop
 from gcs_bridge.model import load_vehicle
 from gcs_bridge.model.plant import NU, attitude_matrix, initial_state, step_plant
+from gcs_bridge.tuning.batch_curves import BatchThrustCurve
 from gcs_bridge.tuning.batch_law import BatchLaw
 from gcs_bridge.tuning.objective import CASES
 from gcs_bridge.tuning.sampled_loop import (
@@ -184,3 +185,23 @@ def test_state_major_steps_are_step_plant_member_by_member(name):
         ref = step_plant(truth, x[j], tau[j], 0.005)
         assert np.abs(stepped[j] - ref).max() <= 1e-12 * np.abs(ref).max(), c.name
         assert np.abs(stepped[j] - x[j]).max() > 1e-4      # the step moved the state
+
+
+def test_batch_thrust_curves_give_the_curves_own_doubles():
+    """The loop's one-interpolation inverse and unchecked forward curve equal `ThrustCurve` exactly."""
+    rng = np.random.default_rng(11)
+    checked = 0
+    for path in sorted(VEHICLES.glob("*.toml")):
+        params = load_vehicle(path)
+        for table in params.thrust_curves.values():
+            curve = ThrustCurve.from_table(table.command, table.force_N)
+            batch = BatchThrustCurve(curve)
+            span = curve.force_max_N - curve.force_min_N
+            forces = np.concatenate([rng.uniform(curve.force_min_N - 0.1 * span, curve.force_max_N + 0.1 * span,
+                                                 2000), curve.force_N, [0.0, -0.0, 1e-300, -1e-300]])
+            commands = np.concatenate([rng.uniform(-1.2, 1.2, 2000), curve.command, [0.0]])
+            assert np.array_equal(batch.command_from_force(forces[None])[0],
+                                  curve.command_from_force(forces))
+            assert np.array_equal(batch.force_from_command(commands), curve.force_from_command(commands))
+            checked += 1
+    assert checked >= 3

@@ -43,6 +43,7 @@ from gcs_bridge.core.assembly import make_controller
 from gcs_bridge.model import VehicleModel, VehicleParams
 from gcs_bridge.model.effectiveness import effectiveness_matrix
 from gcs_bridge.model.plant import NU, Q_NB, STATE_SIZE, attitude_matrix, step_plant
+from gcs_bridge.tuning.batch_curves import BatchThrustCurve
 from gcs_bridge.tuning.batch_law import BatchLaw
 from gcs_bridge.tuning.batch_plant import BatchPlant
 
@@ -231,7 +232,8 @@ class _Actuators:
         groups: dict[ThrustCurve, list[int]] = {}
         for i, c in enumerate(curves):
             groups.setdefault(c, []).append(i)
-        self.curves = [(c, np.array(ix)) for c, ix in groups.items()]
+        self.curves = [(BatchThrustCurve(c), np.array(ix)) for c, ix in groups.items()]
+        self.one_curve = self.curves[0][0] if len(self.curves) == 1 else None   # then no column picking
         self.allocator = BatchAllocator(self.B, np.array([c.force_min_N for c in curves]),
                                         np.array([c.force_max_N for c in curves]), params.priority_groups,
                                         params.wrench_weights)
@@ -243,6 +245,8 @@ class _Actuators:
             forces, saturated = self.allocator.allocate(tau)
             achieved = forces @ self.B.T  # type: ignore[union-attr]
             forces = np.where(np.abs(forces) < self.resolution_N, 0.0, forces)
+            if self.one_curve is not None:
+                return achieved, self.one_curve.command_from_force(forces), saturated
             commands = np.empty_like(forces)
             for curve, ix in self.curves:
                 commands[:, ix] = curve.command_from_force(forces[:, ix])
@@ -253,6 +257,8 @@ class _Actuators:
     def force_target(self, commands: Array) -> Array:
         """What the actuators make in steady state for ``commands``: thruster forces, or the wrench box's τ."""
         if self.box is None:
+            if self.one_curve is not None:
+                return self.one_curve.force_from_command(commands)
             out = np.empty_like(commands)
             for curve, ix in self.curves:
                 out[:, ix] = curve.force_from_command(commands[:, ix])
