@@ -115,12 +115,12 @@ def main() -> None:
     print("| N vehicles (BlueROV2 Heavy, simulate_loop) | vehicle-steps/s | µs per step of the batch "
           "| floor: bare numpy step, vehicle-steps/s | × floor | by CPU time: vehicle-steps/s | CPU µs per step "
           "| floor | × floor | all finite |\n|---|---|---|---|---|---|---|---|---|---|")
-    best = 0.0
+    best, best_cpu = 0.0, 0.0
     for count in (int(c) for c in args.counts.split(",")):
         with threadpool_limits(limits=1, user_api="blas"):
             rate, rate_cpu, finite = loop_rate(count, args.steps, args.rounds)
             floor, floor_cpu = floor_rate(count, args.steps, args.rounds)
-        best = max(best, rate)
+        best, best_cpu = max(best, rate), max(best_cpu, rate_cpu)
         print(f"| {count} | {rate:,.0f} | {count / rate * 1e6:,.0f} | {floor:,.0f} | {floor / rate:.1f} "
               f"| {rate_cpu:,.0f} | {count / rate_cpu * 1e6:,.0f} | {floor_cpu:,.0f} | {floor_cpu / rate_cpu:.1f} "
               f"| {'yes' if finite else 'NO'} |")
@@ -128,7 +128,9 @@ def main() -> None:
         rate = paper_rate(args.paper_seconds)
         print(f"| paper: 8 runs batched (AS500, 1 kHz, {args.paper_seconds:g} s) | {rate:,.0f} "
               f"| {8 / rate * 1e6:,.0f} | — | — | — | — | — | — | — |")
-    print(f"\nbest by wall clock: {best:,.0f} vehicle-steps/s; target ≥ {TARGET:,} — {'met' if best >= TARGET else 'not met'}")
+    verdict = "met" if best >= TARGET else "not met"
+    print(f"\nbest by wall clock: {best:,.0f} vehicle-steps/s, by CPU time {best_cpu:,.0f}; target ≥ {TARGET:,} "
+          f"— {verdict} by wall clock")
 
 
 if __name__ == "__main__":
