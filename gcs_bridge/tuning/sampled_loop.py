@@ -16,8 +16,9 @@ profile; the batch axis is the leading axis of every array. Per control period k
    lands during step k and is applied from step k+1; 0: lockstep), through the truth thrust curve and
    a first-order lag of ``thruster_time_constant_s``, advanced exactly per plant sub-step and applied as
    its mean over the sub-step (as `sim-vehicle` does);
-5. the truth plant (eqs. 1–2, quaternion attitude) is integrated with RK4 (`gcs_bridge.model.plant`)
-   at ``plant_substeps`` sub-steps per control period.
+5. the truth plant (eqs. 1–2, quaternion attitude) is integrated with RK4 (`gcs_bridge.model.plant`;
+   for the truth plants of `truth_plants` the same RK4 in `BatchPlant`'s state-major form) at
+   ``plant_substeps`` sub-steps per control period.
 
 Per member the run accumulates what the tuning objective needs (`LoopStats`): ISE of ν̃, actuator
 effort, total variation of the actuator commands (chatter), time at an actuator limit; ``record=True``
