@@ -7,12 +7,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gcs_bridge.allocation import ThrusterAllocator
+from gcs_bridge.allocation import ThrustCurve, ThrusterAllocator
 from gcs_bridge.control import Gains, make_law
 from gcs_bridge.core.assembly import build_vehicle
 from gcs_bridge.core.closed_loop import simulate_closed_loop
 from gcs_bridge.model import load_vehicle
 from gcs_bridge.model.plant import NU, attitude_matrix, initial_state, step_plant
+from gcs_bridge.tuning.batch_curves import BatchThrustCurve
+from gcs_bridge.tuning.batch_law import BatchLaw
 from gcs_bridge.tuning.objective import CASES
 from gcs_bridge.tuning.sampled_loop import (
     BatchAllocator,
@@ -65,19 +67,29 @@ def test_batched_loop_equals_the_scalar_closed_loop(name, law):
     assert np.abs(trace.tau_cmd[:, 0] - log.tau_cmd).max() < 1e-9 * np.abs(log.tau_cmd).max()
 
 
+@pytest.mark.parametrize("name", ["bluerov2_heavy", "cybership2"])
 @pytest.mark.parametrize("kind", ["transformed", "classical"])
-def test_batched_gains_give_the_scalar_law_member_by_member(heavy, kind):
+def test_batched_gains_give_the_scalar_law_member_by_member(name, kind):
     rng = np.random.default_rng(3)
+    heavy = load_vehicle(VEHICLES / f"{name}.toml")
     model = heavy.model()
-    b, n = 7, 6
+    b, n = 7, model.n_dof
     k_D, k_I, lam = (np.exp(rng.normal(0, 1, (b, n))) for _ in range(3))
     nu, nu_d, nu_d_dot, z = (rng.normal(0, 0.5, (b, n)) for _ in range(4))
     x = np.tile(initial_state(euler_rad=(0.2, -0.1, 0.7)), (b, 1))
     R = attitude_matrix(x)
-    batched = batched_law_controller(kind, heavy, model, k_D, k_I, lam).law.wrench(nu, R, nu_d, nu_d_dot, z)
+    law = batched_law_controller(kind, heavy, model, k_D, k_I, lam).law
+    assert isinstance(law, BatchLaw)        # the tuning's own arithmetic is the one checked
+    batched = law.wrench(nu, R, nu_d, nu_d_dot, z)
+    push = law.integral_push(nu, nu_d_dot)
     for j in range(b):
-        scalar = make_law(kind, model, Gains(k_D[j], k_I[j], lam[j])).wrench(nu[j], R[j], nu_d[j], nu_d_dot[j], z[j])
+        one = make_law(kind, model, Gains(k_D[j], k_I[j], lam[j]))
+        scalar = one.wrench(nu[j], R[j], nu_d[j], nu_d_dot[j], z[j])
         assert np.abs(batched.tau[j] - scalar.tau).max() <= 1e-12 * (1 + np.abs(scalar.tau).max())
+        for got, want in ((batched.s, scalar.s), (batched.nu_r, scalar.nu_r), (batched.nu_r_dot, scalar.nu_r_dot)):
+            assert np.array_equal(got[j], want)
+        ref = one.integral_push(nu[j], nu_d_dot[j])
+        assert np.abs(push[j] - ref).max() <= 1e-12 * (1 + np.abs(ref).max())
 
 
 @pytest.mark.parametrize("name", ["bluerov2_heavy", "cybership2"])
@@ -150,3 +162,46 @@ def test_one_sample_delay_applies_each_command_one_period_later(heavy):
     # the delayed loop's second period runs under the first command
     first = run[1].commands[0, 0]
     assert np.any(first != 0)
+
+
+@pytest.mark.parametrize("name", ["bluerov2_heavy", "cybership2"])
+def test_state_major_steps_are_step_plant_member_by_member(name):
+    """The tuning loop's RK4 (`BatchPlant`, state-major) against `step_plant` of each scaled truth model."""
+    params = load_vehicle(VEHICLES / f"{name}.toml")
+    model = params.model()
+    cases = [CASES["nominal"], CASES["inertia0.5"], PlantCase("all", 1.2, 0.7, 0.8), PlantCase("heavy", 0.9, 1.3, 1.4)]
+    plants = truth_plants(model, cases)
+    rng = np.random.default_rng(7)
+    n = model.n_dof
+    x = np.stack([initial_state(euler_rad=rng.normal(0, 0.5, 3), nu=model.embed(rng.normal(0, 0.8, n)))
+                  for _ in cases])
+    tau = rng.normal(0, 30, (len(cases), n))
+    stepped = plants.state_major.step(np.ascontiguousarray(x.T), np.ascontiguousarray(tau.T), 0.005).T
+    for j, c in enumerate(cases):
+        s = c.damping_scale
+        truth = replace(model, M_RB_full=model.M_RB_full * c.rigid_body_scale,
+                        M_A_full=model.M_A_full * c.added_mass_scale, D_L_full=model.D_L_full * s,
+                        D_quadratic_full=model.D_quadratic_full * s, D_cubic_full=model.D_cubic_full * s)
+        ref = step_plant(truth, x[j], tau[j], 0.005)
+        assert np.abs(stepped[j] - ref).max() <= 1e-12 * np.abs(ref).max(), c.name
+        assert np.abs(stepped[j] - x[j]).max() > 1e-4      # the step moved the state
+
+
+def test_batch_thrust_curves_give_the_curves_own_doubles():
+    """The loop's one-interpolation inverse and unchecked forward curve equal `ThrustCurve` exactly."""
+    rng = np.random.default_rng(11)
+    checked = 0
+    for path in sorted(VEHICLES.glob("*.toml")):
+        params = load_vehicle(path)
+        for table in params.thrust_curves.values():
+            curve = ThrustCurve.from_table(table.command, table.force_N)
+            batch = BatchThrustCurve(curve)
+            span = curve.force_max_N - curve.force_min_N
+            forces = np.concatenate([rng.uniform(curve.force_min_N - 0.1 * span, curve.force_max_N + 0.1 * span,
+                                                 2000), curve.force_N, [0.0, -0.0, 1e-300, -1e-300]])
+            commands = np.concatenate([rng.uniform(-1.2, 1.2, 2000), curve.command, [0.0]])
+            assert np.array_equal(batch.command_from_force(forces[None])[0],
+                                  curve.command_from_force(forces))
+            assert np.array_equal(batch.force_from_command(commands), curve.force_from_command(commands))
+            checked += 1
+    assert checked >= 3
