@@ -15,8 +15,11 @@ The clock drives three periodic activities, handled in time order:
 * the simulator step, every ``SimConfig.dt_s``: the step's telemetry goes out as one datagram (as the
   node packs it), the bridge answers each ODOMETRY with its actuator command, and the simulator
   integrates the step under the command in force;
-* the bridge's ``tick`` at the service's tick period (``tick_period_s``, 5 ms): heartbeat, status,
-  failsafes and the command floor;
+* the bridge's ``tick`` when the core says something is due (`BridgeCore.next_tick_s`, asked after
+  every datagram the bridge takes and every tick, as `gcs_bridge.service` does, and never ticked before
+  it; a tick that leaves its own deadline in the past is retried ``RETICK_GUARD_S`` later), or every
+  ``tick_period_s`` when one is given (the fixed tick the service had before its timers ran on demand):
+  heartbeat, status, failsafes and the command floor;
 * an optional test callback (``every``), e.g. a GCS streaming setpoints at 20 Hz.
 
 With the default perfect links every step's ODOMETRY is answered before the simulator integrates it,
@@ -54,6 +57,7 @@ from numpy.typing import ArrayLike, NDArray
 from gcs_bridge.core import BridgeConfig, BridgeCore, BridgeView, Outputs
 from gcs_bridge.model import VehicleParams, load_vehicle
 from gcs_bridge.model.plant import NU
+from gcs_bridge.service import RETICK_GUARD_S
 from protocols.mavlink import events as ev
 from protocols.mavlink.codec import MavlinkCodec, SigningConfig
 from protocols.mavlink.enums import MavCmd, MavComponent, MavFrame, MavModeFlag, MavParamType
@@ -66,7 +70,7 @@ E = TypeVar("E", bound=ev.MavlinkEvent)
 
 #: the vehicle files shipped with the repository (``SystemPair("bluerov2_heavy")`` looks here)
 VEHICLES_DIR = Path(__file__).resolve().parent.parent / "configs" / "vehicles"
-#: what the service ticks the core at (`gcs_bridge.service.ServiceConfig.tick_period_s`)
+#: the fixed tick period the service used before its timers ran on demand (``tick_period_s``)
 SERVICE_TICK_PERIOD_S = 0.005
 #: Unix time of the pair's clock zero: signing timestamps are ``UNIX_EPOCH_S + now`` (never the wall clock)
 UNIX_EPOCH_S = 1_800_000_000.0
@@ -329,7 +333,8 @@ class SystemPair:
     ``vehicle``: the bridge's vehicle (parameters, a file, or a shipped name); ``sim``: the simulator's
     scenario (`SimConfig`, default: 100 Hz, no noise); ``sim_vehicle``: the simulator's truth vehicle when
     it differs from the bridge's; ``x0``: its initial state (13,); ``bridge``: the core's `BridgeConfig`;
-    ``tick_period_s``: how often the core is ticked; ``signing_key``: 32 bytes to sign the GCS link with
+    ``tick_period_s``: tick the core this often instead of when it has something due (None: on demand, as
+    the service does); ``signing_key``: 32 bytes to sign the GCS link with
     (both ends, as ``--signing-key-file`` does; the bridge's replay state is ``bridge_signing``);
     ``gcs_link`` / ``vehicle_link``: impairments applied to both directions of a link;
     ``record_truth``: keep one truth-log row per step (`truth_csv`); ``gcs_heartbeat_period_s``: the GCS
@@ -339,11 +344,11 @@ class SystemPair:
     def __init__(self, vehicle: VehicleParams | str | PathLike[str] = "bluerov2_heavy", *,
                  sim: SimConfig | None = None, sim_vehicle: VehicleParams | str | PathLike[str] | None = None,
                  x0: ArrayLike | None = None, bridge: BridgeConfig | None = None,
-                 tick_period_s: float = SERVICE_TICK_PERIOD_S, signing_key: bytes | None = None,
+                 tick_period_s: float | None = None, signing_key: bytes | None = None,
                  gcs_signing_link_id: int = 2, gcs_system_id: int = 255, gcs_component_id: int = 190,
                  gcs_link: LinkImpairment | None = None, vehicle_link: LinkImpairment | None = None,
                  record_truth: bool = False, gcs_heartbeat_period_s: float | None = 1.0) -> None:
-        if not (math.isfinite(tick_period_s) and tick_period_s > 0):
+        if tick_period_s is not None and not (math.isfinite(tick_period_s) and tick_period_s > 0):
             raise ValueError(f"tick_period_s must be positive, got {tick_period_s}")
         self.params = vehicle_params(vehicle)
         self.sim_config = sim or SimConfig()
@@ -372,7 +377,8 @@ class SystemPair:
         self._next_step_s = 0.0
         self._step_base_s = 0.0              # steps run at base + n·dt (no drift from summing dt)
         self._steps_since_base = 0
-        self._tick_index = 0
+        self._tick_at_s = -math.inf if tick_period_s is None else 0.0   # the next tick; the first at once
+        self._tick_index = 0                   # with a fixed period: ticks at index · period (no drift)
         self._awaited_usec: int | None = None
         self.gcs_heartbeat_period_s = gcs_heartbeat_period_s
         self._next_gcs_heartbeat_s = 0.0 if gcs_heartbeat_period_s is not None else math.inf
@@ -437,18 +443,37 @@ class SystemPair:
                 self.gcs.heartbeat()
             if not self.vehicle_paused and self._next_step_s <= self.now:
                 self._simulator_step()
-            if self._tick_index * self.tick_period_s <= self.now:
-                self._tick_index += 1
-                if self.bridge_alive:
-                    self._emit(self.core.tick(self.now))
+            if self._tick_at_s <= self.now:
+                self._tick()
         self.now = max(self.now, t_end)
         self.deliver()
 
     def _next_event_s(self) -> float:
-        return min(math.inf if self.vehicle_paused else self._next_step_s, self._tick_index * self.tick_period_s,
+        return min(math.inf if self.vehicle_paused else self._next_step_s, self._tick_at_s,
                    self._next_gcs_heartbeat_s,
                    self.gcs_to_bridge.next_time(), self.bridge_to_gcs.next_time(),
                    self.vehicle_to_bridge.next_time(), self.bridge_to_vehicle.next_time())
+
+    def _tick(self) -> None:
+        now, period = self.now, self.tick_period_s
+        if period is not None:
+            self._tick_index += 1
+            self._tick_at_s = self._tick_index * period
+            if self.bridge_alive:
+                self._emit(self.core.tick(now))
+            return
+        self._tick_at_s = math.inf
+        if not self.bridge_alive:
+            return
+        self._emit(self.core.tick(now))
+        due = self.core.next_tick_s()
+        self._tick_at_s = due if due > now else now + RETICK_GUARD_S
+
+    def _schedule_tick(self) -> None:
+        """After the bridge took a datagram: its next deadline as things now stand (later, too: a
+        command just sent moves the floor's deadline on, and a tick before it would find nothing to do)."""
+        if self.tick_period_s is None and self.bridge_alive:
+            self._tick_at_s = self.core.next_tick_s()
 
     def pause_vehicle(self) -> None:
         """Freeze the simulator: no telemetry, no steps (the clock and the bridge go on)."""
@@ -475,11 +500,13 @@ class SystemPair:
                 for data in gcs_in.due(now):
                     for event in self.bridge_gcs_codec.feed(data, now) if self.bridge_alive else ():
                         self._emit(self.core.on_gcs(event, now))
+                    self._schedule_tick()
             if vehicle_in.ready(now):
                 moved = True
                 for data in vehicle_in.due(now):
                     for event in self.bridge_vehicle_codec.feed(data, now) if self.bridge_alive else ():
                         self._emit(self.core.on_vehicle(event, now))
+                    self._schedule_tick()
             if vehicle_out.ready(now):
                 moved = True
                 for data in vehicle_out.due(now):
@@ -544,7 +571,12 @@ class SystemPair:
         ``signing_state`` is what ``--signing-state`` restored (`SignatureChecker.state`), else none."""
         self._start_core(signing_state)
         self.bridge_alive = True
-        self._tick_index = math.ceil(self.now / self.tick_period_s)
+        period = self.tick_period_s
+        if period is None:
+            self._tick_at_s = self.now
+        else:
+            self._tick_index = math.ceil(self.now / period)
+            self._tick_at_s = self._tick_index * period
 
     def signing_state(self) -> dict[str, object]:
         """The bridge's replay state (what the service saves to ``--signing-state`` on exit)."""
