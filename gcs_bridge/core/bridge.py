@@ -15,6 +15,7 @@ successive telemetry timestamps, so a lockstep simulator and a replay see the sa
 from __future__ import annotations
 
 import copy
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -80,6 +81,16 @@ SET_MODE_ACK_COMMAND = 11
 _FORWARDED_AS: dict[type[ev.MavlinkEvent], MessageId] = {
     ev.Odometry: MessageId.ODOMETRY, ev.Attitude: MessageId.ATTITUDE,
     ev.AttitudeQuaternion: MessageId.ATTITUDE_QUATERNION, ev.LocalPositionNed: MessageId.LOCAL_POSITION_NED}
+
+
+@functools.lru_cache(maxsize=64)   # most deadlines (heartbeat, the owner's) repeat from call to call
+def _first_reading(since: float, span_s: float, strict: bool) -> float:
+    """The first clock reading ``now`` at which ``now - since > span_s`` (``strict``) or ``>= span_s``
+    holds, as the float arithmetic of the checks computes it."""
+    now = since + span_s
+    while now - since < span_s or (strict and now - since == span_s):
+        now = math.nextafter(now, math.inf)
+    return now
 
 
 @dataclass
@@ -657,15 +668,6 @@ class BridgeCore:
                                                       actuator=(*channels, *([0.0] * HIL_CHANNELS))))
         return out
 
-    @staticmethod
-    def _first_reading(since: float, span_s: float, *, strict: bool) -> float:
-        """The first clock reading ``now`` at which ``now - since > span_s`` (``strict``) or ``>= span_s``
-        holds, as the float arithmetic of the checks computes it."""
-        now = since + span_s
-        while now - since < span_s or (strict and now - since == span_s):
-            now = math.nextafter(now, math.inf)
-        return now
-
     #: the streams `tick` sends (the telemetry streams go out with the telemetry)
     _TICK_STREAMS = (MessageId.SYS_STATUS, MessageId.CONTROL_STATUS, MessageId.EXTENDED_SYS_STATE,
                      MessageId.ACTUATOR_OUTPUT_STATUS)
@@ -679,26 +681,24 @@ class BridgeCore:
         due = math.inf
         received = self._setpoints.received_s
         if state.setpoint is vs.SetpointStream.LIVE and received is not None:    # `expired`: strictly later
-            due = self._first_reading(received, self._stream_timeout_s(), strict=True)
+            due = _first_reading(received, self._stream_timeout_s(), True)
         tel, last = self._telemetry, self._last_command
         if tel is not None:
             live = state.telemetry_live
             if live:
-                due = min(due, self._first_reading(tel.received_s, s.telemetry_timeout_s, strict=True))
+                due = min(due, _first_reading(tel.received_s, s.telemetry_timeout_s, True))
             if last is not None and self._last_command_s is not None and (not state.armed or not live or last.armed):
-                due = min(due, self._first_reading(self._last_command_s, 1.0 / self.config.floor_rate_hz - CLOCK_EPS_S,
-                                                   strict=False))
+                due = min(due, _first_reading(self._last_command_s, 1.0 / self.config.floor_rate_hz - CLOCK_EPS_S,
+                                              False))
         if self._last_heartbeat_s is None:
             return -math.inf
-        due = min(due, self._first_reading(self._last_heartbeat_s, self.config.heartbeat_period_s - CLOCK_EPS_S,
-                                           strict=False))
-        for message_id in self._TICK_STREAMS:
-            due = min(due, self._streams.next_due_s(message_id))
+        due = min(due, _first_reading(self._last_heartbeat_s, self.config.heartbeat_period_s - CLOCK_EPS_S, False))
+        due = min(due, self._streams.earliest_due_s(self._TICK_STREAMS))
         owner = self.operator.owner
         if owner is not None:
-            due = min(due, self._first_reading(owner.heard_s, self.operator.loss_timeout_s, strict=True))
+            due = min(due, _first_reading(owner.heard_s, self.operator.loss_timeout_s, True))
         elif self._gcs_lost_s is not None:
-            due = min(due, self._first_reading(self._gcs_lost_s, self.config.gcs_loss_disarm_s, strict=False))
+            due = min(due, _first_reading(self._gcs_lost_s, self.config.gcs_loss_disarm_s, False))
         return due
 
     def _check_gcs_loss(self, now: float, out: Outputs) -> None:

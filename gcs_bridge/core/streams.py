@@ -89,6 +89,21 @@ class MessageStreams:
             return -math.inf
         return schedule.deadline_s
 
+    def earliest_due_s(self, message_ids: tuple[int, ...]) -> float:
+        """The earliest `next_due_s` of ``message_ids``."""
+        periods, schedules = self.periods_s, self._schedules
+        earliest = math.inf
+        for message_id in message_ids:
+            if periods[message_id] == STOPPED:
+                continue
+            schedule = schedules.get(message_id)
+            deadline = None if schedule is None else schedule.deadline_s
+            if deadline is None:
+                return -math.inf
+            if deadline < earliest:
+                earliest = deadline
+        return earliest
+
     def set_interval(self, message_id: int, interval_us: float) -> MavResult:
         if message_id == MessageId.HEARTBEAT:
             return MavResult.DENIED
