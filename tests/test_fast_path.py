@@ -22,7 +22,8 @@ from tools.fuzz_mavlink import frames as hostile_datagrams
 
 FAST_TYPES = sorted(fast_path.ENCODERS, key=lambda c: c.__name__)
 DECODED_TYPES = (ev.Odometry, ev.Attitude, ev.AttitudeQuaternion, ev.LocalPositionNed, ev.HilActuatorControls,
-                 ev.SetPositionTargetLocalNed, ev.SetAttitudeTarget, ev.Heartbeat)
+                 ev.SetPositionTargetLocalNed, ev.SetAttitudeTarget, ev.Heartbeat, ev.GlobalPositionInt,
+                 ev.ActuatorOutputStatus)
 
 
 def pair() -> tuple[MavlinkCodec, MavlinkCodec]:

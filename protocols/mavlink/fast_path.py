@@ -24,8 +24,10 @@ from typing import Any
 from fastcrc.crc16 import mcrf4xx
 
 from protocols.mavlink.events import (
+    ActuatorOutputStatus,
     Attitude,
     AttitudeQuaternion,
+    GlobalPositionInt,
     Heartbeat,
     HilActuatorControls,
     LocalPositionNed,
@@ -41,6 +43,7 @@ _HEADER_LEN = 10
 _CRC_LEN = 2
 _header = struct.Struct("<BBBBBBBHB")
 _crc = struct.Struct("<H")
+_UINT16_MAX = 0xFFFF      # GLOBAL_POSITION_INT.hdg: heading unknown
 
 Unpacked = tuple[Any, ...]
 Decoder = Callable[[Unpacked, int, int], MavlinkEvent]
@@ -96,6 +99,20 @@ def _heartbeat(t: Unpacked, s: int, c: int) -> MavlinkEvent:
                      mavlink_version=t[5], source_system=s, source_component=c)
 
 
+def _global_position_int(t: Unpacked, s: int, c: int) -> MavlinkEvent:
+    # wire order: time_boot_ms, lat, lon, alt, relative_alt, vx, vy, vz, hdg (the codec's scaling)
+    return GlobalPositionInt(time_boot_ms=t[0], latitude_deg=t[1] / 1e7, longitude_deg=t[2] / 1e7,
+                             altitude_m=t[3] / 1e3, relative_altitude_m=t[4] / 1e3,
+                             velocity_m_s=(t[5] / 100, t[6] / 100, t[7] / 100),
+                             heading_deg=None if t[8] == _UINT16_MAX else t[8] / 100, source_system=s,
+                             source_component=c)
+
+
+def _actuator_output_status(t: Unpacked, s: int, c: int) -> MavlinkEvent:
+    # wire order: time_usec, active, actuator[32]
+    return ActuatorOutputStatus(time_usec=t[0], active=t[1], actuator=t[2:34], source_system=s, source_component=c)
+
+
 def _spec(message_class: Any) -> tuple[struct.Struct, bytes]:
     return message_class.unpacker, bytes([message_class.crc_extra])
 
@@ -109,6 +126,8 @@ _DECODER_OF: dict[Any, Decoder] = {
     _dialect.MAVLink_set_position_target_local_ned_message: _set_position_target_local_ned,
     _dialect.MAVLink_set_attitude_target_message: _set_attitude_target,
     _dialect.MAVLink_heartbeat_message: _heartbeat,
+    _dialect.MAVLink_global_position_int_message: _global_position_int,
+    _dialect.MAVLink_actuator_output_status_message: _actuator_output_status,
 }
 #: msg id -> (payload layout, crc_extra byte, decoder)
 DECODERS: dict[int, tuple[struct.Struct, bytes, Decoder]] = {
@@ -177,7 +196,9 @@ def surely_finite(event: MavlinkEvent) -> bool:
                        event.yaw_rate_rad_s)
     if isinstance(event, SetAttitudeTarget):
         return _finite(*event.q, *event.body_rates_rad_s, event.thrust)
-    return isinstance(event, Heartbeat)
+    if isinstance(event, ActuatorOutputStatus):
+        return _finite(*event.actuator)
+    return isinstance(event, Heartbeat | GlobalPositionInt)    # integers on the wire
 
 
 # --- encoders: event -> frame bytes --------------------------------------------------------------
@@ -247,6 +268,30 @@ def _w_set_position_target_local_ned(e: SetPositionTargetLocalNed) -> tuple[Any,
             e.type_mask, e.target_system, e.target_component, e.coordinate_frame)
 
 
+def _w_global_position_int(e: GlobalPositionInt) -> tuple[Any, ...] | None:
+    # the codec's conversion (`codec._e_global_position_int`); anything it would refuse goes to it
+    if not _tuple_of(e.velocity_m_s, 3):
+        return None
+    heading = e.heading_deg
+    try:
+        vx, vy, vz = (float(v) for v in e.velocity_m_s)
+        if not _finite(e.latitude_deg, e.longitude_deg, e.altitude_m, e.relative_altitude_m, vx, vy, vz,
+                       0.0 if heading is None else heading):
+            return None
+        vx_cm, vy_cm, vz_cm = round(vx * 100), round(vy * 100), round(vz * 100)
+        hdg = _UINT16_MAX if heading is None else round(heading * 100) % 36000
+        return (e.time_boot_ms, round(e.latitude_deg * 1e7), round(e.longitude_deg * 1e7), round(e.altitude_m * 1e3),
+                round(e.relative_altitude_m * 1e3), vx_cm, vy_cm, vz_cm, hdg)
+    except (TypeError, ValueError, OverflowError):
+        return None
+
+
+def _w_actuator_output_status(e: ActuatorOutputStatus) -> tuple[Any, ...] | None:
+    if not _tuple_of(e.actuator, 32):
+        return None
+    return (e.time_usec, e.active, *e.actuator)
+
+
 def _w_heartbeat(e: Heartbeat) -> tuple[Any, ...] | None:
     return (e.custom_mode, e.type, e.autopilot, e.base_mode, e.system_status, e.mavlink_version)
 
@@ -260,6 +305,8 @@ ENCODERS: dict[type, Encoder] = {
     SetPositionTargetLocalNed: _encoder(_dialect.MAVLink_set_position_target_local_ned_message,
                                         _w_set_position_target_local_ned),
     Heartbeat: _encoder(_dialect.MAVLink_heartbeat_message, _w_heartbeat),
+    GlobalPositionInt: _encoder(_dialect.MAVLink_global_position_int_message, _w_global_position_int),
+    ActuatorOutputStatus: _encoder(_dialect.MAVLink_actuator_output_status_message, _w_actuator_output_status),
 }
 
 __all__ = ["DECODERS", "ENCODERS", "decode_frame", "surely_finite"]
