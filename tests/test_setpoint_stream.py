@@ -109,3 +109,28 @@ def test_on_the_vehicle_clock_the_rate_uses_its_interval_and_mixed_clocks_give_n
     np.testing.assert_allclose(s.nu_d_dot(LIVE, 1.0), [alpha * 0.1 / 0.05, 0.0, 0.0])
     s.accept(velocity(0.3), LIMIT, LIVE, 100.010)                          # the shell's clock: no common interval
     np.testing.assert_allclose(s.nu_d_dot(LIVE, 1.0), [alpha * 0.1 / 0.05, 0.0, 0.0])
+
+
+def rates(p: float, q: float) -> RatesCommand:
+    return RatesCommand(body_rates_rad_s=(p, q, None), thrust=None)
+
+
+def test_a_velocity_stream_and_a_body_rate_stream_each_get_their_own_rate():
+    """MAVSDK's and excite's way: SET_POSITION_TARGET then SET_ATTITUDE_TARGET 0.2 ms after it, every 50 ms.
+    The rates stream's components are differentiated over their own 50 ms, not lost in the 0.2 ms."""
+    s = SetpointStreamData(lambda full: full, CUTOFF_HZ)
+    alpha = 1.0 - math.exp(-2.0 * math.pi * CUTOFF_HZ * 0.05)
+    s.accept(velocity(0.0), LIMIT, NONE, 0.0)
+    s.accept(rates(0.0, 0.0), LIMIT, LIVE, 0.0002)
+    s.accept(velocity(0.1), LIMIT, LIVE, 0.05)
+    s.accept(rates(0.2, -0.1), LIMIT, LIVE, 0.0502)
+    np.testing.assert_allclose(s.nu_d_dot(LIVE, 1.0), alpha * np.array([0.1, 0, 0, 0.2, -0.1, 0]) / 0.05)
+    s.accept(velocity(0.1), LIMIT, LIVE, 0.1)        # the velocity message leaves the rates' rate alone
+    expected_p = alpha * 0.2 / 0.05
+    assert s.nu_d_dot(LIVE, 1.0)[3] == pytest.approx(expected_p)
+    assert s.nu_d_dot(LIVE, 1.0)[0] == pytest.approx(alpha * 0.1 / 0.05 * (1.0 - alpha))
+    s.accept(velocity(0.1), LIMIT, LIVE, 0.15)       # rates stream silent for 0.0998 s < 2 x 0.05: held
+    assert s.nu_d_dot(LIVE, 1.0)[3] == pytest.approx(expected_p)
+    s.accept(velocity(0.1), LIMIT, LIVE, 0.2)        # 0.1498 s > 2 x its 0.05 s: p is held, so no rate
+    np.testing.assert_allclose(s.nu_d_dot(LIVE, 1.0)[3:5], 0.0)
+    np.testing.assert_allclose(s.twist[3:5], [0.2, -0.1])

@@ -11,8 +11,12 @@ combine (MAVSDK's and the scripted GCS's way of sending all six).
 MANUAL_CONTROL and zenoh commands set the axes they carry. What the bridge cannot fly — an absolute
 yaw, an attitude target — is refused with the reason (`unflyable`), never dropped in silence.
 
-ν̇_d is the stream's own derivative: the difference of successive setpoints over their arrival
-interval through the first-order filter of `gcs_bridge.control.rate_filter`, held between arrivals.
+ν̇_d is the stream's own derivative: per component, the difference of successive setpoints over the
+interval between the arrivals that set it, through the first-order filter of
+`gcs_bridge.control.rate_filter`, held between arrivals. Per component, because a velocity stream and a
+body-rate stream arrive as two messages: a shared interval would give p and q no rate whenever their
+message follows the velocity one closely (they were not set in the long interval, and the short one is
+one setpoint split in two).
 The interval is measured on the vehicle's clock when the caller gives one (the bridge does once
 telemetry flows), so that a lockstep simulator running faster or slower than real time gets the
 same ν̇_d as in real time; arrivals stamped on different clocks give no rate.
@@ -39,8 +43,10 @@ from protocols.mavlink.setpoints import ManualTwist, RatesCommand, TwistCommand
 Array = NDArray[np.float64]
 Reduce = Callable[[Array], Array]   # full 6-DOF vector -> the controlled DOFs
 
-#: arrivals closer than this are one setpoint split over two messages (velocity, then rates), not a rate
+#: arrivals setting a component closer than this are one setpoint sent twice, not a rate
 MIN_RATE_INTERVAL_S = 1e-3
+#: a component unset for longer than this many of its own intervals is held, and its rate is zero
+STALE_RATE_INTERVALS = 2.0
 
 _ZERO6 = np.zeros(6)
 _ZERO6.flags.writeable = False
@@ -71,8 +77,8 @@ class Intake:
 class SetpointStreamData:
     """The numbers of the setpoint stream; the caller says which `SetpointStream` state it is in."""
 
-    __slots__ = ("_derivative_cutoff_hz", "_reduce", "feed_forward", "lost_at_s", "rate_stamp", "received_s",
-                 "twist", "twist_at_loss", "twist_rate")
+    __slots__ = ("_derivative_cutoff_hz", "_reduce", "feed_forward", "lost_at_s", "rate_clock", "rate_intervals_s",
+                 "rate_stamps_s", "received_s", "twist", "twist_at_loss", "twist_rate")
 
     def __init__(self, reduce: Reduce, derivative_cutoff_hz: float) -> None:
         self._reduce = reduce
@@ -81,7 +87,9 @@ class SetpointStreamData:
         self.twist_rate: Array = _ZERO6           # its filtered derivative
         self.feed_forward: Array | None = None    # the GCS's ν̇_d (controlled DOFs), when it sent one
         self.received_s: float | None = None      # arrival of the latest setpoint (shell clock)
-        self.rate_stamp: tuple[bool, float] | None = None   # (on the vehicle's clock, its time) for ν̇_d
+        self.rate_clock: bool | None = None       # the stamps below are on the vehicle's clock (else the shell's)
+        self.rate_stamps_s = np.full(6, np.nan)   # per component: when a setpoint last set it, for ν̇_d
+        self.rate_intervals_s = np.full(6, np.nan)   # per component: the interval its rate was last taken over
         self.lost_at_s: float | None = None       # when the stream was declared lost
         self.twist_at_loss: Array = _ZERO6
 
@@ -92,32 +100,30 @@ class SetpointStreamData:
         live = stream is SetpointStream.LIVE
         twist = self.twist.copy() if live else np.zeros(6)
         feed_forward: Array | None = None
+        owned: list[int]
         if isinstance(cmd, TwistCommand):
             u, v, w = cmd.linear_m_s_B or (None, None, None)
+            owned = list(TWIST_COMPONENTS)
             for i, value in zip(TWIST_COMPONENTS, (u, v, w, cmd.yaw_rate_rad_s), strict=True):
                 twist[i] = 0.0 if value is None else value
             if cmd.linear_accel_m_s2_B is not None:
                 feed_forward = np.zeros(6)
                 feed_forward[:3] = [a or 0.0 for a in cmd.linear_accel_m_s2_B]
         elif isinstance(cmd, ManualTwist):
-            for i, value in enumerate(cmd.nu_B):
-                if value is not None:
-                    twist[i] = value
+            owned = [i for i, value in enumerate(cmd.nu_B) if value is not None]
+            for i in owned:
+                twist[i] = cmd.nu_B[i]
         else:
             p, q, r = cmd.body_rates_rad_s
+            owned = list(RATE_COMPONENTS)
             for i, value in zip(RATE_COMPONENTS, (p, q), strict=True):
                 twist[i] = 0.0 if value is None else value
             if r is not None:
                 twist[5] = r
+                owned.append(5)
         clamped = np.clip(twist, -limit, limit)
-        stamp = (True, vehicle_clock_s) if vehicle_clock_s is not None else (False, now)
-        if live and self.rate_stamp is not None and self.rate_stamp[0] == stamp[0]:
-            gap = stamp[1] - self.rate_stamp[1]
-            if gap > MIN_RATE_INTERVAL_S:
-                alpha = first_order_gain(self._derivative_cutoff_hz, gap)
-                self.twist_rate = self.twist_rate + alpha * ((clamped - self.twist) / gap - self.twist_rate)
-        elif not live:
-            self.twist_rate = _ZERO6
+        self._update_rate(clamped, owned, live, vehicle_clock_s is not None,
+                          vehicle_clock_s if vehicle_clock_s is not None else now)
         self.twist = clamped
         if feed_forward is not None:
             feed_forward[3:] = self.twist_rate[3:]
@@ -125,9 +131,35 @@ class SetpointStreamData:
         else:
             self.feed_forward = None
         self.received_s = now
-        self.rate_stamp = stamp
         self.lost_at_s = None
         return Intake(clamped=bool(np.any(clamped != twist)))
+
+    def _update_rate(self, clamped: Array, owned: list[int], live: bool, on_vehicle_clock: bool,
+                     stamp_s: float) -> None:
+        """ν̇_d of the components this setpoint set, each over the interval since a setpoint last set it on
+        the same clock. The others are held while their own stream is on time (two streams interleave) and
+        zeroed once a component has gone unset for more than `STALE_RATE_INTERVALS` of its own interval:
+        its value is then held, and a held value has no rate. A new stream starts without a rate; a change
+        of clock holds the rate and measures no interval across it."""
+        if not live:
+            self.twist_rate = _ZERO6
+        if not live or self.rate_clock != on_vehicle_clock:
+            self.rate_stamps_s = np.full(6, np.nan)
+            self.rate_intervals_s = np.full(6, np.nan)
+            self.rate_clock = on_vehicle_clock
+        rate = self.twist_rate.copy()
+        for i in range(6):
+            gap = stamp_s - self.rate_stamps_s[i]          # nan when the component has no earlier stamp
+            if i not in owned:
+                if gap > STALE_RATE_INTERVALS * self.rate_intervals_s[i]:
+                    rate[i] = 0.0
+                continue
+            if gap > MIN_RATE_INTERVAL_S:
+                alpha = first_order_gain(self._derivative_cutoff_hz, gap)
+                rate[i] += alpha * ((clamped[i] - self.twist[i]) / gap - rate[i])
+                self.rate_intervals_s[i] = gap
+            self.rate_stamps_s[i] = stamp_s
+        self.twist_rate = rate
 
     def expired(self, now: float, timeout_s: float) -> bool:
         return self.received_s is not None and now - self.received_s > timeout_s
@@ -169,4 +201,4 @@ class SetpointStreamData:
         return self._reduce(_ZERO6)
 
 
-__all__ = ["MIN_RATE_INTERVAL_S", "RATE_COMPONENTS", "TWIST_COMPONENTS", "Intake", "SetpointStreamData", "unflyable"]
+__all__ = ["MIN_RATE_INTERVAL_S", "RATE_COMPONENTS", "STALE_RATE_INTERVALS", "TWIST_COMPONENTS", "Intake", "SetpointStreamData", "unflyable"]
