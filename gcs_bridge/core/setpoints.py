@@ -201,4 +201,5 @@ class SetpointStreamData:
         return self._reduce(_ZERO6)
 
 
-__all__ = ["MIN_RATE_INTERVAL_S", "RATE_COMPONENTS", "STALE_RATE_INTERVALS", "TWIST_COMPONENTS", "Intake", "SetpointStreamData", "unflyable"]
+__all__ = ["MIN_RATE_INTERVAL_S", "RATE_COMPONENTS", "STALE_RATE_INTERVALS", "TWIST_COMPONENTS", "Intake",
+           "SetpointStreamData", "unflyable"]
