@@ -254,21 +254,34 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
         print(f"gcs-bridge: {link.spec} from {link.source[0]}:{link.source[1]}: {notice}", file=sys.stderr)
         link.send_to(encode_for_gcs(ev.StatusText(severity=MavSeverity.WARNING, text=notice)), link.source)
 
+    superseded = [0]   # ODOMETRY not answered because a newer one had arrived with it
+
     def on_vehicle(data: bytes) -> None:
+        """The datagram and any queued behind it; only the newest ODOMETRY is controlled on. A bridge
+        slower than the telemetry would otherwise answer each sample a full receive buffer late
+        (~170 datagrams: 0.3 s at 500 Hz), which no feedback gain survives (docs/tuning.md)."""
         now = loop.time()
-        for event in vehicle_codec.feed(data, now):
-            if zenoh_link is not None:
-                zenoh_link.observe_vehicle(event)
-            emit(core.on_vehicle(event, now), now)   # the actuator datagram goes out first ...
-            if (zenoh_link is not None and zenoh_schedule is not None and isinstance(event, ev.Odometry)
-                    and zenoh_schedule.due(now)):
-                zenoh_link.signing_counters = (sum(c.unsigned for c in signing_counters),
-                                               sum(c.bad_signature for c in signing_counters),
-                                               sum(c.replayed for c in signing_counters))
-                if can_link is not None:
-                    zenoh_link.can_counters = can_link.zenoh_counters()
-                zenoh_link.publish(core, now, arbiter)   # ... then the zenoh snapshot, at publish_rate_hz
+        events = [e for d in (data, *vehicle_links[0].read_waiting()) for e in vehicle_codec.feed(d, now)]
+        newest = max((i for i, e in enumerate(events) if isinstance(e, ev.Odometry)), default=-1)
+        for i, event in enumerate(events):
+            if isinstance(event, ev.Odometry) and i != newest:
+                superseded[0] += 1
+                continue
+            feed_vehicle(event, now)
         after_event()                                    # ... then what goes to the GCS
+
+    def feed_vehicle(event: ev.MavlinkEvent, now: float) -> None:
+        if zenoh_link is not None:
+            zenoh_link.observe_vehicle(event)
+        emit(core.on_vehicle(event, now), now)   # the actuator datagram goes out first ...
+        if (zenoh_link is not None and zenoh_schedule is not None and isinstance(event, ev.Odometry)
+                and zenoh_schedule.due(now)):
+            zenoh_link.signing_counters = (sum(c.unsigned for c in signing_counters),
+                                           sum(c.bad_signature for c in signing_counters),
+                                           sum(c.replayed for c in signing_counters))
+            if can_link is not None:
+                zenoh_link.can_counters = can_link.zenoh_counters()
+            zenoh_link.publish(core, now, arbiter)   # ... then the zenoh snapshot, at publish_rate_hz
 
     def emit_elsewhere(out: Outputs, now: float) -> None:
         """`emit` for the CAN and zenoh callbacks, which feed the core outside a datagram callback."""
@@ -312,7 +325,8 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
             log.close()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.remove_signal_handler(sig)
-    print(f"gcs-bridge: stopped; {core.counters}", file=sys.stderr)
+    print(f"gcs-bridge: stopped; {core.counters}; {superseded[0]} telemetry samples superseded by a newer one "
+          "before they were answered", file=sys.stderr)
     if signing is not None:
         for spec, counters in zip(config.gcs_links, signing_counters, strict=True):
             print(f"gcs-bridge: signing on {spec}: {counters.summary()}", file=sys.stderr)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import ipaddress
 import math
+import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -22,6 +23,7 @@ from typing import cast
 LINK_MODES = ("udpin", "udpout")
 PEER_IDLE_S = 5.0   # a GCS sends HEARTBEAT at 1 Hz: five missed and it is gone
 MAX_PEERS = 16      # a bound on fan-out whatever learns peers
+MAX_DRAINED = 512   # datagrams `read_waiting` takes at once (a full default receive buffer holds ~170)
 
 
 class LinkError(ValueError):
@@ -84,6 +86,7 @@ class UdpLink(asyncio.DatagramProtocol):
     peers: dict[Address, float] = field(default_factory=dict)   # address -> last seen (clock)
     source: Address | None = None
     _transport: asyncio.DatagramTransport | None = None
+    _reader: socket.socket | None = None     # the same socket, for reading what is queued at once
 
     @classmethod
     async def open(cls, spec: LinkSpec, on_datagram: Callable[[bytes], None], *,
@@ -131,20 +134,45 @@ class UdpLink(asyncio.DatagramProtocol):
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         # create_datagram_endpoint hands its protocol a datagram transport
         self._transport = cast(asyncio.DatagramTransport, transport)
+        self._reader = self._transport.get_extra_info("socket").dup()
+        self._reader.setblocking(False)
 
-    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+    def _accept(self, addr: tuple[str, int]) -> Address | None:
         source = (str(addr[0]), int(addr[1]))
         if self.spec.mode == "udpout" and source not in self.peers:
             self.stats.rx_foreign += 1
-            return
+            return None
         if self.spec.mode == "udpin" and self.learn_peers:
             self.learn_peer(source)
         self.stats.rx_datagrams += 1
+        return source
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        source = self._accept(addr)
+        if source is None:
+            return
         self.source = source
         try:
             self.on_datagram(data)
         finally:
             self.source = None
+
+    def read_waiting(self) -> list[bytes]:
+        """The datagrams already queued behind the one being handled, read now, accepted as
+        `datagram_received` accepts them (the event loop reads one per turn: a receiver slower than its
+        sender would otherwise work through a full receive buffer, the oldest first)."""
+        waiting: list[bytes] = []
+        while self._reader is not None and len(waiting) < MAX_DRAINED:
+            try:
+                data, addr = self._reader.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:     # a pending ICMP error surfaces on a read
+                self.stats.tx_errors += 1
+                break
+            if self._accept(addr) is not None:
+                waiting.append(data)
+        return waiting
 
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable on loopback when the other side is not up yet: count, keep going
@@ -176,6 +204,9 @@ class UdpLink(asyncio.DatagramProtocol):
         return True
 
     def close(self) -> None:
+        if self._reader is not None:
+            self._reader.close()
+            self._reader = None
         if self._transport is not None:
             self._transport.close()
             self._transport = None

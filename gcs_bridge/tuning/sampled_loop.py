@@ -13,7 +13,7 @@ profile; the batch axis is the leading axis of every array. Per control period k
    pseudo-inverse as `ThrusterAllocator`, or the wrench box) the thruster forces, the thrust curves the
    normalised actuator commands u_k; anti-windup sees the wrench that could not be allocated;
 4. the actuators apply u_{k−d} with d = ``delay_samples`` (1: a real-time link, the command of sample k
-   lands during step k and is applied from step k+1; 0: lockstep), through the truth thrust curve and
+   lands during step k and is applied from step k+1; 0: lockstep; more: a bridge that answers late), through the truth thrust curve and
    a first-order lag of ``thruster_time_constant_s``, advanced exactly per plant sub-step and applied as
    its mean over the sub-step (as `sim-vehicle` does);
 5. the truth plant (eqs. 1–2, quaternion attitude) is integrated with RK4 (`gcs_bridge.model.plant`)
@@ -67,8 +67,8 @@ class LoopTiming:
     thrust_resolution_N: float = THRUST_RESOLUTION_N   # the bridge sends 0 below this force
 
     def __post_init__(self) -> None:
-        if not self.control_rate_hz > 0 or self.plant_substeps < 1 or self.delay_samples not in (0, 1):
-            raise ValueError("control_rate_hz > 0, plant_substeps >= 1 and delay_samples 0 or 1 are required")
+        if not self.control_rate_hz > 0 or self.plant_substeps < 1 or self.delay_samples < 0:
+            raise ValueError("control_rate_hz > 0, plant_substeps >= 1 and delay_samples >= 0 are required")
         if self.thruster_time_constant_s < 0:
             raise ValueError("thruster_time_constant_s must be >= 0")
         if self.setpoint_rate_hz is not None and not 0 < self.setpoint_rate_hz <= self.control_rate_hz:
@@ -384,7 +384,7 @@ def simulate_loop(params: VehicleParams, controller: VelocityController, plant: 
     x[:, Q_NB.start] = 1.0
     state = controller.initial_state((batch,))
     lag = np.zeros((batch, act.n_channels if act.B is None else act.B.shape[1]))
-    applied = np.zeros((batch, act.n_channels))         # the command the actuators hold
+    in_flight = [np.zeros((batch, act.n_channels)) for _ in range(timing.delay_samples)]   # oldest first
     previous = np.zeros((batch, act.n_channels))        # the command sent last period (for the variation)
     limit = np.asarray(params.max_twist, dtype=float)
     sp_period = None if timing.setpoint_rate_hz is None else 1.0 / timing.setpoint_rate_hz
@@ -433,15 +433,14 @@ def simulate_loop(params: VehicleParams, controller: VelocityController, plant: 
                                ("commands", commands)):
                 rec[key].append(np.array(value))
 
-        if timing.delay_samples == 0:
-            applied = commands
+        in_flight.append(commands)
+        applied = in_flight.pop(0)           # the command the actuators hold this period
         target = act.force_target(applied)
         for _ in range(timing.plant_substeps):
             gap = lag - target
             mean = target + mean_weight * gap
             lag = target + decay * gap
             x = step_plant(plant, x, act.wrench(mean), sub_dt)
-        applied = commands
         bad = ~np.isfinite(x).all(axis=-1)
         if bad.any():          # a diverged member is frozen at rest and reported as not finite
             finite_rows = finite_rows & ~bad

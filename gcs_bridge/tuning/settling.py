@@ -1,5 +1,5 @@
 """How fast and how well damped the sampled loop's error settles: the linearised error dynamics of law
-(11) with the bridge's sampling, its one-sample command delay and the thruster lag, per truth plant.
+(11) with the bridge's sampling, its command delay and the thruster lag, per truth plant.
 
 Linearised about rest (ν = 0, level, damping D(0) = D_L, no saturation) with a held setpoint, the
 feed-forward drops out of the error dynamics and per control period h (e = ν̃ = −ν, all n DOFs at once):
@@ -8,6 +8,9 @@ feed-forward drops out of the error dynamics and per control period h (e = ν̃ 
     z_{k+1} = z_k + h e_k                                               (the controller's integrator)
     p_{k+1} = τ_k                                                       (the command waits one sample)
     [ν; f]_{k+1} = A_d [ν; f]_k + B_d p_k                               (truth plant and lag, exact ZOH)
+
+With ``delay_samples`` d > 1 the commands in flight form a shift register p_1 … p_d (p_1 acts in this
+period, τ_k enters as p_d).
 
 with the truth plant M_t ν̇ = −D_t ν + f and the actuator lag t_c ḟ = u − f (`PlantCase` scales M_RB, M_A
 and D as the simulator does). With ``delay_samples`` 0 the command acts at once (p is dropped); with no
@@ -85,7 +88,7 @@ def _plant_step(model: VehicleModel, case: PlantCase, timing: LoopTiming) -> tup
 def closed_loop_matrices(law: str, model: VehicleModel, k_D: Array, k_I: Array, Lambda: Array,
                          case: PlantCase, timing: LoopTiming) -> Array:
     """(G, N, N) one-period transition matrices of the linearised sampled error dynamics (module docstring),
-    state [ν, f (with lag), p (with delay), z], for gain sets (G, n) of ``law`` on the truth plant ``case``."""
+    state [ν, f (with lag), p_1 … p_d (with delay), z], for gain sets (G, n) of ``law`` on the truth plant ``case``."""
     n = model.n_dof
     h = timing.dt_s
     K_D = make_law(law, model, Gains(np.asarray(k_D, float), np.asarray(k_I, float),
@@ -97,8 +100,8 @@ def closed_loop_matrices(law: str, model: VehicleModel, k_D: Array, k_I: Array, 
     K_z = (K_D + D_L[None]) * lam + np.eye(n)[None] * np.asarray(k_I, float)[:, None, :]
     A_d, B_d = _plant_step(model, case, timing)
     m = A_d.shape[0]                      # ν, and f with a lag
-    delayed = timing.delay_samples == 1
-    size = m + (n if delayed else 0) + n
+    d = timing.delay_samples              # commands in flight, oldest first: p_1 acts this period
+    size = m + d * n + n
     T = np.zeros((g, size, size))
     zi = slice(size - n, size)
     # the law's τ_k = −K_p ν_k + K_z z_k as rows acting on the state
@@ -106,10 +109,11 @@ def closed_loop_matrices(law: str, model: VehicleModel, k_D: Array, k_I: Array, 
     tau_rows[:, :, :n] = -K_p
     tau_rows[:, :, zi] = K_z
     T[:, :m, :m] = A_d
-    if delayed:
-        pi = slice(m, m + n)
-        T[:, :m, pi] = B_d
-        T[:, pi, :] = tau_rows
+    if d > 0:
+        T[:, :m, m:m + n] = B_d
+        for i in range(d - 1):            # p_i <- p_{i+1}
+            T[:, m + i * n:m + (i + 1) * n, m + (i + 1) * n:m + (i + 2) * n] = np.eye(n)
+        T[:, m + (d - 1) * n:m + d * n, :] = tau_rows
     else:
         T[:, :m, :] += B_d[None] @ tau_rows
     T[:, zi, :n] = -h * np.eye(n)
