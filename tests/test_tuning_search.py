@@ -1,10 +1,12 @@
-"""`gcs-bridge tune`: the search improves its objective on profiles it never saw, tuned AS500 gains keep
-the simulation of `make demo`'s loop below the stated chatter bound, the tuned vehicle files name the tune
+"""`gcs-bridge tune`: the search improves its objective on profiles it never saw, the shipped AS500 gains
+keep the simulation of `make demo`'s loop below the stated chatter bound (also behind a busy computer's
+delay, not behind a full receive buffer's), the tuned vehicle files name the tune
 command of their gains, and the command's files."""
 
 from __future__ import annotations
 
 import tomllib
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -46,35 +48,58 @@ def test_tuning_improves_the_objective_on_held_out_profiles():
     assert after.total[0] < 0.9 * before.total[0]
 
 
-def _demo_chatter(params, gain_sets: list[GainSet], duration_s: float = 3.5, after_s: float = 1.0) -> np.ndarray:
+def _demo_chatter(params, gain_sets: list[GainSet], duration_s: float = 3.5, after_s: float = 1.0,
+                  timing: LoopTiming = DEMO_TIMING) -> np.ndarray:
     """Worst channel's total variation per second of `make demo`'s loop after the first second, for each
     gain set (flown side by side)."""
     model = params.model()
     k_D, k_I, lam = (np.stack([getattr(g, key) for g in gain_sets]) for key in ("k_D", "k_I", "Lambda"))
     controller = batched_law_controller("transformed", params, model, k_D, k_I, lam)
-    trace = simulate_loop(params, controller, model, PaperProfile(), duration_s=duration_s, timing=DEMO_TIMING,
+    trace = simulate_loop(params, controller, model, PaperProfile(), duration_s=duration_s, timing=timing,
                           record=True).trace
     late = trace.t >= after_s
     return np.array([total_variation_per_s(trace.commands[late, j], duration_s - after_s).max()
                      for j in range(len(gain_sets))])
 
 
-#: what `gcs-bridge tune` found for the AS500's transformed law on `make demo`'s loop (docs/tuning.md,
-#: "Measured", chatter weight 0.1); not shipped in as500.toml: in the real demo chain they did not hold
-TUNED_AS500 = GainSet(np.array([1.69, 0.935, 1.35, 2.07, 6.4, 5.42]), np.array([8.12, 70.2, 6.39, 10.4, 64.2, 813.0]),
-                      np.array([0.752, 0.16, 0.565, 1.66, 1.29, 0.311]))
+#: what `gcs-bridge tune` found for the AS500's transformed law with one sample of delay at 100 Hz and the 5 Hz
+#: derivative cutoff (docs/tuning.md, "Measured", chatter weight 0.1): smooth on the demo's loop, unstable
+#: behind the full receive buffer a bridge slower than its telemetry used to answer from
+TUNED_AS500_DELAY1 = GainSet(np.array([1.69, 0.935, 1.35, 2.07, 6.4, 5.42]),
+                             np.array([8.12, 70.2, 6.39, 10.4, 64.2, 813.0]),
+                             np.array([0.752, 0.16, 0.565, 1.66, 1.29, 0.311]))
+#: `make demo`'s telemetry that a full default receive buffer (212992 bytes) holds: 166 ODOMETRY datagrams,
+#: 0.33 s at 500 Hz (tests/test_telemetry_backlog.py checks the bridge no longer answers from its far end)
+FULL_RECEIVE_BUFFER_SAMPLES = 166
+#: a busy computer's delay on the demo's loop: 25 samples, 50 ms (the bridge's p99 gap at load 6-10 was 20-30 ms)
+BUSY_DELAY_SAMPLES = 25
 
 
-def test_tuned_as500_gains_keep_the_demo_loop_below_the_chatter_bound():
-    """The tuned gains on the sampled-loop simulation of `make demo`'s loop are below the bound the demo
-    states; the paper's printed gains on the same loop are far above it (the metric sees them)."""
-    params = load_vehicle(VEHICLES / "as500.toml", {**DEMO_BOX, **PRINTED_GAIN_OVERRIDES})
-    tuned_chatter, printed_chatter = _demo_chatter(params, [TUNED_AS500, params.gains["transformed"]])
-    assert tuned_chatter < DEMO_CHATTER_BOUND_PER_S
-    assert printed_chatter > 3 * DEMO_CHATTER_BOUND_PER_S
+def test_shipped_as500_gains_keep_the_demo_loop_below_the_chatter_bound():
+    """The shipped gains on the sampled-loop simulation of `make demo`'s loop are below the bound the demo
+    states, with one sample of delay and with a busy computer's 50 ms; the paper's printed gains on the
+    same loop are far above it (the metric sees them)."""
+    shipped = load_vehicle(VEHICLES / "as500.toml", DEMO_BOX)
+    printed = load_vehicle(VEHICLES / "as500.toml", {**DEMO_BOX, **PRINTED_GAIN_OVERRIDES})
+    for delay in (1, BUSY_DELAY_SAMPLES):
+        timing = replace(DEMO_TIMING, delay_samples=delay)
+        (shipped_chatter,) = _demo_chatter(shipped, [shipped.gains["transformed"]], timing=timing)
+        (printed_chatter,) = _demo_chatter(printed, [printed.gains["transformed"]], timing=timing)
+        assert shipped_chatter < DEMO_CHATTER_BOUND_PER_S, delay
+        assert printed_chatter > 3 * DEMO_CHATTER_BOUND_PER_S, delay
 
 
-@pytest.mark.parametrize("name", ["bluerov2_heavy", "cybership2"])
+def test_a_receive_buffer_of_delay_makes_tuned_gains_chatter_where_a_busy_computers_delay_does_not():
+    """Why `make demo` went unstable under load with gains that are smooth here: a bridge answering every
+    queued sample in order answers each a full receive buffer late."""
+    params = load_vehicle(VEHICLES / "as500.toml", {**DEMO_BOX, "controller.setpoint_derivative_cutoff_hz": 5.0})
+    busy, backlog = (_demo_chatter(params, [TUNED_AS500_DELAY1], timing=replace(DEMO_TIMING, delay_samples=d))[0]
+                     for d in (BUSY_DELAY_SAMPLES, FULL_RECEIVE_BUFFER_SAMPLES))
+    assert busy < DEMO_CHATTER_BOUND_PER_S
+    assert backlog > 10 * DEMO_CHATTER_BOUND_PER_S
+
+
+@pytest.mark.parametrize("name", ["bluerov2_heavy", "cybership2", "as500"])
 def test_the_vehicle_file_says_which_tune_command_gave_its_gains(name):
     text = (VEHICLES / f"{name}.toml").read_text()
     assert "gcs-bridge tune --vehicle configs/vehicles/" + f"{name}.toml" in text

@@ -57,7 +57,8 @@ def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
                         help="mixed profiles: steps and sines up to this fraction of max_twist (0.5); lower it "
                         "for a vehicle whose thrusters saturate there, or the search tunes for saturation")
     parser.add_argument("--rate", type=float, default=100.0, help="the bridge's control rate, Hz (100)")
-    parser.add_argument("--delay", type=int, default=1, choices=(0, 1), help="command delay, samples (1)")
+    parser.add_argument("--delay", type=_delay_samples, default=1, metavar="SAMPLES",
+                        help="command delay, samples: 1 a real-time link, 0 lockstep, more a busy computer (1)")
     parser.add_argument("--thruster-time-constant", type=float, default=0.05, help="thruster lag, s (0.05)")
     parser.add_argument("--setpoint-rate", type=float, default=20.0, help="GCS setpoint rate, Hz (20)")
     parser.add_argument("--substeps", type=int, default=2, help="RK4 plant steps per control period (2)")
@@ -80,6 +81,16 @@ def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
                         "processes at once (2: one per core)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
+
+
+def _delay_samples(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 100:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number of samples from 0 to 100")
+    return value
 
 def _problem(params: VehicleParams, law: str, args: argparse.Namespace) -> TuningProblem:
     names = [c.strip() for c in args.cases.split(",") if c.strip()]

@@ -13,9 +13,9 @@ profile; the batch axis is the leading axis of every array. Per control period k
    pseudo-inverse as `ThrusterAllocator`, or the wrench box) the thruster forces, the thrust curves the
    normalised actuator commands u_k; anti-windup sees the wrench that could not be allocated;
 4. the actuators apply u_{k−d} with d = ``delay_samples`` (1: a real-time link, the command of sample k
-   lands during step k and is applied from step k+1; 0: lockstep; more: a bridge that answers late), through the truth thrust curve and
-   a first-order lag of ``thruster_time_constant_s``, advanced exactly per plant sub-step and applied as
-   its mean over the sub-step (as `sim-vehicle` does);
+   lands during step k and is applied from step k+1; 0: lockstep; more: a bridge that answers late),
+   through the truth thrust curve and a first-order lag of ``thruster_time_constant_s``, advanced
+   exactly per plant sub-step and applied as its mean over the sub-step (as `sim-vehicle` does);
 5. the truth plant (eqs. 1–2, quaternion attitude) is integrated with RK4 (`gcs_bridge.model.plant`)
    at ``plant_substeps`` sub-steps per control period.
 
