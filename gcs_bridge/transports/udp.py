@@ -86,7 +86,7 @@ class UdpLink(asyncio.DatagramProtocol):
     peers: dict[Address, float] = field(default_factory=dict)   # address -> last seen (clock)
     source: Address | None = None
     _transport: asyncio.DatagramTransport | None = None
-    _reader: socket.socket | None = None     # the same socket, for reading what is queued at once
+    _reader: socket.socket | None = None     # the same socket (made by read_waiting), to read what is queued
 
     @classmethod
     async def open(cls, spec: LinkSpec, on_datagram: Callable[[bytes], None], *,
@@ -134,8 +134,9 @@ class UdpLink(asyncio.DatagramProtocol):
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         # create_datagram_endpoint hands its protocol a datagram transport
         self._transport = cast(asyncio.DatagramTransport, transport)
-        self._reader = self._transport.get_extra_info("socket").dup()
-        self._reader.setblocking(False)
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._close_reader()
 
     def _accept(self, addr: tuple[str, int]) -> Address | None:
         source = (str(addr[0]), int(addr[1]))
@@ -162,6 +163,9 @@ class UdpLink(asyncio.DatagramProtocol):
         `datagram_received` accepts them (the event loop reads one per turn: a receiver slower than its
         sender would otherwise work through a full receive buffer, the oldest first)."""
         waiting: list[bytes] = []
+        if self._reader is None and self._transport is not None:
+            self._reader = self._transport.get_extra_info("socket").dup()
+            self._reader.setblocking(False)
         while self._reader is not None and len(waiting) < MAX_DRAINED:
             try:
                 data, addr = self._reader.recvfrom(65536)
@@ -203,10 +207,13 @@ class UdpLink(asyncio.DatagramProtocol):
         self.stats.tx_datagrams += 1
         return True
 
-    def close(self) -> None:
+    def _close_reader(self) -> None:
         if self._reader is not None:
             self._reader.close()
             self._reader = None
+
+    def close(self) -> None:
+        self._close_reader()
         if self._transport is not None:
             self._transport.close()
             self._transport = None
