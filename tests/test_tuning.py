@@ -135,14 +135,14 @@ def test_a_member_flies_the_same_alone_and_in_a_batch(heavy):
         assert np.allclose(together.stats.total_variation[j], alone.stats.total_variation[0], rtol=1e-12)
 
 
-def test_one_sample_delay_applies_each_command_one_period_later(heavy):
+def test_a_delay_of_d_samples_applies_each_command_d_periods_later(heavy):
     model = heavy.model()
     g = heavy.gains["transformed"]
     profile = _profile(6, 0.3)
     timing = LoopTiming(plant_substeps=1, thruster_time_constant_s=0.0, setpoint_rate_hz=None)
     run = {d: simulate_loop(heavy, batched_law_controller("transformed", heavy, model, g.k_D[None], g.k_I[None],
                                                           g.Lambda[None]), model, profile, duration_s=0.05,
-                            timing=replace(timing, delay_samples=d), record=True).trace for d in (0, 1)}
+                            timing=replace(timing, delay_samples=d), record=True).trace for d in (0, 1, 3)}
     x0 = initial_state()
     drift = step_plant(model, x0, np.zeros(6), 0.01)      # no thrust over the first period
     assert np.abs(run[1].nu[1, 0] - drift[NU]).max() < 1e-15
@@ -150,3 +150,9 @@ def test_one_sample_delay_applies_each_command_one_period_later(heavy):
     # the delayed loop's second period runs under the first command
     first = run[1].commands[0, 0]
     assert np.any(first != 0)
+    # three samples of delay: three periods without thrust, then the first command acts
+    coast = x0
+    for k in range(1, 4):
+        coast = step_plant(model, coast, np.zeros(6), 0.01)
+        assert np.abs(run[3].nu[k, 0] - coast[NU]).max() < 1e-15, k
+    assert np.abs(run[3].nu[4, 0] - step_plant(model, coast, np.zeros(6), 0.01)[NU]).max() > 1e-3

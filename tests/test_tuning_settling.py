@@ -4,6 +4,8 @@ behind a well-damped one."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -49,6 +51,39 @@ def test_linearised_dynamics_predict_the_sampled_loop_on_a_small_step(as500, law
     assert np.all(error < (0.05 if delay or lag else 0.02) * np.abs(a)), error / np.abs(a)
     # and the prediction is not trivially the setpoint: after 0.1 s the response is still on its way
     assert np.all(np.abs(np.array(predicted)[10] - a) > 0.05 * np.abs(a))
+
+
+def _step_prediction(T: np.ndarray, a: np.ndarray, samples: int) -> np.ndarray:
+    x = np.zeros(T.shape[0])
+    x[:len(a)] = -a
+    out = []
+    for _ in range(samples):
+        out.append(a + x[:len(a)])
+        x = T @ x
+    return np.array(out)
+
+
+def test_a_longer_delay_is_predicted_by_its_shift_register_and_not_by_one_sample(as500):
+    """Three samples of delay, no lag: the linearisation with the commands in flight as states follows the
+    batched simulator's small step to 5 % (2 % but in roll, where the law cancels the pendulum moment three
+samples late); the one-sample linearisation misses it by over 8 % (9.4 % in sway)."""
+    timing = LoopTiming(control_rate_hz=100.0, plant_substeps=4, delay_samples=3, thruster_time_constant_s=0.0,
+                        setpoint_rate_hz=None)
+    model = as500.model()
+    m_ii = np.diag(model.M)
+    gains = GainSet(np.array([2.0, 2.0, 2.0, 3.0, 3.0, 3.0]), 0.5 * m_ii, np.array([0.8] * 3 + [1.0] * 3))
+    a = 1e-4 * np.asarray(as500.max_twist) * np.array([1, -1, 1, -1, 1, -1])
+    controller = batched_law_controller("transformed", as500, model, gains.k_D, gains.k_I, gains.Lambda)
+    trace = simulate_loop(as500, controller, model, lambda t: (a, np.zeros(6)), duration_s=3.0, timing=timing,
+                          record=True).trace
+    error = {}
+    for d in (3, 1):
+        T = closed_loop_matrices("transformed", model, gains.k_D[None], gains.k_I[None], gains.Lambda[None], NOMINAL,
+                                 replace(timing, delay_samples=d))[0]
+        assert T.shape == ((2 + d) * 6, (2 + d) * 6)
+        error[d] = np.abs(trace.nu[:, 0] - _step_prediction(T, a, len(trace.t))).max(axis=0) / np.abs(a)
+    assert np.all(error[3] < 0.05), error[3]
+    assert error[1].max() > 0.08, error[1]
 
 
 def test_the_printed_as500_gains_are_unstable_at_100_hz_with_a_lag_and_the_simulator_agrees(as500):
