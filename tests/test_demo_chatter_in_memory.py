@@ -1,9 +1,10 @@
 """`make demo`'s chain on a busy computer, in memory and reproducible: the AS500 at 500 Hz with the
-shipped gains, the scripted GCS's profile (27) at 20 Hz, and links that lose and delay datagrams as a
-starved bridge and GCS do (`LinkImpairment`, seeded). The chatter the real demo showed under load came
-from the setpoints' arrival jitter: ν̇_d is their difference over the arrival interval, and M ν̇_d goes
-to the thrusters; the vehicle file's 1 Hz derivative cutoff keeps it below the demo's bound, the default
-5 Hz does not (docs/tuning.md)."""
+shipped gains, the scripted GCS's profile (27) at 20 Hz as two messages a setpoint (velocity, then body
+rates), and links that lose and delay datagrams as a starved bridge and GCS do (`LinkImpairment`,
+seeded). The shipped file stays below the demo's bound; the paper's printed gains, on the same chain, do
+not. (Before ν̇_d was taken per component, the two messages' jittered arrivals gave p and q rates over
+intervals of a few ms: 2.2 /s worst at a 5 Hz cutoff; since, 0.73 at 5 Hz and 0.49 at the file's 1 Hz,
+docs/tuning.md.)"""
 
 from __future__ import annotations
 
@@ -55,5 +56,7 @@ def test_demo_chain_on_a_busy_computer_stays_below_the_chatter_bound():
     assert _worst_chatter({}) < DEMO_CHATTER_BOUND_PER_S
 
 
-def test_the_default_setpoint_derivative_cutoff_chatters_on_a_busy_computer():
-    assert _worst_chatter({"controller.setpoint_derivative_cutoff_hz": 5.0}) > 1.5 * DEMO_CHATTER_BOUND_PER_S
+def test_the_printed_gains_chatter_on_the_same_busy_computer():
+    from gcs_bridge.paper.runs import PRINTED_GAIN_OVERRIDES
+
+    assert _worst_chatter(dict(PRINTED_GAIN_OVERRIDES)) > 3.0 * DEMO_CHATTER_BOUND_PER_S
