@@ -267,7 +267,9 @@ def test_status_tells_a_zenoh_sender_what_became_of_its_commands(router):
         assert wait_until(lambda: sender.put(link.cmd_key, good[0]) or link.stats.commands_accepted >= 1, 10, 0.05)
         for payload in good[1:]:
             sender.put(link.cmd_key, payload)
-        assert wait_until(lambda: link.stats.commands_accepted + link.stats.commands_stale >= 3)
+        # seq 0 may have been put several times (the repeats are stale): wait for seq 1 and 2 themselves,
+        # or one of them could land after the takeover below and be counted rejected
+        assert wait_until(lambda: link.stats.commands_accepted >= 3)
         accepted_before = link.stats.commands_accepted
         stale_before = link.stats.commands_stale
         arbiter.mavlink_setpoint(now[0])                       # a MAVLink GCS takes over
