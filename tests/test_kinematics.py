@@ -17,7 +17,7 @@ from gcs_bridge.model.kinematics import (
     rotation_zyx,
     skew,
 )
-from gcs_bridge.model.plant import _QDOT_OF_QW, attitude_matrix
+from gcs_bridge.model.plant import QUATERNION_RATE_OF_QW, attitude_matrix
 
 angle = st.floats(-3.0, 3.0)
 pitch = st.floats(-1.4, 1.4)
@@ -68,7 +68,7 @@ def test_quaternion_rates_reproduce_the_rotation_derivative(phi, theta, psi, w):
     q = quaternion_from_euler(phi, theta, psi)
     qdot = quaternion_rate(q, w)
     assert np.allclose(qdot, quaternion_rate_matrix(q) @ w)
-    assert np.allclose(np.outer(q, w).reshape(12) @ _QDOT_OF_QW.T, qdot)
+    assert np.allclose(np.outer(q, w).reshape(12) @ QUATERNION_RATE_OF_QW.T, qdot)
     assert abs(q @ qdot) < 1e-12  # unit norm preserved
     R2 = rotation_from_quaternion((q + qdot * dt) / np.linalg.norm(q + qdot * dt))
     assert np.allclose((R2 - rotation_from_quaternion(q)) / dt, rotation_from_quaternion(q) @ skew(w), atol=1e-4)

@@ -103,31 +103,26 @@ class VelocityLaw:
     def scalar_wrench(self) -> Callable[..., list[float]] | None:
         """`wrench` for one vehicle on lists, ``f(ν, ν_d, ν̇_d, z, ż or None, d)`` with d = R_NB[2, :],
         returning [τ, ν̃, s, ν_r, ν̇_r] flattened (None for a batch)."""
-        if not self._one_vehicle:
-            return None
-        f = self._scalar.get("wrench")
-        if f is None:
-            f = self._scalar["wrench"] = _cached(self._scalar_key("wrench"), self._straight_line_wrench)
-        return f
+        return self._scalar_code("wrench", self._straight_line_wrench)
 
     @property
     def scalar_integral_push(self) -> Callable[[list[float], list[float]], list[float]] | None:
         """`integral_push` for one vehicle on lists, ``f(ν, v)`` (None for a batch)."""
-        if not self._one_vehicle:
-            return None
-        f = self._scalar.get("push")
-        if f is None:
-            f = self._scalar["push"] = _cached(self._scalar_key("push"), self._straight_line_push)
-        return f
+        return self._scalar_code("push", self._straight_line_push)
 
     @property
     def scalar_period(self) -> Callable[..., list[float]] | None:
         """One controller period of one vehicle on lists (see `_straight_line_period`); None for a batch."""
+        return self._scalar_code("period", self._straight_line_period)
+
+    def _scalar_code(self, what: str, build: Callable[[], Callable[..., list[float]]]
+                     ) -> Callable[..., list[float]] | None:
+        """The compiled straight-line ``what`` of this law, built on first use (None for a batch)."""
         if not self._one_vehicle:
             return None
-        f = self._scalar.get("period")
+        f = self._scalar.get(what)
         if f is None:
-            f = self._scalar["period"] = _cached(self._scalar_key("period"), self._straight_line_period)
+            f = self._scalar[what] = _cached(self._scalar_key(what), build)
         return f
 
     def _scalar_key(self, what: str) -> bytes:
@@ -225,12 +220,7 @@ class VelocityLaw:
                                     None if z_dot is None else z_dot.tolist(), R_NB[2].tolist()))
             return LawOutput.of(out[:n], nu, out[n:2 * n], out[2 * n:3 * n], out[3 * n:4 * n], out[4 * n:])
         m = self.model
-        lam = self.gains.Lambda
-        nu_error = nu_d - nu
-        z_dot = nu_error if z_dot is None else z_dot
-        nu_r = nu_d + lam * z
-        s = nu_error + lam * z
-        nu_r_dot = nu_d_dot + lam * z_dot
+        nu_error, s, nu_r, nu_r_dot = reference_terms(self.gains.Lambda, nu, nu_d, nu_d_dot, z, z_dot)
         # τ = M ν̇_r + K_D s + k_I z  +  (C(ν) + D(ν)) ν_r  +  g(η)
         if nu_r_dot.shape == s.shape == z.shape:
             linear_in = np.concatenate((nu_r_dot, s, z), axis=-1)
@@ -248,6 +238,15 @@ class VelocityLaw:
         """∂τ/∂z = (C(ν) + D(ν) + K_D)Λ + k_I, (..., n, n): how the integral state moves τ (anti-windup)."""
         m = self.model
         return (m.coriolis(nu) + m.damping(nu) + self.K_D) * self.gains.Lambda[..., None, :] + _diag(self.gains.k_I)
+
+
+def reference_terms(lam: Array, nu: Array, nu_d: Array, nu_d_dot: Array, z: Array,
+                    z_dot: Array | None) -> tuple[Array, Array, Array, Array]:
+    """ν̃ = ν_d − ν, s = ν̃ + Λz, ν_r = ν_d + Λz and ν̇_r = ν̇_d + Λż (ż = ν̃ unless given): eq. (11)'s
+    reference velocity and sliding variable."""
+    nu_error = nu_d - nu
+    z_dot = nu_error if z_dot is None else z_dot
+    return nu_error, nu_error + lam * z, nu_d + lam * z, nu_d_dot + lam * z_dot
 
 
 _SCALAR_CODE: dict[bytes, Callable[..., list[float]]] = {}

@@ -63,14 +63,15 @@ def _bilinear_tensors() -> tuple[Array, Array]:
     return P.reshape(9, 16), Q.reshape(4, 12)
 
 
-_R_OF_QQ, _QDOT_OF_QW = _bilinear_tensors()
+#: flat R_NB = ROTATION_OF_QQ · (q ⊗ q) (9, 16) and q̇ = QUATERNION_RATE_OF_QW · (q ⊗ ω) (4, 12)
+ROTATION_OF_QQ, QUATERNION_RATE_OF_QW = _bilinear_tensors()
 
 
 def attitude_matrix(x: Array) -> Array:
     """R_NB (..., 3, 3) of plant states x (..., 13), through the quadratic form (cheap in batches)."""
     q = x[..., Q_NB]
     batch = x.shape[:-1]
-    return ((q[..., :, None] * q[..., None, :]).reshape(*batch, 16) @ _R_OF_QQ.T).reshape(*batch, 3, 3)
+    return ((q[..., :, None] * q[..., None, :]).reshape(*batch, 16) @ ROTATION_OF_QQ.T).reshape(*batch, 3, 3)
 
 
 def plant_derivative(model: VehicleModel, x: Array, tau: Array) -> Array:
@@ -81,7 +82,7 @@ def plant_derivative(model: VehicleModel, x: Array, tau: Array) -> Array:
     R_NB = attitude_matrix(x)
     dx = np.empty(np.broadcast_shapes(x.shape, (*np.shape(tau)[:-1], STATE_SIZE)))
     dx[..., P_N] = matvec(R_NB, nu_full[..., :3])
-    dx[..., Q_NB] = (q[..., :, None] * nu_full[..., None, 3:]).reshape(*batch, 12) @ _QDOT_OF_QW.T
+    dx[..., Q_NB] = (q[..., :, None] * nu_full[..., None, 3:]).reshape(*batch, 12) @ QUATERNION_RATE_OF_QW.T
     dx[..., NU] = model.embed(model.acceleration(model.reduce(nu_full), R_NB, tau))
     return dx
 

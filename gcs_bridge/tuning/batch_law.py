@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs_bridge.control.law import LawOutput, VelocityLaw
+from gcs_bridge.control.law import LawOutput, VelocityLaw, reference_terms
 from gcs_bridge.tuning.batch_plant import coriolis_weights, drag_weights
 
 Array = NDArray[np.float64]
@@ -101,12 +101,7 @@ class BatchLaw(VelocityLaw):
         if not (self._batched(nu, nu_d, z, np.asarray(nu_d_dot)) and np.ndim(R_NB) == 3
                 and (z_dot is None or z_dot.ndim == 2)):
             return super().wrench(nu, R_NB, nu_d, nu_d_dot, z, z_dot)
-        lam = self.gains.Lambda
-        nu_error = nu_d - nu
-        z_dot = nu_error if z_dot is None else z_dot
-        nu_r = nu_d + lam * z
-        s = nu_error + lam * z
-        nu_r_dot = nu_d_dot + lam * z_dot
+        nu_error, s, nu_r, nu_r_dot = reference_terms(self.gains.Lambda, nu, nu_d, nu_d_dot, z, z_dot)
         n = nu.shape[-1]
         features = self._velocity_features(nu, nu_r, 3 + n)
         features[-3 - n:-n] = R_NB[:, 2, :].T

@@ -21,8 +21,7 @@ from numpy.typing import NDArray
 
 from gcs_bridge.model import VehicleModel
 from gcs_bridge.model.dynamics import coriolis_from_mass
-from gcs_bridge.model.kinematics import quaternion_rate
-from gcs_bridge.model.plant import NU, Q_NB, STATE_SIZE
+from gcs_bridge.model.plant import NU, Q_NB, QUATERNION_RATE_OF_QW, ROTATION_OF_QQ, STATE_SIZE
 
 Array = NDArray[np.float64]
 IndexArray = NDArray[np.intp]
@@ -32,32 +31,6 @@ _V_ROWS = slice(NU.start, NU.start + 3)
 _W_ROWS = slice(NU.start + 3, NU.stop)
 
 
-def _quaternion_tensors() -> tuple[Array, Array]:
-    """flat R_NB = P · (q ⊗ q) (9, 16) and q̇ = Q · (q ⊗ ω) (4, 12), read off the explicit formulas at
-    basis vectors (R_NB as `plant._rotation_homogeneous`: the homogeneous quadratic, exact for unit q)."""
-    eye4, eye3 = np.eye(4), np.eye(3)
-
-    def rotation(q: Array) -> Array:
-        n, e1, e2, e3 = q
-        return np.array([
-            [n * n + e1 * e1 - e2 * e2 - e3 * e3, 2 * (e1 * e2 - e3 * n), 2 * (e1 * e3 + e2 * n)],
-            [2 * (e1 * e2 + e3 * n), n * n - e1 * e1 + e2 * e2 - e3 * e3, 2 * (e2 * e3 - e1 * n)],
-            [2 * (e1 * e3 - e2 * n), 2 * (e2 * e3 + e1 * n), n * n - e1 * e1 - e2 * e2 + e3 * e3],
-        ]).reshape(9)
-
-    P = np.zeros((9, 4, 4))
-    for i in range(4):
-        for j in range(4):
-            if i == j:
-                P[:, i, i] = rotation(eye4[i])
-            else:
-                P[:, i, j] = 0.5 * (rotation(eye4[i] + eye4[j]) - rotation(eye4[i]) - rotation(eye4[j]))
-    Q = np.stack([np.stack([quaternion_rate(eye4[i], eye3[k]) for k in range(3)], axis=-1) for i in range(4)],
-                 axis=1)  # (4 out, 4 q, 3 ω)
-    return P.reshape(9, 16), Q.reshape(4, 12)
-
-
-_ROTATION, _QUATERNION_RATE = _quaternion_tensors()
 
 
 def coriolis_weights(M_full: Array, sel: IndexArray) -> Array:
@@ -143,13 +116,13 @@ class BatchPlant:
         """ẋ (13, B) for states x (13, B) under τ (n, B) (eqs. 1–2, quaternion kinematics)."""
         q = x[_Q_ROWS]
         b = x.shape[1]
-        rotation = _ROTATION @ (q[:, None, :] * q[None, :, :]).reshape(16, b)            # (9, B), row-major R_NB
+        rotation = ROTATION_OF_QQ @ (q[:, None, :] * q[None, :, :]).reshape(16, b)            # (9, B), row-major R_NB
         v = x[_V_ROWS]
         dx = np.empty((STATE_SIZE, b))
         if self.n_dof < 6:
             dx[NU] = 0.0
         np.einsum("ijb,jb->ib", rotation.reshape(3, 3, b), v, out=dx[0:3])
-        np.matmul(_QUATERNION_RATE, (q[:, None, :] * x[None, _W_ROWS]).reshape(12, b), out=dx[_Q_ROWS])
+        np.matmul(QUATERNION_RATE_OF_QW, (q[:, None, :] * x[None, _W_ROWS]).reshape(12, b), out=dx[_Q_ROWS])
         if isinstance(self._nu_rows, slice):
             self.acceleration(x[self._nu_rows], rotation[6:9], tau, out=dx[self._nu_rows])
         else:
