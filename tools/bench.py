@@ -24,6 +24,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
+import bench_targets  # noqa: E402
+
 from gcs_bridge.model import load_vehicle  # noqa: E402
 
 VEHICLES = ROOT / "configs" / "vehicles"
@@ -57,13 +59,16 @@ BENCH_SCRIPTS += WIRE_BENCHES
 INSTRUCTION_CALLS = {"bench_control.py": "300", "bench_simulator.py": "300", "bench_pair.py": "20"}
 
 
-def run_script(title: str, script: str, args: list[str]) -> None:
+def run_script(title: str, script: str, args: list[str]) -> list[tuple[str, ...]]:
+    """Runs one bench script, prints its markdown; returns its target lines (tools/bench_targets.py)."""
     import subprocess
 
     print(f"\n## {title}\n")
     out = subprocess.run([sys.executable, str(ROOT / "tools" / script), *args], cwd=ROOT, capture_output=True,
                          text=True, timeout=3600)
-    print(out.stdout.strip() or out.stderr.strip()[-800:])
+    text = "\n".join(line for line in out.stdout.splitlines() if not line.startswith(bench_targets.PREFIX))
+    print(text.strip() or out.stderr.strip()[-800:])
+    return bench_targets.collect_targets(out.stdout)
 
 
 def _median_us(fn, n: int, rounds: int = 5) -> tuple[float, float]:
@@ -169,10 +174,11 @@ def main() -> None:
     parser.add_argument("--instructions", action="store_true", help="add callgrind instruction counts")
     args = parser.parse_args()
     n = 2000 if args.quick else 10000
+    targets: list[tuple[str, ...]] = []
     for title, script, full, quick in BENCH_SCRIPTS:
         extra = ["--instructions", INSTRUCTION_CALLS[script]] if args.instructions and script in INSTRUCTION_CALLS \
             else []
-        run_script(title, script, (quick if args.quick else full) + extra)
+        targets += run_script(title, script, (quick if args.quick else full) + extra)
     import bench_allocation
 
     print("\n## allocation (tools/bench_allocation.py)\n")
@@ -187,6 +193,10 @@ def main() -> None:
         wall = paper_wall_time()
         print(f"\n## paper reproduction\n\n8 runs x 60 s at 1 kHz (RK4, batched): {wall:.1f} s wall "
               f"({wall / 60000 * 1e6:.0f} µs per step of all 8 runs); target ≤ 10 s")
+        targets.append(("paper reproduction, 8 runs x 60 s at 1 kHz", f"{wall:.1f} s", "—", "≤ 10 s",
+                        "met" if wall <= 10.0 else "missed"))
+    print("\n## the speed targets, this run (each measured by the section named in its row)\n")
+    print(bench_targets.targets_table(targets))
 
 
 if __name__ == "__main__":
