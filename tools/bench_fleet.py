@@ -45,6 +45,7 @@ import zenoh
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench_targets import report_target  # noqa: E402
 from process_group import cpu_s, free_port, rss_mb  # noqa: E402
 
 from gcs_bridge.core.bridge import BridgeCore  # noqa: E402
@@ -296,10 +297,13 @@ def main() -> int:
         params = load_vehicle(ROOT / "configs" / "vehicles" / "bluerov2_heavy.toml")
         print("| vehicles | work per vehicle per cycle, median µs | share of the 20 ms cycle | overrun cycles | "
               "states delivered |\n|---|---|---|---|---|")
+        per_vehicle: dict[int, float] = {}
         for n in (int(x) for x in args.counts.split(",")):
             r = run(n, args.seconds, endpoint, params)
+            per_vehicle[n] = r["per_vehicle_us"]
             print(f"| {n} | {r['per_vehicle_us']:.0f} | {100 * r['budget_share']:.0f} % | {r['overruns']}/"
                   f"{r['cycles']} | {100 * r['delivered']:.1f} % |", flush=True)
+        report_flat_cost(per_vehicle)
     finally:
         router.terminate()
         router.wait(10)
@@ -313,6 +317,7 @@ def main_processes(counts: str, seconds: float, rate_hz: float, batch: int = 1, 
                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         router.stdout.readline()  # type: ignore[union-attr]
+        last: dict[str, float] | None = None
         print(f"| bridge processes (simulators at {rate_hz:g} Hz, {batch} per process) | load average at start "
               "| all up after s | armed | bridge CPU % of a core, median (sum) | simulator CPU % per vehicle "
               "| all, % of a core | bridge RSS MB | simulator RSS MB per vehicle | zenoh states received, % of 50 Hz "
@@ -320,16 +325,37 @@ def main_processes(counts: str, seconds: float, rate_hz: float, batch: int = 1, 
         for n in (int(x) for x in counts.split(",")):
             load = os.getloadavg()[0]
             r = processes(n, rate_hz, seconds, endpoint, batch, bridge_root)
+            last = r
             print(f"| {n} ({r['sim_processes']:.0f} sim processes) | {load:.1f} | {r['started_s']:.0f} | "
                   f"{r['armed']}/{n} | {r['bridge_cpu_pct']:.1f} ({r['bridge_cpu_sum_pct']:.0f}) | "
                   f"{r['sim_cpu_pct']:.1f} | "
                   f"{r['total_cpu_pct']:.0f} | {r['bridge_rss_mb']:.0f} | {r['sim_rss_mb']:.0f} | "
                   f"{100 * r['delivered']:.1f} % ({r['publishing']}/{n} publishing) | {r['commands_per_step']:.2f} | "
                   f"{r['overruns']} / {r['timeouts']} |", flush=True)
+        if last is not None:
+            n = int(last["n"])
+            report_target(f"fleet: {n} separate gcs-bridge run processes at {rate_hz:g} Hz, one router",
+                          f"per vehicle {last['bridge_cpu_pct'] + last['sim_cpu_pct']:.1f} % of a core, "
+                          f"{last['bridge_rss_mb'] + last['sim_rss_mb']:.0f} MB; {100 * last['delivered']:.1f} % "
+                          f"delivered; {last['overruns']:.0f} overruns", "—",
+                          "measured at 100: CPU, RSS, delivery, overruns", met=n >= 100)
     finally:
         router.terminate()
         router.wait(10)
     return 0
+
+
+def report_flat_cost(per_vehicle: dict[int, float]) -> None:
+    """DESIGN.md §6: the per-vehicle cost of the in-process fleet stays flat from 10 to 100 vehicles (one
+    vehicle alone is not the reference: its caches go cold between cycles)."""
+    if 100 not in per_vehicle or 10 not in per_vehicle:
+        report_target("fleet in one process, per-vehicle cost 10 → 100", "—", "—", "flat (≤ 1.5× the cost at 10)",
+                      met=None)
+        return
+    ratio = per_vehicle[100] / per_vehicle[10]
+    report_target("fleet in one process, per-vehicle cost 10 → 100", f"{per_vehicle[100]:.0f} µs at 100 = "
+                  f"{ratio:.2f}× at 10", f"{per_vehicle[10]:.0f} µs at 10", "flat (≤ 1.5× the cost at 10)",
+                  met=ratio <= 1.5)
 
 
 if __name__ == "__main__":
