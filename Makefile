@@ -15,10 +15,11 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --no-deps MAVProxy==1.8.75
 	touch $(STAMP)
 
-# the generated MAVLink dialect is 2 MB of source: compiled once here, so that a process start does not
-# compile it again (Python writes no bytecode where PYTHONDONTWRITEBYTECODE is set); skips what is current
+# the packages' bytecode (the generated MAVLink dialect alone is 2 MB of source), compiled once here so that
+# a process start does not compile them again (Python writes no bytecode where PYTHONDONTWRITEBYTECODE is
+# set); skips what is current
 bytecode: $(STAMP)
-	$(PY) -m compileall -q protocols/mavlink/generated
+	$(PY) -m compileall -q gcs_bridge protocols sim_vehicle
 
 # the whole chain on loopback: sim-vehicle (AS500) + gcs-bridge run + a scripted GCS streaming eq. (27)
 demo: bytecode

@@ -8,8 +8,13 @@ otherwise. Floats that travel as float32 come back rounded to float32. ``q`` is 
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from operator import attrgetter
+from reprlib import recursive_repr
+from typing import Any, TypeVar, dataclass_transform
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
@@ -19,8 +24,43 @@ STATUSTEXT_LEN = 50
 PARAM_ID_LEN = 16
 _NAN_COVARIANCE = (math.nan,) + (0.0,) * 20  # ODOMETRY: "if unknown, assign NaN to the first element"
 
+_Class = TypeVar("_Class", bound=type)
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+
+@dataclass_transform(frozen_default=True, kw_only_default=True)
+def event_class(cls: _Class) -> _Class:
+    """``@dataclass(frozen=True, slots=True, kw_only=True)``: the same class with the same methods, built for
+    less. `dataclasses` writes every method of every class as source and compiles it, most of this
+    module's import time (a cost of every start). Here only ``__init__`` (kept in its generated form:
+    events are built per datagram) and the frozen guards are compiled; ``__repr__``, ``__eq__`` and
+    ``__hash__`` are closures over the field names that behave as the generated ones (the same text, the
+    same tuples compared and hashed, ``NotImplemented`` for another class)."""
+    made: Any = dataclass(frozen=True, slots=True, kw_only=True, repr=False, eq=False)(cls)
+    names = tuple(f.name for f in dataclasses.fields(made))
+    values: Callable[[Any], tuple[Any, ...]] = (
+        attrgetter(*names) if len(names) > 1 else lambda event: tuple(getattr(event, n) for n in names))
+
+    @recursive_repr()
+    def __repr__(self: Any) -> str:
+        shown = ", ".join(f"{n}={v!r}" for n, v in zip(names, values(self), strict=True))
+        return f"{self.__class__.__qualname__}({shown})"
+
+    def __eq__(self: Any, other: object) -> bool:
+        if other.__class__ is self.__class__:
+            return bool(values(self) == values(other))
+        return NotImplemented
+
+    def __hash__(self: Any) -> int:
+        return hash(values(self))
+
+    for method in (__repr__, __eq__, __hash__):
+        method.__qualname__ = f"{made.__qualname__}.{method.__name__}"
+        setattr(made, method.__name__, method)
+    made.__dataclass_params__.repr = made.__dataclass_params__.eq = True   # what the class has, as dataclass says
+    return made  # type: ignore[no-any-return]
+
+
+@event_class
 class MavlinkEvent:
     """Base of all events: the sender's ids (0 on events we build ourselves)."""
 
@@ -28,7 +68,7 @@ class MavlinkEvent:
     source_component: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class UnknownMessage(MavlinkEvent):
     """A CRC-valid message of the common dialect that has no event class (only emitted on request)."""
 
@@ -36,7 +76,7 @@ class UnknownMessage(MavlinkEvent):
     name: str
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class Heartbeat(MavlinkEvent):
     """HEARTBEAT (0). ``type`` MAV_TYPE, ``autopilot`` MAV_AUTOPILOT, ``base_mode`` MAV_MODE_FLAG bits."""
 
@@ -48,7 +88,7 @@ class Heartbeat(MavlinkEvent):
     mavlink_version: int = 3
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class SysStatus(MavlinkEvent):
     """SYS_STATUS (1). Battery fields are None for MAVLink's "not sent" values (UINT16_MAX mV, -1 cA, -1 %)."""
 
@@ -67,7 +107,7 @@ class SysStatus(MavlinkEvent):
     sensors_health_extended: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class Ping(MavlinkEvent):
     """PING (4). A request has target 0/0; the reply echoes ``time_usec``/``seq`` to the requester."""
 
@@ -77,7 +117,7 @@ class Ping(MavlinkEvent):
     target_component: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class ParamRequestRead(MavlinkEvent):
     """PARAM_REQUEST_READ (20). ``param_index`` -1 means "look up by ``param_id``"."""
 
@@ -87,7 +127,7 @@ class ParamRequestRead(MavlinkEvent):
     target_component: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class ParamRequestList(MavlinkEvent):
     """PARAM_REQUEST_LIST (21): answer with every PARAM_VALUE, correct count and index."""
 
@@ -95,7 +135,7 @@ class ParamRequestList(MavlinkEvent):
     target_component: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class ParamValue(MavlinkEvent):
     """PARAM_VALUE (22). ``param_type`` MAV_PARAM_TYPE (9 = REAL32). ``value`` is float32 on the wire."""
 
@@ -106,7 +146,7 @@ class ParamValue(MavlinkEvent):
     param_index: int
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class ParamSet(MavlinkEvent):
     """PARAM_SET (23); the vehicle must echo PARAM_VALUE. ``param_id`` ≤ 16 ASCII bytes."""
 
@@ -117,7 +157,7 @@ class ParamSet(MavlinkEvent):
     target_component: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class Attitude(MavlinkEvent):
     """ATTITUDE (30): ZYX Euler angles of body w.r.t. NED and body angular rates (p, q, r)."""
 
@@ -128,7 +168,7 @@ class Attitude(MavlinkEvent):
     body_rates_rad_s: Vec3
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class AttitudeQuaternion(MavlinkEvent):
     """ATTITUDE_QUATERNION (31): q = (w, x, y, z) body→NED, body rates (p, q, r)."""
 
@@ -138,7 +178,7 @@ class AttitudeQuaternion(MavlinkEvent):
     repr_offset_q: Quat = (0.0, 0.0, 0.0, 0.0)  #: [0,0,0,0] = "not supported"
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class LocalPositionNed(MavlinkEvent):
     """LOCAL_POSITION_NED (32): position and velocity in the local NED frame."""
 
@@ -147,7 +187,7 @@ class LocalPositionNed(MavlinkEvent):
     velocity_m_s: Vec3
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class ManualControl(MavlinkEvent):
     """MANUAL_CONTROL (69), raw joystick axes in -1000..1000 (INT16_MAX = axis invalid).
 
@@ -169,7 +209,7 @@ class ManualControl(MavlinkEvent):
     aux: tuple[int, int, int, int, int, int] = (0, 0, 0, 0, 0, 0)
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class CommandInt(MavlinkEvent):
     """COMMAND_INT (75). ``x``/``y`` are int32 (lat/lon degE7 or local ×1e4, per ``frame``); NaN params = unused."""
 
@@ -185,7 +225,7 @@ class CommandInt(MavlinkEvent):
     target_component: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class CommandLong(MavlinkEvent):
     """COMMAND_LONG (76). ``params`` are param1..param7; unused params are NaN (MAVSDK) or 0."""
 
@@ -196,7 +236,7 @@ class CommandLong(MavlinkEvent):
     target_component: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class CommandAck(MavlinkEvent):
     """COMMAND_ACK (77). ``result`` MAV_RESULT (0 ACCEPTED); target = the commander."""
 
@@ -208,7 +248,7 @@ class CommandAck(MavlinkEvent):
     target_component: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class SetAttitudeTarget(MavlinkEvent):
     """SET_ATTITUDE_TARGET (82). ``type_mask`` ATTITUDE_TARGET_TYPEMASK (set bit = ignore).
 
@@ -225,7 +265,7 @@ class SetAttitudeTarget(MavlinkEvent):
     target_component: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class SetPositionTargetLocalNed(MavlinkEvent):
     """SET_POSITION_TARGET_LOCAL_NED (84). ``type_mask`` POSITION_TARGET_TYPEMASK (set bit = ignore).
 
@@ -246,7 +286,7 @@ class SetPositionTargetLocalNed(MavlinkEvent):
     target_component: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class HilActuatorControls(MavlinkEvent):
     """HIL_ACTUATOR_CONTROLS (93): 16 normalised outputs, -1..1 (PX4 simulator convention).
 
@@ -259,7 +299,7 @@ class HilActuatorControls(MavlinkEvent):
     flags: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class FileTransferProtocol(MavlinkEvent):
     """FILE_TRANSFER_PROTOCOL (110). ``payload`` is the MAVLink-FTP packet, zero-padded to 251 bytes."""
 
@@ -274,7 +314,7 @@ class FileTransferProtocol(MavlinkEvent):
         object.__setattr__(self, "payload", bytes(self.payload).ljust(FTP_PAYLOAD_LEN, b"\x00"))
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class MissionRequestList(MavlinkEvent):
     """MISSION_REQUEST_LIST (43): a GCS asks how many items of ``mission_type`` (MAV_MISSION_TYPE) there are."""
 
@@ -283,7 +323,7 @@ class MissionRequestList(MavlinkEvent):
     mission_type: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class MissionCount(MavlinkEvent):
     """MISSION_COUNT (44): the answer to MISSION_REQUEST_LIST, or the start of an upload."""
 
@@ -293,7 +333,7 @@ class MissionCount(MavlinkEvent):
     mission_type: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class MissionClearAll(MavlinkEvent):
     """MISSION_CLEAR_ALL (45)."""
 
@@ -302,7 +342,7 @@ class MissionClearAll(MavlinkEvent):
     mission_type: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class MissionAck(MavlinkEvent):
     """MISSION_ACK (47): ``type`` MAV_MISSION_RESULT."""
 
@@ -312,7 +352,7 @@ class MissionAck(MavlinkEvent):
     mission_type: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class SetMode(MavlinkEvent):
     """SET_MODE (11, deprecated for DO_SET_MODE but still sent by ArduPilot GCSs): ``base_mode`` MAV_MODE
     flags, ``custom_mode`` the autopilot's own mode number."""
@@ -322,7 +362,7 @@ class SetMode(MavlinkEvent):
     custom_mode: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class RequestDataStream(MavlinkEvent):
     """REQUEST_DATA_STREAM (66, deprecated for SET_MESSAGE_INTERVAL; ArduPilot GCSs send it): a
     MAV_DATA_STREAM group at ``req_message_rate`` Hz, ``start_stop`` 1 start, 0 stop."""
@@ -334,7 +374,7 @@ class RequestDataStream(MavlinkEvent):
     start_stop: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class BatteryStatus(MavlinkEvent):
     """BATTERY_STATUS (147), forwarded from the vehicle as it came: cell ``voltages`` mV (10, UINT16_MAX =
     none), ``current_battery`` cA (−1 unknown), ``battery_remaining`` % (−1 unknown), ``temperature`` cdegC."""
@@ -355,7 +395,7 @@ class BatteryStatus(MavlinkEvent):
     fault_bitmask: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class Timesync(MavlinkEvent):
     """TIMESYNC (111). A request has ``tc1_ns`` = 0; the reply sets ``tc1_ns`` and echoes ``ts1_ns``."""
 
@@ -363,7 +403,7 @@ class Timesync(MavlinkEvent):
     ts1_ns: int
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class AutopilotVersion(MavlinkEvent):
     """AUTOPILOT_VERSION (148). ``capabilities`` MAV_PROTOCOL_CAPABILITY bits."""
 
@@ -381,7 +421,7 @@ class AutopilotVersion(MavlinkEvent):
     uid2: bytes = bytes(18)
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class GlobalPositionInt(MavlinkEvent):
     """GLOBAL_POSITION_INT (33): the filtered global position (MAVSDK's ``position``, ``velocity_ned``,
     ``heading``).
@@ -399,7 +439,7 @@ class GlobalPositionInt(MavlinkEvent):
     heading_deg: float | None = None   #: 0 ≤ ψ < 360
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class ProtocolVersion(MavlinkEvent):
     """PROTOCOL_VERSION (300): the MAVLink versions a system speaks (×100: 200 = MAVLink 2) and 8-byte
     hashes of the message-definition and library sources it was built from."""
@@ -411,7 +451,7 @@ class ProtocolVersion(MavlinkEvent):
     library_version_hash: bytes = bytes(8)
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class ControlStatus(MavlinkEvent):
     """CONTROL_STATUS (512, development.xml): which GCS controls the vehicle. ``flags``
     GCS_CONTROL_STATUS_FLAGS (1 system manager, 2 takeover allowed); ``gcs_main`` 0 = nobody;
@@ -422,7 +462,7 @@ class ControlStatus(MavlinkEvent):
     gcs_secondary: tuple[int, ...] = (0,) * 10   #: exactly 10
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class HomePosition(MavlinkEvent):
     """HOME_POSITION (242). Answering it stops MAVProxy's GET_HOME_POSITION polling.
 
@@ -439,7 +479,7 @@ class HomePosition(MavlinkEvent):
     time_usec: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class ExtendedSysState(MavlinkEvent):
     """EXTENDED_SYS_STATE (245): ``vtol_state`` MAV_VTOL_STATE, ``landed_state`` MAV_LANDED_STATE."""
 
@@ -447,7 +487,7 @@ class ExtendedSysState(MavlinkEvent):
     landed_state: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class StatusText(MavlinkEvent):
     """STATUSTEXT (253). ASCII, ≤ 50 bytes per frame; encode truncates (use ``statustext_chunks``).
 
@@ -461,7 +501,7 @@ class StatusText(MavlinkEvent):
     chunk_seq: int = 0
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class Odometry(MavlinkEvent):
     """ODOMETRY (331). Pose in ``frame_id``, twist in ``child_frame_id`` (MAV_FRAME; body FRD = 12).
 
@@ -483,7 +523,7 @@ class Odometry(MavlinkEvent):
     quality_pct: int = 0  #: -1 = failed, 0 = unknown, 1..100
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@event_class
 class ActuatorOutputStatus(MavlinkEvent):
     """ACTUATOR_OUTPUT_STATUS (375): ``active`` outputs (PX4: a count), 32 raw output values."""
 
