@@ -5,7 +5,6 @@ datagrams out. Nothing here decides anything; it moves bytes and keeps time.
 from __future__ import annotations
 
 import asyncio
-import csv
 import dataclasses
 import functools
 import json
@@ -98,6 +97,8 @@ class _StepLog:
     identification reads (docs/identification.md): τ delivered by the channels sent, attitude."""
 
     def __init__(self, path: Path, core: BridgeCore, params: VehicleParams) -> None:
+        import csv
+
         from gcs_bridge.identification.flight_log import DeliveredWrench, identification_columns
 
         self._file: TextIO = open(path, "w", newline="", buffering=1)  # noqa: SIM115 - line-buffered: readable live

@@ -53,7 +53,7 @@ REFERENCE_BASE = reference_class(ev.MavlinkEvent)
 def raised_by(action: Callable[[object], None], target: object) -> type[BaseException] | None:
     try:
         action(target)
-    except Exception as exc:  # the type is what is compared
+    except (TypeError, AttributeError, dataclasses.FrozenInstanceError) as exc:  # the type is compared
         return type(exc)
     return None
 
@@ -81,7 +81,8 @@ def test_event_class_behaves_as_its_dataclass(cls: type) -> None:
     assert repr(cls.__dataclass_params__) == repr(ref.__dataclass_params__)   # type: ignore[attr-defined]
     # equality: by value, only within one class, NotImplemented for anything else
     same = cls(**values)
-    assert event == same and hash(event) == hash(same) and not (event != same)
+    assert event == same and hash(event) == hash(same)
+    assert (event != same) is False
     first = dataclasses.fields(cls)[0].name
     changed = dataclasses.replace(event, **{first: getattr(event, first) + 1})
     assert changed != event and isinstance(changed, cls)
