@@ -6,20 +6,17 @@ Bad input from a person gets one sentence on stderr and exit status 2, never a t
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from gcs_bridge.model import VehicleFileError, load_vehicle
-from gcs_bridge.model.geodesy import PX4_SITL_ORIGIN, GeodeticOrigin
-from gcs_bridge.model.vehicle_file import parse_override
-from gcs_bridge.transports.udp import LinkError
-
 if TYPE_CHECKING:
     from gcs_bridge.can_link import CanLinkConfig
     from gcs_bridge.model import VehicleParams
+    from gcs_bridge.model.geodesy import GeodeticOrigin
     from gcs_bridge.service import SigningOptions, ZenohOptions
 
 Pick = Callable[[str, object], object]   # a flag's value, else the profile's, else the default
@@ -44,6 +41,8 @@ def _progress_bar(label: str) -> Callable[[float], None]:
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, object]:
+    from gcs_bridge.model.vehicle_file import parse_override
+
     overrides: dict[str, object] = {}
     if getattr(args, "as_printed", False):
         from gcs_bridge.paper.runs import AS_PRINTED_OVERRIDES
@@ -56,6 +55,7 @@ def _overrides(args: argparse.Namespace) -> dict[str, object]:
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
+    from gcs_bridge.model import load_vehicle
     from gcs_bridge.paper.report import metrics_table, write_report
     from gcs_bridge.paper.runs import PAPER_RUNS, PRINTED_GAIN_OVERRIDES, simulate
 
@@ -92,6 +92,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     import asyncio
 
     from gcs_bridge.core import BridgeConfig
+    from gcs_bridge.model import load_vehicle
+    from gcs_bridge.model.geodesy import PX4_SITL_ORIGIN
     from gcs_bridge.service import ServiceConfig, run_service
     from gcs_bridge.transports.udp import parse_link
 
@@ -138,6 +140,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     config = ServiceConfig(gcs_links=tuple(gcs), vehicle_link=vehicle_link, bridge=bridge,
                            duration_s=args.duration, log_path=Path(args.log) if args.log else None, can=can,
                            zenoh=_zenoh_options(args, params), signing=_signing_options(args))
+    _start_up_done()
     try:
         return asyncio.run(run_service(params, config))
     except OSError as exc:
@@ -220,6 +223,8 @@ def _signing_options(args: argparse.Namespace) -> SigningOptions | None:
 
 
 def _origin(text: str) -> GeodeticOrigin:
+    from gcs_bridge.model.geodesy import GeodeticOrigin
+
     try:
         latitude, longitude, altitude = (float(x) for x in text.split(","))
         return GeodeticOrigin(latitude, longitude, altitude)
@@ -445,18 +450,41 @@ def _subcommand(argv: Sequence[str]) -> str | None:
     return next((word for word in argv if not word.startswith("-")), None)
 
 
+#: whether the garbage collector was on when `main` began (it is off for the start-up, then back as found)
+_collect_after_start_up = True
+
+
+def _start_up_done() -> None:
+    """The collector back on, as `main` found it: the start-up is over (from here on objects die)."""
+    if _collect_after_start_up:
+        gc.enable()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    words = sys.argv[1:] if argv is None else list(argv)
-    parser = build_parser(_subcommand(words))
-    args = parser.parse_args(words)
+    global _collect_after_start_up
+    # the start-up (imports, parser, vehicle set-up) builds ~10^5 objects that all stay alive: the ~100
+    # collections they would trigger find nothing to free
+    _collect_after_start_up = gc.isenabled()
+    gc.disable()
     try:
-        return int(args.func(args))
-    except (UsageError, VehicleFileError, LinkError) as exc:
-        print(f"gcs-bridge: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("gcs-bridge: interrupted", file=sys.stderr)
-        return 130
+        from gcs_bridge.model import VehicleFileError
+        from gcs_bridge.transports.udp import LinkError
+
+        words = sys.argv[1:] if argv is None else list(argv)
+        parser = build_parser(_subcommand(words))
+        args = parser.parse_args(words)
+        if args.func is not cmd_run:        # `run` turns it on once its set-up is done, before its loop
+            _start_up_done()
+        try:
+            return int(args.func(args))
+        except (UsageError, VehicleFileError, LinkError) as exc:
+            print(f"gcs-bridge: {exc}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print("gcs-bridge: interrupted", file=sys.stderr)
+            return 130
+    finally:
+        _start_up_done()
 
 
 if __name__ == "__main__":

@@ -58,3 +58,19 @@ def test_the_check_sees_a_feature_that_is_used(tmp_path: Path) -> None:
     """--log needs the CSV writer and the flight-log columns: the same check then finds them."""
     modules = modules_after_run("--log", str(tmp_path / "steps.csv"))
     assert loaded(modules, "csv") and loaded(modules, "gcs_bridge.identification")
+
+
+def test_main_leaves_the_collector_as_it_found_it() -> None:
+    """`main` turns the garbage collector off for the start-up only."""
+    import gc
+
+    from gcs_bridge.cli import main
+
+    was = gc.isenabled()
+    try:
+        for start in (True, False):
+            (gc.enable if start else gc.disable)()
+            assert main(["run", "--vehicle", "no/such/vehicle.toml"]) == 2
+            assert gc.isenabled() is start
+    finally:
+        (gc.enable if was else gc.disable)()
