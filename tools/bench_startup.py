@@ -78,9 +78,9 @@ def python_pass_s() -> tuple[float, float]:
     return time.perf_counter() - t0, usage.ru_utime + usage.ru_stime
 
 
-def import_times(top: int = 12, root: Path = ROOT) -> tuple[list[tuple[str, float, float]], float]:
-    """The imports of a bridge start (``-X importtime``): the ``top`` largest by cumulative ms as (module,
-    cumulative ms, self ms), and the sum of all self times, ms."""
+def import_times(root: Path = ROOT) -> tuple[list[tuple[str, float, float]], float]:
+    """The imports of a bridge start (``-X importtime``) as (module, cumulative ms, self ms), largest
+    cumulative first, and the sum of all self times, ms."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     bridge = subprocess.Popen([*bridge_command(sock.getsockname()[1], free_port(), "-X", "importtime", root=root),
@@ -96,7 +96,7 @@ def import_times(top: int = 12, root: Path = ROOT) -> tuple[list[tuple[str, floa
             total_self += self_ms
             seen_cumulative, seen_self = rows.get(m.group(3), (0.0, 0.0))
             rows[m.group(3)] = (seen_cumulative + cumulative_ms, seen_self + self_ms)
-    largest = sorted(rows.items(), key=lambda kv: -kv[1][0])[:top]
+    largest = sorted(rows.items(), key=lambda kv: -kv[1][0])
     return [(name, cumulative, self_ms) for name, (cumulative, self_ms) in largest], total_self
 
 
@@ -161,11 +161,14 @@ def main() -> int:
         instr, instr_floor = startup_instructions(args.instructions, root)
         print(f"\ninstructions (callgrind, median of {args.instructions}): {instr / 1e6:.0f} M to the first "
               f"HEARTBEAT, `python -c pass` {instr_floor / 1e6:.0f} M ({instr / instr_floor:.1f}x)")
-    largest, total_self = import_times(root=root)
-    print(f"\nimports (`-X importtime`, one start; all self times together {total_self:.0f} ms):\n\n"
-          "| import | cumulative ms | self ms |\n|---|---|---|")
-    for name, cumulative, self_ms in largest:
+    imports, total_self = import_times(root=root)
+    print(f"\nimports (`-X importtime`, one start; all self times together {total_self:.0f} ms), the largest "
+          "by cumulative time:\n\n| import | cumulative ms | self ms |\n|---|---|---|")
+    for name, cumulative, self_ms in imports[:12]:
         print(f"| {name} | {cumulative:.0f} | {self_ms:.0f} |")
+    print("\nand by self time (the module's own body):\n\n| import | self ms | share of all |\n|---|---|---|")
+    for name, _, self_ms in sorted(imports, key=lambda row: -row[2])[:8]:
+        print(f"| {name} | {self_ms:.0f} | {100 * self_ms / total_self:.0f} % |")
     report_target("start-up: gcs-bridge run to first HEARTBEAT", f"{start:.2f} s wall ({start_cpu:.2f} s CPU)",
                   f"{floor:.2f} s (python -c pass)", "≤ 1 s", met=start <= 1.0)
     return 0
