@@ -56,7 +56,8 @@ BENCH_SCRIPTS: list[tuple[str, str, list[str], list[str]]] = [
      ["--counts", "1,10,25,50,100", "--seconds", "4"], ["--counts", "1,10,50", "--seconds", "2"]),
 ]
 BENCH_SCRIPTS += WIRE_BENCHES
-INSTRUCTION_CALLS = {"bench_control.py": "300", "bench_simulator.py": "300", "bench_pair.py": "20"}
+INSTRUCTION_CALLS = {"bench_control.py": "300", "bench_simulator.py": "300", "bench_pair.py": "20",
+                     "bench_startup.py": "1"}
 
 
 def run_script(title: str, script: str, args: list[str]) -> list[tuple[str, ...]]:
