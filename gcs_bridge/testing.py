@@ -5,7 +5,8 @@
     MemoryGcs (codec, GCS ids) ⇄ MemoryLink ⇄ codec ⇄ BridgeCore ⇄ codec ⇄ MemoryLink ⇄ codec ⇄ SimulatedVehicle
 
 Every message is really encoded to MAVLink 2 bytes and decoded again by `MavlinkCodec` on both links
-(the GCS link optionally signed), exactly as `gcs_bridge.service` and `sim_vehicle.node` do it over UDP,
+(the GCS link optionally signed; the simulator's telemetry packed by its `TelemetryEncoder`, the same
+bytes), exactly as `gcs_bridge.service` and `sim_vehicle.node` do it over UDP,
 but passed in memory (the idea of h11's ``ConnectionPair``). There are no sockets, threads or sleeps:
 time moves only when the test moves it (`SystemPair.run`, `step`, `run_until`), so a run is
 deterministic and much faster than real time.
@@ -64,6 +65,7 @@ from protocols.mavlink.enums import MavCmd, MavComponent, MavFrame, MavModeFlag,
 from protocols.mavlink.signing import SignatureChecker
 from sim_vehicle.config import SimConfig
 from sim_vehicle.simulator import SimulatedVehicle, StepRecord
+from sim_vehicle.telemetry_frames import TelemetryEncoder
 
 Array = NDArray[np.float64]
 E = TypeVar("E", bound=ev.MavlinkEvent)
@@ -359,7 +361,9 @@ class SystemPair:
         self._signing_key = signing_key
         self.bridge_alive = True
         self._start_core(None)
-        self.sim_codec = MavlinkCodec(self.sim_config.system_id, MavComponent.AUTOPILOT1)
+        self.sim_codec = MavlinkCodec(self.sim_config.system_id, MavComponent.AUTOPILOT1)   #: decodes the commands
+        #: packs the simulator's telemetry, as `sim_vehicle.node` does
+        self.sim_encoder = TelemetryEncoder(self.sim_config.system_id, MavComponent.AUTOPILOT1, self.sim_config.noise)
         gcs_signing = (SigningConfig(SignatureChecker(signing_key), link_id=gcs_signing_link_id)
                        if signing_key is not None else None)
         self.gcs_to_bridge = MemoryLink("gcs→bridge", gcs_link)
@@ -534,10 +538,10 @@ class SystemPair:
 
     def _simulator_step(self) -> None:
         vehicle = self.vehicle
-        telemetry = vehicle.telemetry()
-        if telemetry:
-            self.vehicle_to_bridge.send(b"".join(self.sim_codec.encode(e) for e in telemetry), self.now)
-        self._awaited_usec = vehicle.time_usec if any(isinstance(e, ev.Odometry) for e in telemetry) else None
+        data = vehicle.telemetry_datagram(self.sim_encoder)
+        if data:
+            self.vehicle_to_bridge.send(data, self.now)
+        self._awaited_usec = vehicle.time_usec if vehicle.odometry_due() else None
         self.deliver()
         if self._awaited_usec is not None:
             self.unanswered_steps += 1

@@ -17,15 +17,16 @@ import asyncio
 import contextlib
 import signal
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, TextIO
 
 from gcs_bridge.transports.udp import LinkError, LinkSpec, LinkStats, UdpLink
-from protocols.mavlink import HilActuatorControls, MavlinkCodec, MavlinkEvent, MavlinkStats
+from protocols.mavlink import HilActuatorControls, MavlinkCodec, MavlinkStats
 from protocols.mavlink.enums import MavComponent, MavModeFlag
 from sim_vehicle.lockstep import LockstepGate, LockstepStats
 from sim_vehicle.simulator import CommandStats, PlantDiverged, SimulatedVehicle
+from sim_vehicle.telemetry_frames import TelemetryEncoder
 
 if TYPE_CHECKING:
     from sim_vehicle.can_host import EscCanNode
@@ -75,7 +76,8 @@ class VehicleNode:
         self.truth_log = truth_log
         self.truth_zenoh = truth_zenoh   # a started TruthPublisher, or None (ground truth on zenoh)
         self.config = vehicle.config
-        self.codec = MavlinkCodec(self.config.system_id, MavComponent.AUTOPILOT1)
+        self.codec = MavlinkCodec(self.config.system_id, MavComponent.AUTOPILOT1)   # decodes the commands
+        self.encoder = TelemetryEncoder(self.config.system_id, MavComponent.AUTOPILOT1, self.config.noise)
         self.gate = LockstepGate(self.config.lockstep_resend_s, self.config.lockstep_pace_s)
         self.summary = RunSummary()
         self._link: UdpLink | None = None
@@ -164,10 +166,15 @@ class VehicleNode:
 
     # --- wire ------------------------------------------------------------------------------------
 
-    def _send(self, events: Sequence[MavlinkEvent]) -> None:
-        """All messages of one step in one datagram (as ArduPilot's UDP links pack them)."""
-        if events and self._link is not None:
-            self._link.send(b"".join(self.codec.encode(e) for e in events))
+    def _send_telemetry(self, with_heartbeat: bool = False) -> None:
+        """All messages of the current step in one datagram (as ArduPilot's UDP links pack them),
+        after a HEARTBEAT if asked for."""
+        vehicle = self.vehicle
+        data = vehicle.telemetry_datagram(self.encoder)
+        if with_heartbeat:
+            data = self.encoder.heartbeat(vehicle.mav_type, vehicle.armed) + data
+        if data and self._link is not None:
+            self._link.send(data)
 
     def _on_datagram(self, data: bytes) -> None:
         assert self._loop is not None
@@ -221,7 +228,7 @@ class VehicleNode:
     def _send_and_wait(self) -> bool:
         """Send the current step's telemetry; True if it carries ODOMETRY (now awaited)."""
         vehicle = self.vehicle
-        self._send(vehicle.telemetry())
+        self._send_telemetry()
         if vehicle.odometry_due():
             self.gate.expect(vehicle.time_usec, self._loop_time())
             return True
@@ -250,7 +257,7 @@ class VehicleNode:
         while True:
             await asyncio.sleep(self.config.lockstep_resend_s / 4)
             if self.gate.resend_due(loop.time()):
-                self._send([self.vehicle.heartbeat(), *self.vehicle.telemetry()])
+                self._send_telemetry(with_heartbeat=True)
 
     # --- real time -------------------------------------------------------------------------------
 
@@ -276,7 +283,7 @@ class VehicleNode:
             busy_from = time.perf_counter()
             if self.can is not None:
                 self.vehicle.apply_command(self.can.actuator_command(), loop.time())
-            self._send(self.vehicle.telemetry())
+            self._send_telemetry()
             self._step()
             self._t_last_s = loop.time()
             self.summary.busy_s += time.perf_counter() - busy_from

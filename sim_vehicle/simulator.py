@@ -7,23 +7,26 @@ the command timeout is measured on: the simulation time in lockstep, the event-l
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gcs_bridge.model import VehicleParams
+from protocols.mavlink.enums import MAV_TYPE_BY_KIND
 from protocols.mavlink.events import HilActuatorControls, MavlinkEvent
 from sim_vehicle.config import SimConfig
 from sim_vehicle.telemetry import (
     RateDivider,
-    attitude,
+    attitude_of,
     heartbeat,
-    local_position_ned,
-    measure,
-    odometry,
+    local_position_ned_of,
+    measured_values,
+    odometry_of,
     time_usec_of_step,
 )
+from sim_vehicle.telemetry_frames import TelemetryEncoder
 from sim_vehicle.thrusters import ActuationOutput, ActuatorCommand, actuation_for, actuator_command
 from sim_vehicle.truth_log import TruthLogFormat
 from sim_vehicle.truth_plant import TruthPlant, truth_model
@@ -53,6 +56,11 @@ class StepRecord:
     output: ActuationOutput
 
 
+#: what a step carries: HEARTBEAT, ODOMETRY, ATTITUDE + LOCAL_POSITION_NED due, and the step's
+#: `measured_values` (None when neither ODOMETRY nor ATTITUDE is due)
+_DueMessages = tuple[bool, bool, bool, list[float] | None]
+
+
 class SimulatedVehicle:
     """Plant + actuators + telemetry of one vehicle with truth parameters (see the package docstring)."""
 
@@ -70,6 +78,8 @@ class SimulatedVehicle:
         self._command_time_s = 0.0
         self._timed_out = True
         self._telemetry_cache: tuple[int, list[MavlinkEvent]] | None = None
+        self._measured_cache: tuple[int, _DueMessages] | None = None
+        self.mav_type = MAV_TYPE_BY_KIND[params.kind]     #: HEARTBEAT.type
         self.armed = False
         self.stats = CommandStats()
 
@@ -120,39 +130,67 @@ class SimulatedVehicle:
     def heartbeat(self) -> MavlinkEvent:
         return heartbeat(self.params.kind, self.armed)
 
+    def _due_messages(self) -> _DueMessages:
+        """Which messages the current step carries and the measurement they report (noise drawn here,
+        once per step: the events and the frames of a step report the same draw)."""
+        k = self.step_index
+        cache = self._measured_cache
+        if cache is not None and cache[0] == k:
+            return cache[1]
+        odometry_due, attitude_due = self._odometry.due(k), self._attitude.due(k)
+        values = (measured_values(self.plant.x, self.config.noise, self._rng) if odometry_due or attitude_due
+                  else None)
+        due = (self._heartbeat.due(k), odometry_due, attitude_due, values)
+        self._measured_cache = (k, due)
+        return due
+
     def telemetry(self) -> list[MavlinkEvent]:
         """The messages due at the current step (noise drawn once per step; repeated calls within a step
         return the same events, so re-sending does not change the noise sequence)."""
         k = self.step_index
         if self._telemetry_cache is not None and self._telemetry_cache[0] == k:
             return self._telemetry_cache[1]
+        heartbeat_due, odometry_due, attitude_due, values = self._due_messages()
         events: list[MavlinkEvent] = []
-        if self._heartbeat.due(k):
+        if heartbeat_due:
             events.append(self.heartbeat())
-        odometry_due, attitude_due = self._odometry.due(k), self._attitude.due(k)
-        if odometry_due or attitude_due:
-            noise = self.config.noise
-            m = measure(self.plant.x, noise, self._rng)
+        if values is not None:
             time_usec = self.time_usec
             if odometry_due:
-                events.append(odometry(m, time_usec, noise))
+                events.append(odometry_of(values, time_usec, self.config.noise))
             if attitude_due:
-                events.append(attitude(m, time_usec // 1000))
-                events.append(local_position_ned(m, time_usec // 1000))
+                events.append(attitude_of(values, time_usec // 1000))
+                events.append(local_position_ned_of(values, time_usec // 1000))
         self._telemetry_cache = (k, events)
         return events
+
+    def telemetry_datagram(self, encoder: TelemetryEncoder) -> bytes:
+        """The frames of `telemetry` as one datagram (b"" when nothing is due), packed by ``encoder``
+        without building the events: the bytes ``encoder``'s codec twin would give for `telemetry`."""
+        heartbeat_due, odometry_due, attitude_due, values = self._due_messages()
+        frames = encoder.heartbeat(self.mav_type, self.armed) if heartbeat_due else b""
+        if values is not None:
+            time_usec = self.time_usec
+            if odometry_due:
+                frames += encoder.odometry(values, time_usec)
+            if attitude_due:
+                frames += encoder.attitude(values, time_usec // 1000)
+                frames += encoder.local_position_ned(values, time_usec // 1000)
+        return frames
 
     # --- stepping --------------------------------------------------------------------------------
 
     def step(self, now_s: float) -> StepRecord:
         """Advance one step under the active command (checked against the timeout at ``now_s``).
         Raises PlantDiverged if the new state is not finite (the state stays at the last finite one)."""
-        k, t, x = self.step_index, self.t_s, self.plant.x
+        plant = self.plant
+        k, t, x = plant.step_index, plant.step_index * plant.dt_s, plant.x
         output = self.actuation.step(self.active_command(now_s), t)
         self.armed = output.armed
-        x_next = self.plant.step(output.tau)
-        if not np.isfinite(x_next).all():
-            self.plant.x, self.plant.step_index = x, k
+        x_next = plant.step_list(output.tau.tolist())
+        # a finite sum proves every value finite; an overflowing sum goes to the exact check
+        if not math.isfinite(sum(x_next)) and not all(map(math.isfinite, x_next)):
+            plant.x, plant.step_index = x, k
             raise PlantDiverged(f"the plant state became non-finite in the step from t = {t:.6f} s "
                                 f"(try a higher --rate)")
         return StepRecord(k, t, x, output)

@@ -55,6 +55,11 @@ def euler_zyx(q: Array) -> tuple[float, float, float]:
     """ZYX Euler angles (φ, θ, ψ) of a unit quaternion; scalar ``math`` form of
     `gcs_bridge.model.kinematics.euler_from_quaternion` (equal to it, ~10× cheaper for one quaternion)."""
     n, e1, e2, e3 = q.tolist()
+    return euler_zyx_of(n, e1, e2, e3)
+
+
+def euler_zyx_of(n: float, e1: float, e2: float, e3: float) -> tuple[float, float, float]:
+    """`euler_zyx` of the quaternion's four floats."""
     phi = math.atan2(2 * (n * e1 + e2 * e3), 1 - 2 * (e1 * e1 + e2 * e2))
     theta = math.asin(min(1.0, max(-1.0, 2 * (n * e2 - e3 * e1))))
     psi = math.atan2(2 * (n * e3 + e1 * e2), 1 - 2 * (e2 * e2 + e3 * e3))
@@ -65,6 +70,12 @@ def body_to_ned(q: Array, v_B: Array) -> tuple[float, float, float]:
     """v_N = R_NB(q) v_B (Fossen eq. 2.65), scalar form of `rotation_from_quaternion(q) @ v_B`."""
     n, e1, e2, e3 = q.tolist()
     x, y, z = v_B.tolist()
+    return body_to_ned_of(n, e1, e2, e3, x, y, z)
+
+
+def body_to_ned_of(n: float, e1: float, e2: float, e3: float, x: float, y: float,
+                   z: float) -> tuple[float, float, float]:
+    """`body_to_ned` of the quaternion's and the body vector's floats."""
     return ((1 - 2 * (e2 * e2 + e3 * e3)) * x + 2 * (e1 * e2 - e3 * n) * y + 2 * (e1 * e3 + e2 * n) * z,
             2 * (e1 * e2 + e3 * n) * x + (1 - 2 * (e1 * e1 + e3 * e3)) * y + 2 * (e2 * e3 - e1 * n) * z,
             2 * (e1 * e3 - e2 * n) * x + 2 * (e2 * e3 + e1 * n) * y + (1 - 2 * (e1 * e1 + e2 * e2)) * z)
@@ -92,6 +103,17 @@ def measure(x: Array, noise: SensorNoise | None = None,
     return Measurement(p, q, v, w)
 
 
+def measured_values(x: Array, noise: SensorNoise | None = None,
+                    rng: np.random.Generator | None = None) -> list[float]:
+    """`measure` as 13 floats in the state's order, [p_N (3), q_NB (4), v_B (3), w_B (3)]: without noise the
+    state itself (no copies, no draws), with noise the same draws and arithmetic as `measure`."""
+    if noise is None or not noise.enabled:
+        values: list[float] = x.tolist()
+        return values
+    m = measure(x, noise, rng)
+    return [*m.p_N.tolist(), *m.q_NB.tolist(), *m.v_B.tolist(), *m.w_B.tolist()]
+
+
 def _covariance(stds: tuple[float, ...]) -> tuple[float, ...]:
     out = [0.0] * 21
     for i, s in zip(_COVARIANCE_DIAGONAL, stds, strict=True):
@@ -99,16 +121,26 @@ def _covariance(stds: tuple[float, ...]) -> tuple[float, ...]:
     return tuple(out)
 
 
+def covariances(noise: SensorNoise | None) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """ODOMETRY's pose and velocity covariances for the sensor noise (unknown without)."""
+    if noise is not None and noise.enabled:
+        return (_covariance((noise.position_m,) * 3 + (noise.attitude_rad,) * 3),
+                _covariance((noise.velocity_m_s,) * 3 + (noise.angular_rate_rad_s,) * 3))
+    return _NAN_COVARIANCE, _NAN_COVARIANCE
+
+
 def odometry(m: Measurement, time_usec: int, noise: SensorNoise | None = None) -> Odometry:
     """ODOMETRY (331): LOCAL_NED pose, BODY_FRD twist; covariances from the noise (unknown without)."""
-    if noise is not None and noise.enabled:
-        pose_cov = _covariance((noise.position_m,) * 3 + (noise.attitude_rad,) * 3)
-        vel_cov = _covariance((noise.velocity_m_s,) * 3 + (noise.angular_rate_rad_s,) * 3)
-    else:
-        pose_cov = vel_cov = _NAN_COVARIANCE
+    return odometry_of([*m.p_N.tolist(), *m.q_NB.tolist(), *m.v_B.tolist(), *m.w_B.tolist()], time_usec, noise)
+
+
+def odometry_of(values: list[float], time_usec: int, noise: SensorNoise | None = None) -> Odometry:
+    """`odometry` of the 13 measured values of `measured_values`."""
+    pose_cov, vel_cov = covariances(noise)
     return Odometry(time_usec=time_usec, frame_id=MavFrame.LOCAL_NED, child_frame_id=MavFrame.BODY_FRD,
-                    position_m=tuple(m.p_N.tolist()), q=tuple(m.q_NB.tolist()),
-                    velocity_m_s=tuple(m.v_B.tolist()), angular_velocity_rad_s=tuple(m.w_B.tolist()),
+                    position_m=(values[0], values[1], values[2]), q=(values[3], values[4], values[5], values[6]),
+                    velocity_m_s=(values[7], values[8], values[9]),
+                    angular_velocity_rad_s=(values[10], values[11], values[12]),
                     pose_covariance=pose_cov, velocity_covariance=vel_cov,
                     estimator_type=MavEstimatorType.AUTOPILOT)
 
@@ -120,10 +152,23 @@ def attitude(m: Measurement, time_boot_ms: int) -> Attitude:
                     body_rates_rad_s=tuple(m.w_B.tolist()))
 
 
+def attitude_of(values: list[float], time_boot_ms: int) -> Attitude:
+    """`attitude` of the 13 measured values of `measured_values`."""
+    roll, pitch, yaw = euler_zyx_of(values[3], values[4], values[5], values[6])
+    return Attitude(time_boot_ms=time_boot_ms, roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw,
+                    body_rates_rad_s=(values[10], values[11], values[12]))
+
+
 def local_position_ned(m: Measurement, time_boot_ms: int) -> LocalPositionNed:
     """LOCAL_POSITION_NED (32): p_N and the velocity in NED, v_N = R_NB v_B."""
     return LocalPositionNed(time_boot_ms=time_boot_ms, position_m=tuple(m.p_N.tolist()),
                             velocity_m_s=body_to_ned(m.q_NB, m.v_B))
+
+
+def local_position_ned_of(values: list[float], time_boot_ms: int) -> LocalPositionNed:
+    """`local_position_ned` of the 13 measured values of `measured_values`."""
+    return LocalPositionNed(time_boot_ms=time_boot_ms, position_m=(values[0], values[1], values[2]),
+                            velocity_m_s=body_to_ned_of(*values[3:10]))
 
 
 def heartbeat(kind: str, armed: bool) -> Heartbeat:

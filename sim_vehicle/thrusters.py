@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs_bridge.model.effectiveness import effectiveness_matrix
-from gcs_bridge.model.straight_line import compile_function, unpack
+from gcs_bridge.model.straight_line import array_of, compile_function, unpack
 from gcs_bridge.model.thrust_curve import ThrustCurve, ThrustCurveSet
 from gcs_bridge.model.vehicle_file import ThrustCurveTable, ThrusterParams, VehicleParams
 from protocols.mavlink.enums import HIL_CHANNELS, MavModeFlag
@@ -49,7 +49,9 @@ def actuator_command(controls: Sequence[float], mode: int) -> ActuatorCommand:
     channels -> 0, extra channels dropped. ``mode`` carries MAV_MODE_FLAG_SAFETY_ARMED (128) when armed."""
     armed = bool(int(mode) & MavModeFlag.SAFETY_ARMED)
     values = tuple(controls)[:HIL_CHANNELS]
-    if len(values) == HIL_CHANNELS and all(-1.0 <= c <= 1.0 for c in values):   # the usual case (NaN fails)
+    # the usual case: 16 finite channels in [-1, 1] (a NaN or ±Inf makes the sum non-finite)
+    if (len(values) == HIL_CHANNELS and math.isfinite(sum(values))
+            and min(values) >= -1.0 and max(values) <= 1.0):
         raw = np.array(values, dtype=float)
         raw.setflags(write=False)
         return ActuatorCommand(raw, armed)
@@ -136,7 +138,13 @@ class ThrusterBank:
         self._lag = FirstOrderLag(len(thrusters), time_constant_s, dt_s)
         self._step_code = _straight_line_step(self.curves, self._channel_map, self._lag)
         self._failures = tuple(sorted(failures, key=lambda f: f.time_s))
+        self._failures_applied = 0          # failures are in time order and a thruster never recovers
         self.healthy = np.ones(len(thrusters), dtype=bool)
+        self._healthy_list = [True] * len(thrusters)
+        self._failed: list[int] = []
+        self._values = [0.0] * len(thrusters)      # the lagged forces now, as the compiled step takes them
+        self._command: ActuatorCommand | None = None
+        self._controls: list[float] = []
 
     @property
     def n_thrusters(self) -> int:
@@ -145,7 +153,7 @@ class ThrusterBank:
     @property
     def forces_N(self) -> Array:
         """The lagged forces now (end of the last step)."""
-        return self._lag.value.copy()
+        return np.array(self._values)
 
     def thruster_commands(self, command: ActuatorCommand) -> Array:
         """(N,) normalised command of each thruster: its ESC channel times its direction."""
@@ -154,20 +162,23 @@ class ThrusterBank:
 
     def step(self, command: ActuatorCommand | None, t_s: float) -> ActuationOutput:
         """One step from sim time t_s under ``command`` (None: timed out or never received)."""
-        for f in self._failures:
-            if f.time_s <= t_s:
-                self.healthy[f.index] = False
+        failures = self._failures
+        while self._failures_applied < len(failures) and failures[self._failures_applied].time_s <= t_s:
+            index = failures[self._failures_applied].index
+            self.healthy[index] = self._healthy_list[index] = False
+            self._failed = [i for i, ok in enumerate(self._healthy_list) if not ok]
+            self._failures_applied += 1
         if command is None or not command.armed:
-            self._lag.reset()
+            self._values = [0.0] * len(self._values)
             return ActuationOutput(np.zeros(self.B.shape[0]), np.zeros(self.n_thrusters), False)
+        if command is not self._command:            # a command is frozen: its channels as a list once
+            self._command, self._controls = command, command.controls.tolist()
         # compiled scalar code for one vehicle's N thrusters: the same operations as the array form
-        healthy = self.healthy.tolist()
-        mean_l, value = self._step_code(command.controls.tolist(), self._lag.value.tolist(), healthy)
-        self._lag.value = np.array(value)
-        mean = np.array(mean_l)
-        if not all(healthy):
-            self._lag.value[~self.healthy] = 0.0
-            mean[~self.healthy] = 0.0
+        mean_l, values = self._step_code(self._controls, self._values, self._healthy_list)
+        for i in self._failed:
+            mean_l[i] = values[i] = 0.0
+        self._values = values
+        mean = array_of(mean_l)
         return ActuationOutput(self.B @ mean, mean, True)
 
 

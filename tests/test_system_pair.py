@@ -24,7 +24,7 @@ def test_every_message_is_encoded_and_decoded_on_both_links(system_pair):
     assert pair.bridge_gcs_codec.stats.events == pair.gcs_to_bridge.delivered >= 20
     assert pair.gcs.codec.stats.events > 50 and pair.gcs.codec.stats.frames_encoded == pair.gcs_to_bridge.sent
     assert pair.bridge_vehicle_codec.stats.events >= 100 and pair.sim_codec.stats.events >= 100
-    assert pair.sim_codec.stats.frames_encoded >= 100     # one ODOMETRY per step, packed with the rest
+    assert pair.sim_encoder.frames_encoded >= 100         # one ODOMETRY per step, packed with the rest
     assert {type(e) for _, e in pair.gcs.events} >= {ev.Heartbeat, ev.Odometry, ev.CommandAck, ev.StatusText,
                                                       ev.ActuatorOutputStatus, ev.SysStatus}
     # float32 on the wire: what the bridge holds is the setpoint as MAVLink carries it

@@ -4,8 +4,9 @@ floor of tools/bench_control.py measured in the same run.
     python tools/bench_simulator.py [--calls 5000] [--rounds 5] [--instructions 1000]
 
 Rows: the step the node and the in-memory pair run (`SimulatedVehicle.step`: thrusters, then RK4 of the
-truth plant), its two parts, the telemetry of a step (events, and their MAVLink encoding) and the decoding
-of the bridge's HIL_ACTUATOR_CONTROLS answer. Medians and instruction counts as in tools/bench_control.py.
+truth plant), its two parts, the telemetry of a step as the node and the pair send it (one datagram packed
+straight from the state), the same as events and as events encoded by the codec, and the decoding of the
+bridge's HIL_ACTUATOR_CONTROLS answer. Medians and instruction counts as in tools/bench_control.py.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from protocols.mavlink.codec import MavlinkCodec  # noqa: E402
 from protocols.mavlink.enums import HIL_CHANNELS, MavComponent, MavModeFlag  # noqa: E402
 from sim_vehicle.config import SimConfig  # noqa: E402
 from sim_vehicle.simulator import SimulatedVehicle  # noqa: E402
+from sim_vehicle.telemetry_frames import TelemetryEncoder  # noqa: E402
 from sim_vehicle.thrusters import actuator_command  # noqa: E402
 
 VEHICLES = ROOT / "configs" / "vehicles"
@@ -49,6 +51,7 @@ def cases() -> tuple[dict[str, Callable[[], object]], list[str]]:
     command = vehicle.active_command(0.0)
     tau = vehicle.actuation.step(command, 0.0).tau
     codec = MavlinkCodec(config.system_id, MavComponent.AUTOPILOT1)
+    encoder = TelemetryEncoder(config.system_id, MavComponent.AUTOPILOT1, config.noise)
     bridge = MavlinkCodec(1, 1)
     reply = bridge.encode(answer)
 
@@ -58,22 +61,30 @@ def cases() -> tuple[dict[str, Callable[[], object]], list[str]]:
 
     def telemetry() -> list[ev.MavlinkEvent]:
         vehicle.plant.step_index = ALL_TELEMETRY_STEP
-        vehicle._telemetry_cache = None                      # noqa: SLF001 - rebuild, as a new step does
+        vehicle._telemetry_cache = vehicle._measured_cache = None   # noqa: SLF001 - rebuild, as a new step does
         return vehicle.telemetry()
 
     def telemetry_encoded() -> bytes:
         return b"".join(codec.encode(e) for e in telemetry())
 
+    def telemetry_datagram() -> bytes:
+        vehicle.plant.step_index = ALL_TELEMETRY_STEP
+        vehicle._measured_cache = None                       # noqa: SLF001 - rebuild, as a new step does
+        return vehicle.telemetry_datagram(encoder)
+
     rows: dict[str, Callable[[], object]] = {
         "simulator step (thrusters + RK4), SimulatedVehicle.step": step,
         "  thrusters: ThrusterBank.step": lambda: vehicle.actuation.step(command, 0.0),
         "  RK4 of the truth plant: step_plant": lambda: step_plant(vehicle.plant.model, x0, tau, config.dt_s),
-        "telemetry events of a step (ODOMETRY + ATTITUDE + LOCAL_POSITION_NED)": telemetry,
-        "telemetry of a step, encoded (one datagram)": telemetry_encoded,
+        "telemetry datagram of a step, as sent (SimulatedVehicle.telemetry_datagram)": telemetry_datagram,
+        "  the same as events (ODOMETRY + ATTITUDE + LOCAL_POSITION_NED): telemetry()": telemetry,
+        "  the events encoded by MavlinkCodec (the path before telemetry_datagram)": telemetry_encoded,
         "HIL_ACTUATOR_CONTROLS decoded + accepted": lambda: vehicle.receive(codec.feed(reply, 0.0)[0], 0.0),
         "actuator command sanitised (actuator_command)": lambda: actuator_command(controls, MavModeFlag.SAFETY_ARMED),
     }
     assert len(telemetry()) == 3, [type(e).__name__ for e in telemetry()]
+    twin = MavlinkCodec(config.system_id, MavComponent.AUTOPILOT1)     # the encoder's twin, both at seq 0
+    assert telemetry_datagram() == b"".join(twin.encode(e) for e in telemetry())
     return {floor_name: timed[floor_name], **rows}, list(rows)
 
 

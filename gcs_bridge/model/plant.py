@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Callable
+from functools import partial
 from weakref import WeakKeyDictionary
 
 import numpy as np
@@ -131,17 +132,7 @@ _SCALAR_STEPS: dict[ScalarDerivative, ScalarStep] = {}
 
 def _step_one_compiled(model: VehicleModel, x: list[float], tau: list[float], dt: float) -> list[float]:
     """`_step_one` with the RK4 stages compiled into one function (`_compile_rk4`): the same doubles."""
-    derivative = _scalar_derivative(model)
-    rk4 = _SCALAR_STEPS.get(derivative)
-    if rk4 is None:
-        if len(_SCALAR_STEPS) > 256:
-            _SCALAR_STEPS.clear()
-        rk4 = _SCALAR_STEPS[derivative] = _compile_rk4(derivative)
-    out = rk4(x, tau, dt)
-    q0, q1, q2, q3 = out[3:7]
-    norm = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
-    out[3:7] = q0 / norm, q1 / norm, q2 / norm, q3 / norm
-    return out
+    return scalar_step(model)(x, tau, dt)
 
 
 def _scalar_derivative(model: VehicleModel) -> ScalarDerivative:
@@ -166,10 +157,14 @@ def _compile_derivative(model: VehicleModel) -> ScalarDerivative:
     nu_full = [f"v{i}" for i in range(6)]
     nu, tau, rhs = [nu_full[k] for k in sel], [f"t{i}" for i in range(n)], [f"rhs{i}" for i in range(n)]
     body = [unpack(["p0", "p1", "p2", "qn", "q1", "q2", "q3", *nu_full], "x"), unpack(tau, "tau")]
+    # the ten products of R_NB computed once each (the same products as eq. 2.65 written out), and
+    # 2.0 for 2: a float literal takes CPython's float fast path, the product is the same double
     body += [
-        "R00 = qn * qn + q1 * q1 - q2 * q2 - q3 * q3", "R01 = 2 * (q1 * q2 - q3 * qn)", "R02 = 2 * (q1 * q3 + q2 * qn)",
-        "R10 = 2 * (q1 * q2 + q3 * qn)", "R11 = qn * qn - q1 * q1 + q2 * q2 - q3 * q3", "R12 = 2 * (q2 * q3 - q1 * qn)",
-        "R20 = 2 * (q1 * q3 - q2 * qn)", "R21 = 2 * (q2 * q3 + q1 * qn)", "R22 = qn * qn - q1 * q1 - q2 * q2 + q3 * q3",
+        "qnqn = qn * qn", "q1q1 = q1 * q1", "q2q2 = q2 * q2", "q3q3 = q3 * q3",
+        "q1q2 = q1 * q2", "q3qn = q3 * qn", "q1q3 = q1 * q3", "q2qn = q2 * qn", "q2q3 = q2 * q3", "q1qn = q1 * qn",
+        "R00 = qnqn + q1q1 - q2q2 - q3q3", "R01 = 2.0 * (q1q2 - q3qn)", "R02 = 2.0 * (q1q3 + q2qn)",
+        "R10 = 2.0 * (q1q2 + q3qn)", "R11 = qnqn - q1q1 + q2q2 - q3q3", "R12 = 2.0 * (q2q3 - q1qn)",
+        "R20 = 2.0 * (q1q3 - q2qn)", "R21 = 2.0 * (q2q3 + q1qn)", "R22 = qnqn - q1q1 - q2q2 + q3q3",
     ]
     lines, terms = model.straight_line_terms(nu, nu, ["R20", "R21", "R22"])
     body += lines
@@ -193,26 +188,55 @@ _TAU_NAME = re.compile(r"t\d+")
 def _compile_rk4(derivative: ScalarDerivative) -> ScalarStep:
     """`_step_one`'s RK4 before the renormalisation as one compiled straight-line function: the four
     derivative bodies inlined (their local names suffixed per stage, τ's shared) and the RK4
-    combinations written out, the same operations in the same order as `_step_one` with ``derivative``."""
+    combinations written out, the same operations in the same order as `_step_one` with ``derivative``.
+    A stage state no derivative reads (the position: ẋ does not depend on p_N) is not formed, and each
+    value is its own assignment (no 13-tuples built and unpacked): neither changes a result."""
     source: str = derivative.source  # type: ignore[attr-defined]
     state_unpack, tau_unpack, *core, ret = [line[4:] for line in source.splitlines()[1:]]
     assert state_unpack.endswith(" = x") and tau_unpack.endswith(" = tau") and ret.startswith("return [")
-    state_names = state_unpack[: -len(" = x")]
-    outputs = ret[len("return ["):-1]
+    state_names = state_unpack[: -len(" = x")].split(", ")
+    outputs = ret[len("return ["):-1].split(", ")
+    n = STATE_SIZE
+    assert len(state_names) == n and len(outputs) == n, (state_names, outputs)
+    read = {name for line in [*core, *outputs] for name in _NAME.findall(line)}
 
     def rename(text: str, k: int) -> str:
         return _NAME.sub(lambda m: m.group(0) if m.group(0) == "abs" or _TAU_NAME.fullmatch(m.group(0))
                          else f"{m.group(0)}_{k}", text)
 
-    n = STATE_SIZE
-    body = ["h = 0.5 * dt", unpack([f"x{i}" for i in range(n)], "x"), tau_unpack]
-    for k, combine in enumerate(("", "x{i} + h * k1_{i}", "x{i} + h * k2_{i}", "x{i} + dt * k3_{i}"), start=1):
-        state = [f"x{i}" if k == 1 else combine.format(i=i) for i in range(n)]
-        body.append(f"{rename(state_names, k)} = {', '.join(state)}")
+    x = [f"{name}_1" for name in state_names]      # the first stage's state is x itself
+    body = ["h = 0.5 * dt", unpack(x, "x"), tau_unpack]
+    for k, combine in enumerate(("", "{x} + h * k1_{i}", "{x} + h * k2_{i}", "{x} + dt * k3_{i}"), start=1):
+        if k > 1:
+            body += [f"{name}_{k} = {combine.format(x=x[i], i=i)}" for i, name in enumerate(state_names)
+                     if name in read]
         body += [rename(line, k) for line in core]
-        body.append(f"{', '.join(f'k{k}_{i}' for i in range(n))} = {rename(outputs, k)}")
+        body += [f"k{k}_{i} = {rename(output, k)}" for i, output in enumerate(outputs)]
     body.append("c = dt / 6.0")
-    combined = [f"x{i} + c * (k1_{i} + 2.0 * k2_{i} + 2.0 * k3_{i} + k4_{i})" for i in range(n)]
+    combined = [f"{x[i]} + c * (k1_{i} + 2.0 * k2_{i} + 2.0 * k3_{i} + k4_{i})" for i in range(n)]
     body.append(f"return [{', '.join(combined)}]")
     step: ScalarStep = compile_function("plant_rk4", ["x", "tau", "dt"], body)
     return step
+
+
+def scalar_step(model: VehicleModel) -> Callable[[list[float], list[float], float], list[float]]:
+    """`step_plant` for one unbatched vehicle on lists, ``(x, tau, dt) -> x_next`` (renormalised): the
+    function `step_plant` calls, for a caller that steps one model many times and keeps its state as
+    lists."""
+    if model.M.ndim != 2:
+        raise ValueError("a scalar step is for one vehicle, not a batch")
+    derivative = _scalar_derivative(model)
+    rk4 = _SCALAR_STEPS.get(derivative)
+    if rk4 is None:
+        if len(_SCALAR_STEPS) > 256:
+            _SCALAR_STEPS.clear()
+        rk4 = _SCALAR_STEPS[derivative] = _compile_rk4(derivative)
+    return partial(_renormalised, rk4)
+
+
+def _renormalised(rk4: ScalarStep, x: list[float], tau: list[float], dt: float) -> list[float]:
+    out = rk4(x, tau, dt)
+    q0, q1, q2, q3 = out[3:7]
+    norm = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    out[3:7] = q0 / norm, q1 / norm, q2 / norm, q3 / norm
+    return out
