@@ -69,10 +69,9 @@ class TelemetryEncoder:
         pose_cov, vel_cov = covariances(noise)
         tail = _ODOMETRY_TAIL.pack(*pose_cov, *vel_cov, MavFrame.LOCAL_NED, MavFrame.BODY_FRD, 0,
                                    MavEstimatorType.AUTOPILOT, 0)
-        trimmed = tail.rstrip(b"\0")
-        # the payload ends in the tail's last nonzero byte whatever the state (None: it may end earlier)
-        self._odometry_tail: bytes | None = trimmed or None
-        self._odometry_tail_full = tail
+        # estimator_type is nonzero, so the payload ends in the tail whatever the state: its length is fixed
+        self._odometry_tail = tail.rstrip(b"\0")
+        assert self._odometry_tail[-1] == MavEstimatorType.AUTOPILOT
 
     @property
     def next_seq(self) -> int:
@@ -104,10 +103,6 @@ class TelemetryEncoder:
     def odometry(self, values: Sequence[float], time_usec: int) -> bytes:
         """ODOMETRY of `sim_vehicle.telemetry.odometry_of`."""
         m, tail = self._odometry, self._odometry_tail
-        if tail is None:
-            frame = m.layout.pack(_STX_V2, 0, 0, 0, self._seq, self.system_id, self.component_id, m.id_low,
-                                  m.id_high, time_usec, *values) + self._odometry_tail_full
-            return self._finish(m, frame, m.payload_size + len(self._odometry_tail_full))
         frame = m.layout.pack(_STX_V2, m.payload_size + len(tail), 0, 0, self._seq, self.system_id,
                               self.component_id, m.id_low, m.id_high, time_usec, *values) + tail
         return self._seal(m, frame)
