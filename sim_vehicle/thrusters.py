@@ -14,6 +14,7 @@ value returned is the exact mean of the lagged force over the step, so the plant
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -44,17 +45,19 @@ class ActuatorCommand:
     non_finite: int = 0
 
 
+_SAFETY_ARMED = int(MavModeFlag.SAFETY_ARMED)   # an int: IntFlag's own & is a Python-level call
+_pack_channels = struct.Struct(f"<{HIL_CHANNELS}d").pack
+
+
 def actuator_command(controls: Sequence[float], mode: int) -> ActuatorCommand:
     """Sanitise raw channels: NaN/±Inf -> 0 (counted), outside [-1, 1] -> clamped (counted), missing
     channels -> 0, extra channels dropped. ``mode`` carries MAV_MODE_FLAG_SAFETY_ARMED (128) when armed."""
-    armed = bool(int(mode) & MavModeFlag.SAFETY_ARMED)
+    armed = bool(int(mode) & _SAFETY_ARMED)
     values = tuple(controls)[:HIL_CHANNELS]
     # the usual case: 16 finite channels in [-1, 1] (a NaN or ±Inf makes the sum non-finite)
     if (len(values) == HIL_CHANNELS and math.isfinite(sum(values))
             and min(values) >= -1.0 and max(values) <= 1.0):
-        raw = np.array(values, dtype=float)
-        raw.setflags(write=False)
-        return ActuatorCommand(raw, armed)
+        return ActuatorCommand(np.frombuffer(_pack_channels(*values)), armed)   # read-only: a view of bytes
     raw = np.zeros(HIL_CHANNELS)
     raw[: len(values)] = np.asarray(values, dtype=float)
     bad = ~np.isfinite(raw)
