@@ -195,7 +195,9 @@ def _straight_line_step(curves: ThrustCurveSet, channel_map: Sequence[tuple[int,
     commands, targets, values = ([f"{p}{k}" for k in range(n)] for p in ("c", "t", "v"))
     body = [unpack([f"u{i}" for i in range(HIL_CHANNELS)], "controls"), unpack(values, "value"),
             unpack([f"ok{k}" for k in range(n)], "healthy")]
-    body += [f"{commands[k]} = u{esc} * {direction!r}" for k, (esc, direction) in enumerate(channel_map)]
+    # times ±1 is exact: a sign, or nothing
+    body += [f"{commands[k]} = " + (f"u{esc}" if direction == 1.0 else f"-u{esc}" if direction == -1.0
+                                    else f"u{esc} * {direction!r}") for k, (esc, direction) in enumerate(channel_map)]
     body += curves.straight_line_forces(commands, targets)
     body += [f"{targets[k]} = {targets[k]} if ok{k} else 0.0" for k in range(n)]
     body += [f"g{k} = {values[k]} - {targets[k]}" for k in range(n)]

@@ -21,6 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench_targets import report_target
 from process_group import cpu_s, free_port
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -29,6 +30,7 @@ VEHICLE = "configs/vehicles/bluerov2_heavy.toml"
 #: HIL_ACTUATOR_CONTROLS back
 PING_BYTES, PONG_BYTES = 282, 93
 SIZES = (str(PING_BYTES), str(PONG_BYTES))
+TARGET_STEPS_PER_S, TARGET_RATIO = 5_000, 0.5     # issue 12
 
 PINGPONG = """
 import asyncio, sys, time
@@ -165,6 +167,11 @@ def main() -> int:
     print(f"\nratio to the ping-pong: {rate / floor_mid:.2f} by wall clock, {floor_cpu_mid / step_cpu:.2f} by CPU "
           f"time (target ≥ 0.5); {rate:.0f} steps/s (target ≥ 5000); bridge control steps (law ran): "
           f"{run['control_steps']}\n  ({run['line']})")
+    ratio = rate / floor_mid
+    measured = rate == rate and run["control_steps"] != -1          # NaN: the run did not report
+    report_target("lockstep over UDP, armed and tracking", f"{rate:,.0f} steps/s = {ratio:.2f}× ping-pong",
+                  f"{floor_mid:,.0f} round trips/s ping-pong", "≥ 5,000 steps/s and ≥ 0.5×",
+                  met=(rate >= TARGET_STEPS_PER_S and ratio >= TARGET_RATIO) if measured else None)
     return 0
 
 

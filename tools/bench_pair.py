@@ -25,11 +25,13 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
 import callgrind_segments  # noqa: E402
+from bench_targets import report_target  # noqa: E402
 
 from gcs_bridge.testing import SystemPair  # noqa: E402
 
 SETPOINT = (0.3, 0.1, 0.0, 0.1)         # u, v, w (m/s), yaw rate (rad/s), body FRD
 SETPOINT_PERIOD_S = 0.05
+TARGET_STEPS_PER_S = 15_000              # issue 12
 PARTS = (                                # (label, path fragments of the functions it owns), first match wins
     ("MAVLink codec (protocols/, pymavlink dialect)", ("/protocols/",)),
     ("bridge core (gcs_bridge/core)", ("/gcs_bridge/core/",)),
@@ -105,6 +107,9 @@ def main() -> None:
     print("\n| where the time goes (cProfile own time) | share |\n|---|---|")
     for label, share in shares(pair, min(args.seconds, 5.0)):
         print(f"| {label} | {100 * share:.0f} % |")
+    instructions = "" if counts is None else f" ({counts['chunk'] / steps_per_chunk / 1e6:.2f} M instr/step)"
+    report_target("in-process closed loop (SystemPair), armed", f"{rate:,.0f} steps/s{instructions}", "—",
+                  "≥ 15,000 steps/s", met=rate >= TARGET_STEPS_PER_S and tracking)
 
 
 if __name__ == "__main__":
