@@ -370,6 +370,8 @@ class SystemPair:
         self.bridge_to_gcs = MemoryLink("bridge→gcs", _reseeded(gcs_link, 1))
         self.vehicle_to_bridge = MemoryLink("vehicle→bridge", vehicle_link)
         self.bridge_to_vehicle = MemoryLink("bridge→vehicle", _reseeded(vehicle_link, 1))
+        self._queues = tuple(link._queue for link in (self.gcs_to_bridge, self.bridge_to_gcs,  # noqa: SLF001
+                                                      self.vehicle_to_bridge, self.bridge_to_vehicle))
         self.gcs = MemoryGcs(self, MavlinkCodec(gcs_system_id, gcs_component_id, signing=gcs_signing),
                              signed=gcs_signing is not None)
         self.now = 0.0
@@ -453,10 +455,11 @@ class SystemPair:
         self.deliver()
 
     def _next_event_s(self) -> float:
-        return min(math.inf if self.vehicle_paused else self._next_step_s, self._tick_at_s,
-                   self._next_gcs_heartbeat_s,
-                   self.gcs_to_bridge.next_time(), self.bridge_to_gcs.next_time(),
-                   self.vehicle_to_bridge.next_time(), self.bridge_to_vehicle.next_time())
+        t = min(math.inf if self.vehicle_paused else self._next_step_s, self._tick_at_s, self._next_gcs_heartbeat_s)
+        for queue in self._queues:              # `MemoryLink.next_time` of the four links, without the calls
+            if queue and queue[0][0] < t:
+                t = queue[0][0]
+        return t
 
     def _tick(self) -> None:
         now, period = self.now, self.tick_period_s
@@ -497,7 +500,13 @@ class SystemPair:
         now = self.now
         gcs_in, vehicle_in, vehicle_out, gcs_out = (self.gcs_to_bridge, self.vehicle_to_bridge, self.bridge_to_vehicle,
                                                     self.bridge_to_gcs)
+        queues = self._queues
         while True:
+            for queue in queues:                # nothing due on any link (`MemoryLink.ready`): the usual case
+                if queue and queue[0][0] <= now:
+                    break
+            else:
+                return
             moved = False
             if gcs_in.ready(now):
                 moved = True
