@@ -5,7 +5,8 @@
     MemoryGcs (codec, GCS ids) ⇄ MemoryLink ⇄ codec ⇄ BridgeCore ⇄ codec ⇄ MemoryLink ⇄ codec ⇄ SimulatedVehicle
 
 Every message is really encoded to MAVLink 2 bytes and decoded again by `MavlinkCodec` on both links
-(the GCS link optionally signed), exactly as `gcs_bridge.service` and `sim_vehicle.node` do it over UDP,
+(the GCS link optionally signed; the simulator's telemetry packed by its `TelemetryEncoder`, the same
+bytes), exactly as `gcs_bridge.service` and `sim_vehicle.node` do it over UDP,
 but passed in memory (the idea of h11's ``ConnectionPair``). There are no sockets, threads or sleeps:
 time moves only when the test moves it (`SystemPair.run`, `step`, `run_until`), so a run is
 deterministic and much faster than real time.
@@ -64,6 +65,7 @@ from protocols.mavlink.enums import MavCmd, MavComponent, MavFrame, MavModeFlag,
 from protocols.mavlink.signing import SignatureChecker
 from sim_vehicle.config import SimConfig
 from sim_vehicle.simulator import SimulatedVehicle, StepRecord
+from sim_vehicle.telemetry_frames import TelemetryEncoder
 
 Array = NDArray[np.float64]
 E = TypeVar("E", bound=ev.MavlinkEvent)
@@ -359,13 +361,17 @@ class SystemPair:
         self._signing_key = signing_key
         self.bridge_alive = True
         self._start_core(None)
-        self.sim_codec = MavlinkCodec(self.sim_config.system_id, MavComponent.AUTOPILOT1)
+        self.sim_codec = MavlinkCodec(self.sim_config.system_id, MavComponent.AUTOPILOT1)   #: decodes the commands
+        #: packs the simulator's telemetry, as `sim_vehicle.node` does
+        self.sim_encoder = TelemetryEncoder(self.sim_config.system_id, MavComponent.AUTOPILOT1, self.sim_config.noise)
         gcs_signing = (SigningConfig(SignatureChecker(signing_key), link_id=gcs_signing_link_id)
                        if signing_key is not None else None)
         self.gcs_to_bridge = MemoryLink("gcs→bridge", gcs_link)
         self.bridge_to_gcs = MemoryLink("bridge→gcs", _reseeded(gcs_link, 1))
         self.vehicle_to_bridge = MemoryLink("vehicle→bridge", vehicle_link)
         self.bridge_to_vehicle = MemoryLink("bridge→vehicle", _reseeded(vehicle_link, 1))
+        self._queues = tuple(link._queue for link in (self.gcs_to_bridge, self.bridge_to_gcs,  # noqa: SLF001
+                                                      self.vehicle_to_bridge, self.bridge_to_vehicle))
         self.gcs = MemoryGcs(self, MavlinkCodec(gcs_system_id, gcs_component_id, signing=gcs_signing),
                              signed=gcs_signing is not None)
         self.now = 0.0
@@ -449,10 +455,11 @@ class SystemPair:
         self.deliver()
 
     def _next_event_s(self) -> float:
-        return min(math.inf if self.vehicle_paused else self._next_step_s, self._tick_at_s,
-                   self._next_gcs_heartbeat_s,
-                   self.gcs_to_bridge.next_time(), self.bridge_to_gcs.next_time(),
-                   self.vehicle_to_bridge.next_time(), self.bridge_to_vehicle.next_time())
+        t = min(math.inf if self.vehicle_paused else self._next_step_s, self._tick_at_s, self._next_gcs_heartbeat_s)
+        for queue in self._queues:              # `MemoryLink.next_time` of the four links, without the calls
+            if queue and queue[0][0] < t:
+                t = queue[0][0]
+        return t
 
     def _tick(self) -> None:
         now, period = self.now, self.tick_period_s
@@ -493,7 +500,13 @@ class SystemPair:
         now = self.now
         gcs_in, vehicle_in, vehicle_out, gcs_out = (self.gcs_to_bridge, self.vehicle_to_bridge, self.bridge_to_vehicle,
                                                     self.bridge_to_gcs)
+        queues = self._queues
         while True:
+            for queue in queues:                # nothing due on any link (`MemoryLink.ready`): the usual case
+                if queue and queue[0][0] <= now:
+                    break
+            else:
+                return
             moved = False
             if gcs_in.ready(now):
                 moved = True
@@ -534,10 +547,10 @@ class SystemPair:
 
     def _simulator_step(self) -> None:
         vehicle = self.vehicle
-        telemetry = vehicle.telemetry()
-        if telemetry:
-            self.vehicle_to_bridge.send(b"".join(self.sim_codec.encode(e) for e in telemetry), self.now)
-        self._awaited_usec = vehicle.time_usec if any(isinstance(e, ev.Odometry) for e in telemetry) else None
+        data = vehicle.telemetry_datagram(self.sim_encoder)
+        if data:
+            self.vehicle_to_bridge.send(data, self.now)
+        self._awaited_usec = vehicle.time_usec if vehicle.odometry_due() else None
         self.deliver()
         if self._awaited_usec is not None:
             self.unanswered_steps += 1

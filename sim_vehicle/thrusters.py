@@ -14,6 +14,7 @@ value returned is the exact mean of the lagged force over the step, so the plant
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -21,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs_bridge.model.effectiveness import effectiveness_matrix
-from gcs_bridge.model.straight_line import compile_function, unpack
+from gcs_bridge.model.straight_line import array_of, compile_function, unpack
 from gcs_bridge.model.thrust_curve import ThrustCurve, ThrustCurveSet
 from gcs_bridge.model.vehicle_file import ThrustCurveTable, ThrusterParams, VehicleParams
 from protocols.mavlink.enums import HIL_CHANNELS, MavModeFlag
@@ -44,15 +45,19 @@ class ActuatorCommand:
     non_finite: int = 0
 
 
+_SAFETY_ARMED = int(MavModeFlag.SAFETY_ARMED)   # an int: IntFlag's own & is a Python-level call
+_pack_channels = struct.Struct(f"<{HIL_CHANNELS}d").pack
+
+
 def actuator_command(controls: Sequence[float], mode: int) -> ActuatorCommand:
     """Sanitise raw channels: NaN/±Inf -> 0 (counted), outside [-1, 1] -> clamped (counted), missing
     channels -> 0, extra channels dropped. ``mode`` carries MAV_MODE_FLAG_SAFETY_ARMED (128) when armed."""
-    armed = bool(int(mode) & MavModeFlag.SAFETY_ARMED)
+    armed = bool(int(mode) & _SAFETY_ARMED)
     values = tuple(controls)[:HIL_CHANNELS]
-    if len(values) == HIL_CHANNELS and all(-1.0 <= c <= 1.0 for c in values):   # the usual case (NaN fails)
-        raw = np.array(values, dtype=float)
-        raw.setflags(write=False)
-        return ActuatorCommand(raw, armed)
+    # the usual case: 16 finite channels in [-1, 1] (a NaN or ±Inf makes the sum non-finite)
+    if (len(values) == HIL_CHANNELS and math.isfinite(sum(values))
+            and min(values) >= -1.0 and max(values) <= 1.0):
+        return ActuatorCommand(np.frombuffer(_pack_channels(*values)), armed)   # read-only: a view of bytes
     raw = np.zeros(HIL_CHANNELS)
     raw[: len(values)] = np.asarray(values, dtype=float)
     bad = ~np.isfinite(raw)
@@ -136,7 +141,13 @@ class ThrusterBank:
         self._lag = FirstOrderLag(len(thrusters), time_constant_s, dt_s)
         self._step_code = _straight_line_step(self.curves, self._channel_map, self._lag)
         self._failures = tuple(sorted(failures, key=lambda f: f.time_s))
+        self._failures_applied = 0          # failures are in time order and a thruster never recovers
         self.healthy = np.ones(len(thrusters), dtype=bool)
+        self._healthy_list = [True] * len(thrusters)
+        self._failed: list[int] = []
+        self._values = [0.0] * len(thrusters)      # the lagged forces now, as the compiled step takes them
+        self._command: ActuatorCommand | None = None
+        self._controls: list[float] = []
 
     @property
     def n_thrusters(self) -> int:
@@ -145,7 +156,7 @@ class ThrusterBank:
     @property
     def forces_N(self) -> Array:
         """The lagged forces now (end of the last step)."""
-        return self._lag.value.copy()
+        return np.array(self._values)
 
     def thruster_commands(self, command: ActuatorCommand) -> Array:
         """(N,) normalised command of each thruster: its ESC channel times its direction."""
@@ -154,20 +165,23 @@ class ThrusterBank:
 
     def step(self, command: ActuatorCommand | None, t_s: float) -> ActuationOutput:
         """One step from sim time t_s under ``command`` (None: timed out or never received)."""
-        for f in self._failures:
-            if f.time_s <= t_s:
-                self.healthy[f.index] = False
+        failures = self._failures
+        while self._failures_applied < len(failures) and failures[self._failures_applied].time_s <= t_s:
+            index = failures[self._failures_applied].index
+            self.healthy[index] = self._healthy_list[index] = False
+            self._failed = [i for i, ok in enumerate(self._healthy_list) if not ok]
+            self._failures_applied += 1
         if command is None or not command.armed:
-            self._lag.reset()
+            self._values = [0.0] * len(self._values)
             return ActuationOutput(np.zeros(self.B.shape[0]), np.zeros(self.n_thrusters), False)
+        if command is not self._command:            # a command is frozen: its channels as a list once
+            self._command, self._controls = command, command.controls.tolist()
         # compiled scalar code for one vehicle's N thrusters: the same operations as the array form
-        healthy = self.healthy.tolist()
-        mean_l, value = self._step_code(command.controls.tolist(), self._lag.value.tolist(), healthy)
-        self._lag.value = np.array(value)
-        mean = np.array(mean_l)
-        if not all(healthy):
-            self._lag.value[~self.healthy] = 0.0
-            mean[~self.healthy] = 0.0
+        mean_l, values = self._step_code(self._controls, self._values, self._healthy_list)
+        for i in self._failed:
+            mean_l[i] = values[i] = 0.0
+        self._values = values
+        mean = array_of(mean_l)
         return ActuationOutput(self.B @ mean, mean, True)
 
 
@@ -181,7 +195,9 @@ def _straight_line_step(curves: ThrustCurveSet, channel_map: Sequence[tuple[int,
     commands, targets, values = ([f"{p}{k}" for k in range(n)] for p in ("c", "t", "v"))
     body = [unpack([f"u{i}" for i in range(HIL_CHANNELS)], "controls"), unpack(values, "value"),
             unpack([f"ok{k}" for k in range(n)], "healthy")]
-    body += [f"{commands[k]} = u{esc} * {direction!r}" for k, (esc, direction) in enumerate(channel_map)]
+    # times ±1 is exact: a sign, or nothing
+    body += [f"{commands[k]} = " + (f"u{esc}" if direction == 1.0 else f"-u{esc}" if direction == -1.0
+                                    else f"u{esc} * {direction!r}") for k, (esc, direction) in enumerate(channel_map)]
     body += curves.straight_line_forces(commands, targets)
     body += [f"{targets[k]} = {targets[k]} if ok{k} else 0.0" for k in range(n)]
     body += [f"g{k} = {values[k]} - {targets[k]}" for k in range(n)]
