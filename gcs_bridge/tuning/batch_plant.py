@@ -2,19 +2,23 @@
 
 The batch's state is X (13, B): row r is state component r of every member (`gcs_bridge.model.plant`'s
 order [p_N, q_NB, ν]), so every term of ẋ is either an elementwise operation on contiguous (B,) rows
-or one shared (rows × features) @ (features × B) product, which numpy hands to BLAS. The per-member
-stacked products of the (B, 13) layout (`matvec` over (B, 6, 6) stacks) are what that layout pays for.
+or one shared (rows × features) @ (features × B) product, which numpy hands to BLAS.
 
 The members differ from the nominal model only by `PlantCase`'s scales (s_RB, s_A, s_D per member), and
 every term of M ν̇ is linear in what a case scales:
     M_b ν̇ = τ − s_RB·C_RB(ν)ν − s_A·C_A(ν)ν − s_D·D(ν)ν − g(R_NB),
 so the bilinear terms of all members are one product of a fixed weight matrix with the features
-[ν_j ν_k, |ν_j| ν_k, ν_j² ν_k, ν, R_NB[2, :]] (only those with a nonzero weight), and only M_b⁻¹ is per
-member (inverted once). The sums run in another order than `plant_derivative`'s, so results agree with
-`step_plant` to rounding (tests/test_tuning.py: ~1e-12 relative), not to the bit.
+[ν_j ν_k, |ν_j| ν_k, ν_j² ν_k, ν, R_NB] (only the pairs with a nonzero weight), and only M_b⁻¹ is per
+member (inverted once). Every array of a step is preallocated per batch size, and the pairs are formed
+as products of row ranges (ν_j ν_k for consecutive j and k at once) instead of picked row by row: at
+B ≈ 1000 numpy's per-call cost and the passes over memory are what a step costs. The sums run in
+another order than `plant_derivative`'s, so results agree with `step_plant` to rounding
+(tests/test_tuning.py: ~1e-12 relative), not to the bit.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,8 +33,7 @@ IndexArray = NDArray[np.intp]
 _Q_ROWS = slice(Q_NB.start, Q_NB.stop)
 _V_ROWS = slice(NU.start, NU.start + 3)
 _W_ROWS = slice(NU.start + 3, NU.stop)
-
-
+_ROTATION_SIZE = 9
 
 
 def coriolis_weights(M_full: Array, sel: IndexArray) -> Array:
@@ -51,6 +54,49 @@ def drag_weights(model: VehicleModel) -> Array:
     return weights
 
 
+@dataclass(frozen=True)
+class RowProducts:
+    """Products of row ranges: out[first + t] = left[l + t] · right[r + t] for t < length."""
+
+    first: int
+    left: int
+    right: int
+    length: int
+
+
+def row_product_runs(pairs: list[tuple[int, int]]) -> tuple[list[tuple[int, int]], list[RowProducts]]:
+    """``pairs`` (left row, right row) reordered so that pairs on one diagonal (l + t, r + t) are
+    consecutive, and the runs that form them in one product each."""
+    ordered = sorted(pairs, key=lambda p: (p[1] - p[0], p[0]))
+    runs: list[RowProducts] = []
+    for i, (left, right) in enumerate(ordered):
+        last = runs[-1] if runs else None
+        if last is not None and left == last.left + last.length and right == last.right + last.length:
+            runs[-1] = RowProducts(last.first, last.left, last.right, last.length + 1)
+        else:
+            runs.append(RowProducts(i, left, right, 1))
+    return ordered, runs
+
+
+class _Work:
+    """The preallocated arrays of one batch size."""
+
+    def __init__(self, plant: BatchPlant, b: int) -> None:
+        n = plant.n_dof
+        # features: [C_RB pairs (× s_RB) | C_A pairs (× s_A) | drag pairs, ν (× s_D) | R_NB (9, row-major)];
+        # zeros so that the rotation rows an `acceleration` call leaves unset are finite
+        self.features = np.zeros((plant.feature_count, b))
+        self.nu = self.features[plant.nu_rows]
+        self.rotation = self.features[plant.rotation_rows]
+        self.basis = np.empty((2 * n, b))       # [|ν|, ν²]
+        self.rhs = np.empty((n, b))
+        self.qq = np.empty((4, 4, b))
+        self.qw = np.empty((4, 3, b))
+        self.stage = np.empty((STATE_SIZE, b))
+        self.k = [np.empty((STATE_SIZE, b)) for _ in range(4)]
+        self.norm = np.empty(b)
+
+
 class BatchPlant:
     """ẋ and RK4 steps of B scaled copies of ``nominal`` in state-major layout (see the module docstring).
 
@@ -61,90 +107,128 @@ class BatchPlant:
         n = len(sel)
         self.n_dof = n
         self.batch = int(scales.shape[0])
-        self._nu_rows: IndexArray | slice = slice(NU.start, NU.stop) if n == 6 else NU.start + sel
-        # features [ν_j ν_k (j <= k, as ν_j ν_k = ν_k ν_j) for C_RB, the same for C_A, b_a ν_k, ν, R_NB[2, :]]
-        # with b = [|ν|, ν²]; each scaled per member (s_RB, s_A, s_D, s_D, 1); one weight matrix maps them
-        # to C ν + D ν + g. A feature b_a ν_k is the product of rows ``pair_rows`` of [ν, |ν|, ν²].
+        self._nu_state: slice | IndexArray = slice(NU.start, NU.stop) if n == 6 else NU.start + sel
+        self._constrained_state = NU.start + np.setdiff1d(np.arange(6), sel)
         upper = np.triu(np.ones((n, n)), 1)
         coriolis = []
         for M in (nominal.M_RB_full, nominal.M_A_full):
             T = coriolis_weights(M, sel)
-            coriolis.append(T * np.eye(n) + (T + np.swapaxes(T, 1, 2)) * upper)
+            coriolis.append(T * np.eye(n) + (T + np.swapaxes(T, 1, 2)) * upper)   # ν_j ν_k = ν_k ν_j: j <= k
         used = np.any(np.stack(coriolis) != 0.0, axis=(0, 1))               # (n, n) pairs (j, k)
-        cj, ck = np.nonzero(used)
+        coriolis_pairs, self._coriolis_runs = row_product_runs(
+            [(int(j), int(k)) for j, k in np.argwhere(used)])
         drag = drag_weights(nominal)                                        # (n, 2n, n)
-        drag_used = np.any(drag != 0.0, axis=0)
-        da, dk = np.nonzero(drag_used)
-        self._basis_rows = n * (1 + (2 if np.any(da >= n) else 1 if len(da) else 0))
-        self._pair_rows = np.stack([np.concatenate([cj, cj, n + da]), np.concatenate([ck, ck, dk])]).astype(np.intp)
+        drag_pairs, self._drag_runs = row_product_runs(
+            [(int(a), int(k)) for a, k in np.argwhere(np.any(drag != 0.0, axis=0))])
+        self._cubic = any(a >= n for a, _ in drag_pairs)
+        pc, pd = len(coriolis_pairs), len(drag_pairs)
+        self._rb_rows, self._a_rows = slice(0, pc), slice(pc, 2 * pc)
+        self._damped_rows = slice(2 * pc, 2 * pc + pd + n)                 # drag pairs and ν: × s_D
+        self._drag_start = 2 * pc
+        self.nu_rows = slice(2 * pc + pd, 2 * pc + pd + n)
+        self.rotation_rows = slice(self.nu_rows.stop, self.nu_rows.stop + _ROTATION_SIZE)
+        self.feature_count = self.rotation_rows.stop
         down = np.zeros((3, 3, 3))
         down[:, 2, :] = np.eye(3)             # R_NB whose third row is e_c: g is linear in that row
+        columns = [np.array([c[:, j, k] for j, k in coriolis_pairs]).reshape(pc, n).T for c in coriolis]
+        gravity = np.zeros((n, _ROTATION_SIZE))
+        gravity[:, 6:] = nominal.restoring(down).T
         self._weights = np.ascontiguousarray(np.concatenate(
-            [coriolis[0][:, used], coriolis[1][:, used], drag[:, drag_used], nominal.D_L_full[np.ix_(sel, sel)],
-             nominal.restoring(down).T], axis=1))
-        pairs = self._pair_rows.shape[1]
-        self._rows_nu = slice(pairs, pairs + n)
-        self._rows_down = slice(pairs + n, pairs + n + 3)
-        s_rb, s_a, s_d = scales.T
-        self._feature_scales = np.ascontiguousarray(np.concatenate(
-            [np.repeat(s_rb[None], len(cj), 0), np.repeat(s_a[None], len(cj), 0),
-             np.repeat(s_d[None], len(da) + n, 0)]))
+            [*columns, np.array([drag[:, a, k] for a, k in drag_pairs]).reshape(pd, n).T,
+             nominal.D_L_full[np.ix_(sel, sel)], gravity], axis=1))
+        self._scales = np.ascontiguousarray(scales.T)                      # (3, B): s_RB, s_A, s_D rows
         self._M_inv = np.ascontiguousarray(np.transpose(np.broadcast_to(M_inv, (self.batch, n, n)), (1, 2, 0)))
+        self._rotation_of_qq = ROTATION_OF_QQ.reshape(_ROTATION_SIZE, 16)
+        self._work: dict[int, _Work] = {}
+
+    def _work_for(self, b: int) -> _Work:
+        work = self._work.get(b)
+        if work is None:
+            work = self._work[b] = _Work(self, b)
+        return work
+
+    def _nu_dot(self, work: _Work, tau: Array, out: Array) -> None:
+        """ν̇ into ``out`` (n, B) from the features' ν and R_NB rows."""
+        n, f, nu, basis = self.n_dof, work.features, work.nu, work.basis
+        np.abs(nu, out=basis[:n])
+        if self._cubic:
+            np.multiply(nu, nu, out=basis[n:])
+        for run in self._coriolis_runs:
+            np.multiply(nu[run.left:run.left + run.length], nu[run.right:run.right + run.length],
+                        out=f[run.first:run.first + run.length])
+        start = self._drag_start
+        for run in self._drag_runs:
+            np.multiply(basis[run.left:run.left + run.length], nu[run.right:run.right + run.length],
+                        out=f[start + run.first:start + run.first + run.length])
+        np.multiply(f[self._rb_rows], self._scales[1], out=f[self._a_rows])
+        f[self._rb_rows] *= self._scales[0]
+        f[self._damped_rows] *= self._scales[2]
+        np.matmul(self._weights, f, out=work.rhs)
+        np.subtract(tau, work.rhs, out=work.rhs)
+        np.einsum("ijb,jb->ib", self._M_inv, work.rhs, out=out)
 
     def acceleration(self, nu: Array, down: Array, tau: Array, out: Array | None = None) -> Array:
         """ν̇ (n, B) for ν (n, B), the body-frame down axis R_NB[2, :] (3, B) and τ (n, B)."""
-        n, b = self.n_dof, nu.shape[1]
-        basis = np.empty((self._basis_rows, b))
-        basis[:n] = nu
-        if self._basis_rows > n:
-            np.abs(nu, out=basis[n:2 * n])
-        if self._basis_rows > 2 * n:
-            np.multiply(nu, nu, out=basis[2 * n:])
-        features = np.empty((self._weights.shape[1], b))
-        left, right = basis[self._pair_rows]
-        scaled = features[:self._rows_nu.stop]
-        np.multiply(left, right, out=features[:self._rows_nu.start])
-        features[self._rows_nu] = nu
-        scaled *= self._feature_scales
-        features[self._rows_down] = down
-        rhs = self._weights @ features
-        np.subtract(tau, rhs, out=rhs)
-        accel: Array = np.einsum("ijb,jb->ib", self._M_inv, rhs, out=out)
+        work = self._work_for(nu.shape[1])
+        work.nu[...] = nu
+        work.rotation[:6] = 0.0
+        work.rotation[6:] = down
+        accel = np.empty_like(work.rhs) if out is None else out
+        self._nu_dot(work, tau, accel)
         return accel
 
-    def derivative(self, x: Array, tau: Array) -> Array:
-        """ẋ (13, B) for states x (13, B) under τ (n, B) (eqs. 1–2, quaternion kinematics)."""
-        q = x[_Q_ROWS]
+    def derivative(self, x: Array, tau: Array, out: Array | None = None) -> Array:
+        """ẋ (13, B) for states x (13, B) under τ (n, B) (eqs. 1–2, quaternion kinematics); ``out`` must
+        not be ``x``."""
         b = x.shape[1]
-        rotation = ROTATION_OF_QQ @ (q[:, None, :] * q[None, :, :]).reshape(16, b)            # (9, B), row-major R_NB
-        v = x[_V_ROWS]
-        dx = np.empty((STATE_SIZE, b))
-        if self.n_dof < 6:
-            dx[NU] = 0.0
-        np.einsum("ijb,jb->ib", rotation.reshape(3, 3, b), v, out=dx[0:3])
-        np.matmul(QUATERNION_RATE_OF_QW, (q[:, None, :] * x[None, _W_ROWS]).reshape(12, b), out=dx[_Q_ROWS])
-        if isinstance(self._nu_rows, slice):
-            self.acceleration(x[self._nu_rows], rotation[6:9], tau, out=dx[self._nu_rows])
+        work = self._work_for(b)
+        dx = np.empty((STATE_SIZE, b)) if out is None else out
+        q = x[_Q_ROWS]
+        np.multiply(q[:, None, :], q[None, :, :], out=work.qq)
+        rotation = work.rotation
+        np.matmul(self._rotation_of_qq, work.qq.reshape(16, b), out=rotation)       # row-major R_NB
+        np.einsum("ijb,jb->ib", rotation.reshape(3, 3, b), x[_V_ROWS], out=dx[0:3])
+        np.multiply(q[:, None, :], x[None, _W_ROWS], out=work.qw)
+        np.matmul(QUATERNION_RATE_OF_QW, work.qw.reshape(12, b), out=dx[_Q_ROWS])
+        if isinstance(self._nu_state, slice):
+            work.nu[...] = x[self._nu_state]
+            self._nu_dot(work, tau, dx[self._nu_state])
         else:
-            dx[self._nu_rows] = self.acceleration(x[self._nu_rows], rotation[6:9], tau)
+            np.take(x, self._nu_state, axis=0, out=work.nu)
+            self._nu_dot(work, tau, work.rhs)
+            dx[self._nu_state] = work.rhs
+            dx[self._constrained_state] = 0.0
         return dx
 
-    def step(self, x: Array, tau: Array, dt: float) -> Array:
-        """One RK4 step of dt under a held τ (n, B), the quaternion renormalised (as `step_plant`)."""
+    def step(self, x: Array, tau: Array, dt: float, out: Array | None = None) -> Array:
+        """One RK4 step of dt under a held τ (n, B), the quaternion renormalised (as `step_plant`);
+        ``out`` may be ``x``."""
+        work = self._work_for(x.shape[1])
+        k1, k2, k3, k4 = work.k
+        stage = work.stage
         h = 0.5 * dt
-        k1 = self.derivative(x, tau)
-        k2 = self.derivative(x + h * k1, tau)
-        k3 = self.derivative(x + h * k2, tau)
-        k4 = self.derivative(x + dt * k3, tau)
+        self.derivative(x, tau, k1)
+        np.multiply(k1, h, out=stage)
+        stage += x
+        self.derivative(stage, tau, k2)
+        np.multiply(k2, h, out=stage)
+        stage += x
+        self.derivative(stage, tau, k3)
+        np.multiply(k3, dt, out=stage)
+        stage += x
+        self.derivative(stage, tau, k4)
         k2 += k3
         k2 *= 2.0
         k2 += k1
         k2 += k4
         k2 *= dt / 6.0
-        x_next = x + k2
+        x_next = np.add(x, k2, out=np.empty_like(x) if out is None else out)
         q = x_next[_Q_ROWS]
-        q /= np.sqrt((q * q).sum(axis=0))
+        np.multiply(q, q, out=work.qw[:, 0])
+        np.sum(work.qw[:, 0], axis=0, out=work.norm)
+        np.sqrt(work.norm, out=work.norm)
+        q /= work.norm
         return x_next
 
 
-__all__ = ["BatchPlant", "coriolis_weights", "drag_weights"]
+__all__ = ["BatchPlant", "RowProducts", "coriolis_weights", "drag_weights", "row_product_runs"]
