@@ -78,6 +78,41 @@ def row_product_runs(pairs: list[tuple[int, int]]) -> tuple[list[tuple[int, int]
     return ordered, runs
 
 
+class BandedStack:
+    """Per-member matrices A (n, n, B) (batch axis last) applied as y = A x for x (n, B), through the
+    diagonals that hold a nonzero entry: a diagonal inertia or gain (BlueROV2's) is one product of rows
+    instead of an einsum over n² entries. Entries left out are exact zeros, so the sums are the same terms."""
+
+    #: more off-diagonals than this and one einsum over the whole stack is cheaper
+    MAX_OFF_DIAGONALS = 2
+
+    def __init__(self, stack: Array) -> None:
+        n, b = stack.shape[0], stack.shape[2]
+        nonzero = np.any(stack != 0.0, axis=2)
+        offsets = [0, *sorted({int(j - i) for i, j in np.argwhere(nonzero)} - {0})]    # the diagonal first: it sets y
+        self.dense = np.ascontiguousarray(stack) if len(offsets) - 1 > self.MAX_OFF_DIAGONALS else None
+        # offset d: rows i of y get A[i, i + d] x[i + d] for max(0, -d) <= i < min(n, n - d)
+        self.bands = [(d, np.ascontiguousarray(np.stack([stack[i, i + d] for i in range(max(0, -d), min(n, n - d))])))
+                      for d in offsets]
+        self.work = np.empty((n, b))
+
+    def apply(self, x: Array, out: Array) -> None:
+        """out (n, B) = A x; ``out`` must not be ``x``."""
+        if self.dense is not None:
+            np.einsum("ijb,jb->ib", self.dense, x, out=out)
+            return
+        n = x.shape[0]
+        for d, band in self.bands:
+            rows = slice(max(0, -d), min(n, n - d))
+            source = x[rows.start + d:rows.stop + d]
+            if d == 0:
+                np.multiply(band, source, out=out)
+            else:
+                term = self.work[:rows.stop - rows.start]
+                np.multiply(band, source, out=term)
+                out[rows] += term
+
+
 class _Work:
     """The preallocated arrays of one batch size."""
 
@@ -90,6 +125,7 @@ class _Work:
         self.rotation = self.features[plant.rotation_rows]
         self.basis = np.empty((2 * n, b))       # [|ν|, ν²]
         self.rhs = np.empty((n, b))
+        self.nu_dot = np.empty((n, b))
         self.qq = np.empty((4, 4, b))
         self.qw = np.empty((4, 3, b))
         self.stage = np.empty((STATE_SIZE, b))
@@ -137,7 +173,7 @@ class BatchPlant:
             [*columns, np.array([drag[:, a, k] for a, k in drag_pairs]).reshape(pd, n).T,
              nominal.D_L_full[np.ix_(sel, sel)], gravity], axis=1))
         self._scales = np.ascontiguousarray(scales.T)                      # (3, B): s_RB, s_A, s_D rows
-        self._M_inv = np.ascontiguousarray(np.transpose(np.broadcast_to(M_inv, (self.batch, n, n)), (1, 2, 0)))
+        self._M_inv = BandedStack(np.transpose(np.broadcast_to(M_inv, (self.batch, n, n)), (1, 2, 0)))
         self._rotation_of_qq = ROTATION_OF_QQ.reshape(_ROTATION_SIZE, 16)
         self._work: dict[int, _Work] = {}
 
@@ -165,7 +201,7 @@ class BatchPlant:
         f[self._damped_rows] *= self._scales[2]
         np.matmul(self._weights, f, out=work.rhs)
         np.subtract(tau, work.rhs, out=work.rhs)
-        np.einsum("ijb,jb->ib", self._M_inv, work.rhs, out=out)
+        self._M_inv.apply(work.rhs, out)
 
     def acceleration(self, nu: Array, down: Array, tau: Array, out: Array | None = None) -> Array:
         """ν̇ (n, B) for ν (n, B), the body-frame down axis R_NB[2, :] (3, B) and τ (n, B)."""
@@ -173,7 +209,7 @@ class BatchPlant:
         work.nu[...] = nu
         work.rotation[:6] = 0.0
         work.rotation[6:] = down
-        accel = np.empty_like(work.rhs) if out is None else out
+        accel = np.empty_like(work.nu_dot) if out is None else out
         self._nu_dot(work, tau, accel)
         return accel
 
@@ -195,8 +231,8 @@ class BatchPlant:
             self._nu_dot(work, tau, dx[self._nu_state])
         else:
             np.take(x, self._nu_state, axis=0, out=work.nu)
-            self._nu_dot(work, tau, work.rhs)
-            dx[self._nu_state] = work.rhs
+            self._nu_dot(work, tau, work.nu_dot)
+            dx[self._nu_state] = work.nu_dot
             dx[self._constrained_state] = 0.0
         return dx
 
@@ -231,4 +267,4 @@ class BatchPlant:
         return x_next
 
 
-__all__ = ["BatchPlant", "RowProducts", "coriolis_weights", "drag_weights", "row_product_runs"]
+__all__ = ["BandedStack", "BatchPlant", "RowProducts", "coriolis_weights", "drag_weights", "row_product_runs"]
