@@ -183,6 +183,14 @@ class BatchPlant:
             work = self._work[b] = _Work(self, b)
         return work
 
+    def attitude_rows(self, x: Array, out: Array) -> Array:
+        """R_NB (9, B), row-major per member, of states x (13, B) (the quadratic form of `attitude_matrix`)."""
+        work = self._work_for(x.shape[1])
+        q = x[_Q_ROWS]
+        np.multiply(q[:, None, :], q[None, :, :], out=work.qq)
+        rows: Array = np.matmul(self._rotation_of_qq, work.qq.reshape(16, x.shape[1]), out=out)
+        return rows
+
     def _nu_dot(self, work: _Work, tau: Array, out: Array) -> None:
         """ν̇ into ``out`` (n, B) from the features' ν and R_NB rows."""
         n, f, nu, basis = self.n_dof, work.features, work.nu, work.basis
@@ -220,9 +228,7 @@ class BatchPlant:
         work = self._work_for(b)
         dx = np.empty((STATE_SIZE, b)) if out is None else out
         q = x[_Q_ROWS]
-        np.multiply(q[:, None, :], q[None, :, :], out=work.qq)
-        rotation = work.rotation
-        np.matmul(self._rotation_of_qq, work.qq.reshape(16, b), out=rotation)       # row-major R_NB
+        rotation = self.attitude_rows(x, work.rotation)
         np.einsum("ijb,jb->ib", rotation.reshape(3, 3, b), x[_V_ROWS], out=dx[0:3])
         np.multiply(q[:, None, :], x[None, _W_ROWS], out=work.qw)
         np.matmul(QUATERNION_RATE_OF_QW, work.qw.reshape(12, b), out=dx[_Q_ROWS])

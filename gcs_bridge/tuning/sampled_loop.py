@@ -269,6 +269,13 @@ class _Actuators:
     def wrench(self, forces: Array) -> Array:
         return forces if self.B is None else forces @ self.B.T
 
+    def wrench_rows(self, forces: Array, out: Array) -> None:
+        """`wrench` transposed into ``out`` (n, B), the batched plants' layout."""
+        if self.B is None:
+            out[...] = forces.T
+        else:
+            np.matmul(self.B, forces.T, out=out)
+
 
 @dataclass(frozen=True, eq=False)
 class LoopStats:
@@ -359,10 +366,14 @@ def simulate_loop(params: VehicleParams, controller: VelocityController, plant: 
 
     act = _Actuators(params, timing.thrust_resolution_N)
     state_major = plant.state_major if isinstance(plant, _PlantBatch) else None
-    x = np.zeros((batch, STATE_SIZE))
-    x[:, Q_NB.start] = 1.0
+    x_rows = np.zeros((STATE_SIZE, batch))      # state-major: the batched plants' own layout
+    x_rows[Q_NB.start] = 1.0
+    x = x_rows.T
+    attitude_rows = np.empty((9, batch))
+    tau_rows = np.empty((n, batch))
     state = controller.initial_state((batch,))
     lag = np.zeros((batch, act.n_channels if act.B is None else act.B.shape[1]))
+    gap, mean = np.empty_like(lag), np.empty_like(lag)
     in_flight = [np.zeros((batch, act.n_channels)) for _ in range(timing.delay_samples)]   # oldest first
     previous = np.zeros((batch, act.n_channels))        # the command sent last period (for the variation)
     limit = np.asarray(params.max_twist, dtype=float)
@@ -376,12 +387,17 @@ def simulate_loop(params: VehicleParams, controller: VelocityController, plant: 
     effort = np.zeros(batch)
     tv = np.zeros((batch, act.n_channels))
     sat_s = np.zeros(batch)
+    err, square = np.empty((batch, n)), np.empty((batch, n))
+    change = np.empty((batch, act.n_channels))
     rec: dict[str, list[Array]] = {k: [] for k in ("nu_d", "nu", "tau_cmd", "tau", "commands")} if record else {}
 
     for k in range(steps):
         t = k * dt
         nu = law.model.reduce(x[:, NU])
-        R_NB = attitude_matrix(x)
+        if state_major is None:
+            R_NB = attitude_matrix(x)
+        else:
+            R_NB = state_major.attitude_rows(x_rows, attitude_rows).T.reshape(batch, 3, 3)
         if sp_period is None:
             nu_d, nu_d_dot = (np.broadcast_to(a, (batch, n)) for a in profile(t))
         else:
@@ -400,11 +416,17 @@ def simulate_loop(params: VehicleParams, controller: VelocityController, plant: 
         achieved, commands, saturated = act.command(tau_cmd)
         state = controller.advance(state, step, tau_cmd - achieved, dt)
 
-        err = nu_d - nu
-        ise += err * err * dt
-        wrench_sq += achieved * achieved * dt
+        np.subtract(nu_d, nu, out=err)           # the sums below in the order of ``ise += err * err * dt``
+        np.multiply(err, err, out=square)
+        square *= dt
+        ise += square
+        np.multiply(achieved, achieved, out=square)
+        square *= dt
+        wrench_sq += square
         effort += np.mean(commands * commands, axis=-1) * dt
-        tv += np.abs(commands - previous)
+        np.subtract(commands, previous, out=change)
+        np.abs(change, out=change)
+        tv += change
         sat_s += saturated.any(axis=-1) * dt
         previous = commands
         if record:
@@ -415,19 +437,21 @@ def simulate_loop(params: VehicleParams, controller: VelocityController, plant: 
         in_flight.append(commands)
         applied = in_flight.pop(0)           # the command the actuators hold this period
         target = act.force_target(applied)
-        if state_major is not None:
-            x_rows = np.ascontiguousarray(x.T)
         for _ in range(timing.plant_substeps):
-            gap = lag - target
-            mean = target + mean_weight * gap
-            lag = target + decay * gap
+            np.subtract(lag, target, out=gap)    # mean = target + w·gap, lag = target + decay·gap
+            np.multiply(gap, mean_weight, out=mean)
+            mean += target
+            np.multiply(gap, decay, out=lag)
+            lag += target
             if state_major is None:
                 x = step_plant(plant, x, act.wrench(mean), sub_dt)
             else:
-                x_rows = state_major.step(x_rows, np.ascontiguousarray(act.wrench(mean).T), sub_dt)
-        if state_major is not None:
-            x = x_rows.T
-        bad = ~np.isfinite(x).all(axis=-1)
+                act.wrench_rows(mean, tau_rows)
+                state_major.step(x_rows, tau_rows, sub_dt, out=x_rows)
+        if state_major is None:
+            bad = ~np.isfinite(x).all(axis=-1)
+        else:
+            bad = ~np.isfinite(x_rows).all(axis=0)
         if bad.any():          # a diverged member is frozen at rest and reported as not finite
             finite_rows = finite_rows & ~bad
             x[bad] = 0.0
