@@ -27,6 +27,10 @@ class BatchThrustCurve:
         self.force_min_N, self.force_max_N, self.zero_command = force_min, force_max, zero_command
         self._inverse_force = np.array(below[0] + above[0])
         self._inverse_command = np.array(below[1] + above[1])
+        # np.interp holds the end values beyond the table: when the table spans exactly the force range
+        # that is the clamp, and clamping then makes 0 N only from 0 N unless a bound is 0 N
+        self._interp_clamps = bool(self._inverse_force[0] == force_min and self._inverse_force[-1] == force_max
+                                   and force_min != 0.0 and force_max != 0.0)
 
     def force_from_command(self, commands: Array) -> Array:
         """Thrust (N) for normalised commands (np.interp clamps at the table ends)."""
@@ -39,6 +43,17 @@ class BatchThrustCurve:
         with np.errstate(divide="ignore", invalid="ignore"):      # the 0 N point twice: a zero-width segment
             out: Array = np.interp(clamped, self._inverse_force, self._inverse_command)
         out[clamped == 0.0] = self.zero_command
+        return out
+
+    def commands_sent(self, forces: Array, resolution_N: float) -> Array:
+        """`command_from_force` of the forces the bridge sends: those below ``resolution_N`` in magnitude
+        as 0 N (`ActuationChain`'s rule), in fewer passes over the array when the table allows."""
+        if not self._interp_clamps:
+            return self.command_from_force(np.where(np.abs(forces) < resolution_N, 0.0, forces))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out: Array = np.interp(forces, self._inverse_force, self._inverse_command)
+        zero = np.abs(forces) < resolution_N if resolution_N > 0.0 else forces == 0.0
+        np.putmask(out, zero, self.zero_command)
         return out
 
 

@@ -128,7 +128,7 @@ class _Work:
         self.nu_dot = np.empty((n, b))
         self.qq = np.empty((4, 4, b))
         self.qw = np.empty((4, 3, b))
-        self.stage = np.empty((STATE_SIZE, b))
+        self.stage = np.zeros((STATE_SIZE, b))   # its p_N rows are never read
         self.k = [np.empty((STATE_SIZE, b)) for _ in range(4)]
         self.norm = np.empty(b)
 
@@ -173,7 +173,7 @@ class BatchPlant:
             [*columns, np.array([drag[:, a, k] for a, k in drag_pairs]).reshape(pd, n).T,
              nominal.D_L_full[np.ix_(sel, sel)], gravity], axis=1))
         self._scales = np.ascontiguousarray(scales.T)                      # (3, B): s_RB, s_A, s_D rows
-        self._M_inv = BandedStack(np.transpose(np.broadcast_to(M_inv, (self.batch, n, n)), (1, 2, 0)))
+        self.inverse_inertia = BandedStack(np.transpose(np.broadcast_to(M_inv, (self.batch, n, n)), (1, 2, 0)))
         self._rotation_of_qq = ROTATION_OF_QQ.reshape(_ROTATION_SIZE, 16)
         self._work: dict[int, _Work] = {}
 
@@ -209,7 +209,7 @@ class BatchPlant:
         f[self._damped_rows] *= self._scales[2]
         np.matmul(self._weights, f, out=work.rhs)
         np.subtract(tau, work.rhs, out=work.rhs)
-        self._M_inv.apply(work.rhs, out)
+        self.inverse_inertia.apply(work.rhs, out)
 
     def acceleration(self, nu: Array, down: Array, tau: Array, out: Array | None = None) -> Array:
         """ν̇ (n, B) for ν (n, B), the body-frame down axis R_NB[2, :] (3, B) and τ (n, B)."""
@@ -248,16 +248,17 @@ class BatchPlant:
         work = self._work_for(x.shape[1])
         k1, k2, k3, k4 = work.k
         stage = work.stage
+        moving = slice(Q_NB.start, STATE_SIZE)    # ẋ does not depend on p_N: the stages need q and ν only
         h = 0.5 * dt
         self.derivative(x, tau, k1)
-        np.multiply(k1, h, out=stage)
-        stage += x
+        np.multiply(k1[moving], h, out=stage[moving])
+        stage[moving] += x[moving]
         self.derivative(stage, tau, k2)
-        np.multiply(k2, h, out=stage)
-        stage += x
+        np.multiply(k2[moving], h, out=stage[moving])
+        stage[moving] += x[moving]
         self.derivative(stage, tau, k3)
-        np.multiply(k3, dt, out=stage)
-        stage += x
+        np.multiply(k3[moving], dt, out=stage[moving])
+        stage[moving] += x[moving]
         self.derivative(stage, tau, k4)
         k2 += k3
         k2 *= 2.0

@@ -245,12 +245,11 @@ class _Actuators:
         if self.box is None:
             forces, saturated = self.allocator.allocate(tau)
             achieved = forces @ self.B.T  # type: ignore[union-attr]
-            forces = np.where(np.abs(forces) < self.resolution_N, 0.0, forces)
             if self.one_curve is not None:
-                return achieved, self.one_curve.command_from_force(forces), saturated
+                return achieved, self.one_curve.commands_sent(forces, self.resolution_N), saturated
             commands = np.empty_like(forces)
             for curve, ix in self.curves:
-                commands[:, ix] = curve.command_from_force(forces[:, ix])
+                commands[:, ix] = curve.commands_sent(forces[:, ix], self.resolution_N)
             return achieved, commands, saturated
         achieved = np.minimum(np.maximum(tau, -self.box), self.box)
         return achieved, achieved / self.box, np.abs(achieved) >= self.box
@@ -448,10 +447,7 @@ def simulate_loop(params: VehicleParams, controller: VelocityController, plant: 
             else:
                 act.wrench_rows(mean, tau_rows)
                 state_major.step(x_rows, tau_rows, sub_dt, out=x_rows)
-        if state_major is None:
-            bad = ~np.isfinite(x).all(axis=-1)
-        else:
-            bad = ~np.isfinite(x_rows).all(axis=0)
+        bad = ~np.isfinite(x).all(axis=-1) if state_major is None else ~np.isfinite(x_rows).all(axis=0)
         if bad.any():          # a diverged member is frozen at rest and reported as not finite
             finite_rows = finite_rows & ~bad
             x[bad] = 0.0
