@@ -34,6 +34,7 @@ _Q_ROWS = slice(Q_NB.start, Q_NB.stop)
 _V_ROWS = slice(NU.start, NU.start + 3)
 _W_ROWS = slice(NU.start + 3, NU.stop)
 _ROTATION_SIZE = 9
+_UPPER_QQ_ROWS = [slice(0, 4), slice(4, 7), slice(7, 9), slice(9, 10)]   # q_i q_j, j >= i, by i
 
 
 def coriolis_weights(M_full: Array, sel: IndexArray) -> Array:
@@ -126,7 +127,7 @@ class _Work:
         self.basis = np.empty((2 * n, b))       # [|ν|, ν²]
         self.rhs = np.empty((n, b))
         self.nu_dot = np.empty((n, b))
-        self.qq = np.empty((4, 4, b))
+        self.qq_upper = np.empty((10, b))
         self.qw = np.empty((4, 3, b))
         self.stage = np.zeros((STATE_SIZE, b))   # its p_N rows are never read
         self.k = [np.empty((STATE_SIZE, b)) for _ in range(4)]
@@ -174,7 +175,11 @@ class BatchPlant:
              nominal.D_L_full[np.ix_(sel, sel)], gravity], axis=1))
         self._scales = np.ascontiguousarray(scales.T)                      # (3, B): s_RB, s_A, s_D rows
         self.inverse_inertia = BandedStack(np.transpose(np.broadcast_to(M_inv, (self.batch, n, n)), (1, 2, 0)))
-        self._rotation_of_qq = ROTATION_OF_QQ.reshape(_ROTATION_SIZE, 16)
+        # R = P (q ⊗ q) with P symmetric in the two q indices: the (i, j) and (j, i) columns folded into one
+        # (2 P_ij, exact), so only the products q_i q_j with j >= i are formed
+        P = ROTATION_OF_QQ.reshape(_ROTATION_SIZE, 4, 4)
+        self._rotation_of_upper_qq = np.ascontiguousarray(np.stack(
+            [P[:, i, j] if i == j else P[:, i, j] + P[:, j, i] for i in range(4) for j in range(i, 4)], axis=1))
         self._work: dict[int, _Work] = {}
 
     def _work_for(self, b: int) -> _Work:
@@ -187,8 +192,9 @@ class BatchPlant:
         """R_NB (9, B), row-major per member, of states x (13, B) (the quadratic form of `attitude_matrix`)."""
         work = self._work_for(x.shape[1])
         q = x[_Q_ROWS]
-        np.multiply(q[:, None, :], q[None, :, :], out=work.qq)
-        rows: Array = np.matmul(self._rotation_of_qq, work.qq.reshape(16, x.shape[1]), out=out)
+        for i, rows_i in enumerate(_UPPER_QQ_ROWS):      # q_i q_j for j >= i: 10 products, not 16
+            np.multiply(q[i], q[i:], out=work.qq_upper[rows_i])
+        rows: Array = np.matmul(self._rotation_of_upper_qq, work.qq_upper, out=out)
         return rows
 
     def _nu_dot(self, work: _Work, tau: Array, out: Array) -> None:
