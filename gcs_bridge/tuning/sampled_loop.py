@@ -168,10 +168,11 @@ class BatchAllocator:
     def allocate(self, tau: Array) -> tuple[Array, BoolArray]:
         """Thruster forces (B, N) for wrenches (B, n), and which thrusters sit at a bound."""
         f = tau @ self.P.T
-        inside = np.all(np.abs(f - self.mid) < self.half, axis=-1)
+        within = np.abs(f - self.mid) < self.half
         saturated = np.zeros(f.shape, dtype=bool)
-        if inside.all():
+        if within.all():          # one pass over all elements before the per-row reduction
             return f, saturated
+        inside = within.all(axis=-1)
         rows = np.flatnonzero(~inside)
         f[rows] = self._redistribute(tau[rows])
         f[rows] = np.minimum(np.maximum(f[rows], self.lo), self.hi)
@@ -387,6 +388,7 @@ def simulate_loop(params: VehicleParams, controller: VelocityController, plant: 
     tv = np.zeros((batch, act.n_channels))
     sat_s = np.zeros(batch)
     err, square = np.empty((batch, n)), np.empty((batch, n))
+    every_member = np.ones(batch, dtype=bool)    # never written: finite_rows is replaced, not updated
     change = np.empty((batch, act.n_channels))
     rec: dict[str, list[Array]] = {k: [] for k in ("nu_d", "nu", "tau_cmd", "tau", "commands")} if record else {}
 
@@ -409,7 +411,8 @@ def simulate_loop(params: VehicleParams, controller: VelocityController, plant: 
             nu_d, nu_d_dot = sp_value, sp_rate
         step = controller.compute(state, nu, R_NB, nu_d, nu_d_dot, dt)
         tau_cmd = step.law.tau
-        finite_rows: BoolArray = np.asarray(np.isfinite(tau_cmd).all(axis=-1))
+        finite = np.isfinite(tau_cmd)
+        finite_rows: BoolArray = every_member if finite.all() else finite.all(axis=-1)
         if not finite_rows.all():
             tau_cmd = np.where(finite_rows[:, None], tau_cmd, 0.0)
         achieved, commands, saturated = act.command(tau_cmd)
@@ -426,7 +429,8 @@ def simulate_loop(params: VehicleParams, controller: VelocityController, plant: 
         np.subtract(commands, previous, out=change)
         np.abs(change, out=change)
         tv += change
-        sat_s += saturated.any(axis=-1) * dt
+        if saturated.any():       # else the sum gains exact zeros
+            sat_s += saturated.any(axis=-1) * dt
         previous = commands
         if record:
             for key, value in (("nu_d", nu_d), ("nu", nu), ("tau_cmd", tau_cmd), ("tau", achieved),
