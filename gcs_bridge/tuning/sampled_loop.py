@@ -412,7 +412,7 @@ def simulate_loop(params: VehicleParams, controller: VelocityController, plant: 
         step = controller.compute(state, nu, R_NB, nu_d, nu_d_dot, dt)
         tau_cmd = step.law.tau
         finite = np.isfinite(tau_cmd)
-        finite_rows: BoolArray = every_member if finite.all() else finite.all(axis=-1)
+        finite_rows: BoolArray = every_member if finite.all() else np.asarray(finite.all(axis=-1))
         if not finite_rows.all():
             tau_cmd = np.where(finite_rows[:, None], tau_cmd, 0.0)
         achieved, commands, saturated = act.command(tau_cmd)
