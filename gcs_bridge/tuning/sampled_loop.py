@@ -168,10 +168,11 @@ class BatchAllocator:
     def allocate(self, tau: Array) -> tuple[Array, BoolArray]:
         """Thruster forces (B, N) for wrenches (B, n), and which thrusters sit at a bound."""
         f = tau @ self.P.T
-        inside = np.all(np.abs(f - self.mid) < self.half, axis=-1)
+        within = np.abs(f - self.mid) < self.half
         saturated = np.zeros(f.shape, dtype=bool)
-        if inside.all():
+        if within.all():          # one pass over all elements before the per-row reduction
             return f, saturated
+        inside = within.all(axis=-1)
         rows = np.flatnonzero(~inside)
         f[rows] = self._redistribute(tau[rows])
         f[rows] = np.minimum(np.maximum(f[rows], self.lo), self.hi)
@@ -245,12 +246,11 @@ class _Actuators:
         if self.box is None:
             forces, saturated = self.allocator.allocate(tau)
             achieved = forces @ self.B.T  # type: ignore[union-attr]
-            forces = np.where(np.abs(forces) < self.resolution_N, 0.0, forces)
             if self.one_curve is not None:
-                return achieved, self.one_curve.command_from_force(forces), saturated
+                return achieved, self.one_curve.commands_sent(forces, self.resolution_N), saturated
             commands = np.empty_like(forces)
             for curve, ix in self.curves:
-                commands[:, ix] = curve.command_from_force(forces[:, ix])
+                commands[:, ix] = curve.commands_sent(forces[:, ix], self.resolution_N)
             return achieved, commands, saturated
         achieved = np.minimum(np.maximum(tau, -self.box), self.box)
         return achieved, achieved / self.box, np.abs(achieved) >= self.box
@@ -268,6 +268,13 @@ class _Actuators:
 
     def wrench(self, forces: Array) -> Array:
         return forces if self.B is None else forces @ self.B.T
+
+    def wrench_rows(self, forces: Array, out: Array) -> None:
+        """`wrench` transposed into ``out`` (n, B), the batched plants' layout."""
+        if self.B is None:
+            out[...] = forces.T
+        else:
+            np.matmul(self.B, forces.T, out=out)
 
 
 @dataclass(frozen=True, eq=False)
@@ -359,10 +366,14 @@ def simulate_loop(params: VehicleParams, controller: VelocityController, plant: 
 
     act = _Actuators(params, timing.thrust_resolution_N)
     state_major = plant.state_major if isinstance(plant, _PlantBatch) else None
-    x = np.zeros((batch, STATE_SIZE))
-    x[:, Q_NB.start] = 1.0
+    x_rows = np.zeros((STATE_SIZE, batch))      # state-major: the batched plants' own layout
+    x_rows[Q_NB.start] = 1.0
+    x = x_rows.T
+    attitude_rows = np.empty((9, batch))
+    tau_rows = np.empty((n, batch))
     state = controller.initial_state((batch,))
     lag = np.zeros((batch, act.n_channels if act.B is None else act.B.shape[1]))
+    gap, mean = np.empty_like(lag), np.empty_like(lag)
     in_flight = [np.zeros((batch, act.n_channels)) for _ in range(timing.delay_samples)]   # oldest first
     previous = np.zeros((batch, act.n_channels))        # the command sent last period (for the variation)
     limit = np.asarray(params.max_twist, dtype=float)
@@ -376,12 +387,18 @@ def simulate_loop(params: VehicleParams, controller: VelocityController, plant: 
     effort = np.zeros(batch)
     tv = np.zeros((batch, act.n_channels))
     sat_s = np.zeros(batch)
+    err, square = np.empty((batch, n)), np.empty((batch, n))
+    every_member = np.ones(batch, dtype=bool)    # never written: finite_rows is replaced, not updated
+    change = np.empty((batch, act.n_channels))
     rec: dict[str, list[Array]] = {k: [] for k in ("nu_d", "nu", "tau_cmd", "tau", "commands")} if record else {}
 
     for k in range(steps):
         t = k * dt
         nu = law.model.reduce(x[:, NU])
-        R_NB = attitude_matrix(x)
+        if state_major is None:
+            R_NB = attitude_matrix(x)
+        else:
+            R_NB = state_major.attitude_rows(x_rows, attitude_rows).T.reshape(batch, 3, 3)
         if sp_period is None:
             nu_d, nu_d_dot = (np.broadcast_to(a, (batch, n)) for a in profile(t))
         else:
@@ -394,18 +411,26 @@ def simulate_loop(params: VehicleParams, controller: VelocityController, plant: 
             nu_d, nu_d_dot = sp_value, sp_rate
         step = controller.compute(state, nu, R_NB, nu_d, nu_d_dot, dt)
         tau_cmd = step.law.tau
-        finite_rows: BoolArray = np.asarray(np.isfinite(tau_cmd).all(axis=-1))
+        finite = np.isfinite(tau_cmd)
+        finite_rows: BoolArray = every_member if finite.all() else np.asarray(finite.all(axis=-1))
         if not finite_rows.all():
             tau_cmd = np.where(finite_rows[:, None], tau_cmd, 0.0)
         achieved, commands, saturated = act.command(tau_cmd)
         state = controller.advance(state, step, tau_cmd - achieved, dt)
 
-        err = nu_d - nu
-        ise += err * err * dt
-        wrench_sq += achieved * achieved * dt
+        np.subtract(nu_d, nu, out=err)           # the sums below in the order of ``ise += err * err * dt``
+        np.multiply(err, err, out=square)
+        square *= dt
+        ise += square
+        np.multiply(achieved, achieved, out=square)
+        square *= dt
+        wrench_sq += square
         effort += np.mean(commands * commands, axis=-1) * dt
-        tv += np.abs(commands - previous)
-        sat_s += saturated.any(axis=-1) * dt
+        np.subtract(commands, previous, out=change)
+        np.abs(change, out=change)
+        tv += change
+        if saturated.any():       # else the sum gains exact zeros
+            sat_s += saturated.any(axis=-1) * dt
         previous = commands
         if record:
             for key, value in (("nu_d", nu_d), ("nu", nu), ("tau_cmd", tau_cmd), ("tau", achieved),
@@ -415,19 +440,18 @@ def simulate_loop(params: VehicleParams, controller: VelocityController, plant: 
         in_flight.append(commands)
         applied = in_flight.pop(0)           # the command the actuators hold this period
         target = act.force_target(applied)
-        if state_major is not None:
-            x_rows = np.ascontiguousarray(x.T)
         for _ in range(timing.plant_substeps):
-            gap = lag - target
-            mean = target + mean_weight * gap
-            lag = target + decay * gap
+            np.subtract(lag, target, out=gap)    # mean = target + w·gap, lag = target + decay·gap
+            np.multiply(gap, mean_weight, out=mean)
+            mean += target
+            np.multiply(gap, decay, out=lag)
+            lag += target
             if state_major is None:
                 x = step_plant(plant, x, act.wrench(mean), sub_dt)
             else:
-                x_rows = state_major.step(x_rows, np.ascontiguousarray(act.wrench(mean).T), sub_dt)
-        if state_major is not None:
-            x = x_rows.T
-        bad = ~np.isfinite(x).all(axis=-1)
+                act.wrench_rows(mean, tau_rows)
+                state_major.step(x_rows, tau_rows, sub_dt, out=x_rows)
+        bad = ~np.isfinite(x).all(axis=-1) if state_major is None else ~np.isfinite(x_rows).all(axis=0)
         if bad.any():          # a diverged member is frozen at rest and reported as not finite
             finite_rows = finite_rows & ~bad
             x[bad] = 0.0
