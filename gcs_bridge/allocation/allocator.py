@@ -34,13 +34,12 @@ thruster off a bound. Each group takes at most (healthy thrusters + 1) steps.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from math import isfinite
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gcs_bridge.model.straight_line import compile_function, unpack
+from gcs_bridge.model.straight_line import array_of, compile_function, linear_terms, sum_of_products, unpack
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -62,12 +61,17 @@ RANGE_ATOL = 1e-6
 """DOF i is reachable if the unit wrench e_i is within this distance of the healthy columns' range."""
 
 _SPAN_RTOL = 1e-9  # relative residual below which a rank-deficient free set still moves along d exactly
+#: the scalar form's products differ from numpy's in the last bits: a ratio-test candidate (a fraction
+#: of d_k) within this of the winner, or a fast-path force this close (N) to its bound, could go either
+#: way, so that allocation is redone in numpy (the same thrusters saturate as in `allocate`). A ratio of
+#: exactly 0 (a thruster pinned on its bound pushed outward) is exact in both and ties with nothing.
+_TIE_ATOL = 1e-9
+_BOUND_ATOL_N = 1e-9
 _EAGER_MAX_THRUSTERS = 10  # precompute all 2**N free-set pseudo-inverses up to here (1024 x N x n floats)
 
 
-@dataclass(frozen=True, slots=True, eq=False)
 class AllocationResult:
-    """Outcome of one allocation. Arrays are fresh per call.
+    """Outcome of one allocation (read-only attributes). Arrays are fresh per call.
 
     forces_N: (N,) per-thruster force, N; within bounds, exactly 0 for failed thrusters. For
         :class:`WrenchBoxAllocator` this is the achieved wrench itself (n,).
@@ -78,13 +82,66 @@ class AllocationResult:
         :class:`ThrusterAllocator` it is alpha_k exactly (group k delivered as alpha_k * requested, up to
         the projection onto reachable wrenches); for the baselines it is the projection coefficient
         ``<achieved_k, requested_k> / |requested_k|**2`` (per axis for :class:`WrenchBoxAllocator`).
+
+    `of_lists` keeps the one-vehicle step's lists and makes each array on first access (most steps'
+    results are never read).
     """
 
-    forces_N: Array
-    wrench_achieved: Array
-    wrench_unallocated: Array
-    saturated: BoolArray
-    group_scale: Array
+    __slots__ = ("_achieved", "_forces", "_saturated", "_scale", "_unallocated")
+
+    _forces: Array | list[float]
+    _achieved: Array | list[float]
+    _unallocated: Array | list[float]
+    _saturated: BoolArray | list[bool]
+    _scale: Array | list[float]
+
+    def __init__(self, forces_N: Array, wrench_achieved: Array, wrench_unallocated: Array, saturated: BoolArray,
+                 group_scale: Array) -> None:
+        self._forces, self._achieved, self._unallocated = forces_N, wrench_achieved, wrench_unallocated
+        self._saturated, self._scale = saturated, group_scale
+
+    @classmethod
+    def of_lists(cls, forces_N: list[float], wrench_achieved: list[float], wrench_unallocated: list[float],
+                 saturated: list[bool], group_scale: list[float]) -> AllocationResult:
+        out = object.__new__(cls)
+        out._forces, out._achieved, out._unallocated = forces_N, wrench_achieved, wrench_unallocated
+        out._saturated, out._scale = saturated, group_scale
+        return out
+
+    @property
+    def forces_N(self) -> Array:
+        v = self._forces
+        if isinstance(v, list):
+            v = self._forces = array_of(v)
+        return v
+
+    @property
+    def wrench_achieved(self) -> Array:
+        v = self._achieved
+        if isinstance(v, list):
+            v = self._achieved = array_of(v)
+        return v
+
+    @property
+    def wrench_unallocated(self) -> Array:
+        v = self._unallocated
+        if isinstance(v, list):
+            v = self._unallocated = array_of(v)
+        return v
+
+    @property
+    def saturated(self) -> BoolArray:
+        v = self._saturated
+        if isinstance(v, list):
+            v = self._saturated = np.array(v, dtype=bool)
+        return v
+
+    @property
+    def group_scale(self) -> Array:
+        v = self._scale
+        if isinstance(v, list):
+            v = self._scale = array_of(v)
+        return v
 
 
 def _as_vector(x: ArrayLike, size: int, name: str) -> Array:
@@ -250,22 +307,26 @@ class ThrusterAllocator(_HealthMixin):
         "_n_free",
         "_ones",
         "_ratio_move",
+        "_row_cache",
+        "_scalar",
     )
 
     def __init__(self, B: ArrayLike, force_min_N: ArrayLike, force_max_N: ArrayLike, *,
                  priority_groups: PriorityGroups | None = None, wrench_weights: ArrayLike | None = None,
                  healthy: ArrayLike | None = None) -> None:
         g = _Geometry(B, force_min_N, force_max_N, priority_groups, wrench_weights, healthy)
-        self._setup(g, {})
+        self._setup(g, {}, {})
 
     def with_health(self, healthy: ArrayLike) -> ThrusterAllocator:
         """New allocator for another failure mask; shares this one's free-set pseudo-inverse cache."""
         new = object.__new__(ThrusterAllocator)
-        new._setup(self._g.with_health(healthy), self._cache)
+        new._setup(self._g.with_health(healthy), self._cache, self._row_cache)
         return new
 
-    def _setup(self, g: _Geometry, cache: dict[int, tuple[Array, int]]) -> None:
-        self._g, self._cache = g, cache
+    def _setup(self, g: _Geometry, cache: dict[int, tuple[Array, int]],
+               row_cache: dict[int, tuple[list[list[float]], int]]) -> None:
+        self._g, self._cache, self._row_cache = g, cache, row_cache
+        self._scalar: _ScalarForm | None = None  # compiled on the first `allocate_lists`
         ok = g.healthy
         self._bits = sum(1 << int(i) for i in np.flatnonzero(ok))
         self._n_free = int(ok.sum()) + 1
@@ -326,16 +387,85 @@ class ThrusterAllocator(_HealthMixin):
             raise ValueError(f"tau must be finite (and |tau| < 1e150); got {tau!r}.")
         return self._allocate(tau)[0]
 
-    def allocate_lists(self, tau: Array, tau_l: list[float]) -> tuple[AllocationResult, list[float], list[float]]:
-        """`allocate` for one (n,) float64 array built by the caller (shape not checked), given also as
-        the list ``tau_l``: the result, and its forces and unallocated wrench as lists (one-vehicle hot
-        path). Raises ValueError for a non-finite tau as `allocate` does."""
+    def allocate_lists(self, tau: list[float]) -> tuple[AllocationResult, list[float], list[float]]:
+        """`allocate` for one (n,) wrench given as a list of floats (length not checked), in scalar code:
+        the result (arrays made on access), and its forces and unallocated wrench as lists (one-vehicle
+        hot path). The same algorithm as `allocate` with the matrix-vector products written out, so the
+        numbers agree with it to rounding (the order of the additions differs from BLAS's). Raises
+        ValueError for a non-finite tau as `allocate` does."""
         square = 0.0
-        for t in tau_l:
+        for t in tau:
             square += t * t
         if not isfinite(square):
             raise ValueError(f"tau must be finite (and |tau| < 1e150); got {tau!r}.")
-        result, forces = self._allocate(tau)
+        scalar = self._scalar
+        if scalar is None:
+            scalar = self._scalar = _ScalarForm(self._g, self._mid_l, [h - _BOUND_ATOL_N for h in self._half_l],
+                                                self._lo_l, self._hi_l)
+        inside = scalar.in_bounds(tau)
+        if inside is not None:
+            forces, achieved, unallocated = inside
+            return (AllocationResult.of_lists(forces, achieved, unallocated, [False] * len(forces),
+                                              [1.0] * len(self._dirs)), forces, unallocated)
+        return self._allocate_saturated_lists(scalar, tau)
+
+    def _free_rows(self, bits: int) -> tuple[list[list[float]], int]:
+        """`_free_set` with the pseudo-inverse as rows of floats."""
+        hit = self._row_cache.get(bits)
+        if hit is None:
+            P, rank = self._free_set(bits)
+            hit = self._row_cache[bits] = (P.tolist(), rank)
+        return hit
+
+    def _allocate_saturated_lists(self, scalar: _ScalarForm,
+                                  tau: list[float]) -> tuple[AllocationResult, list[float], list[float]]:
+        """The saturated path of `_allocate` on lists (the same passes, the same ratio test)."""
+        lo, hi, N = self._lo_l, self._hi_l, len(self._lo_l)
+        ratio_move, matvec, achieved_of = scalar.ratio_move, scalar.matvec, scalar.achieved_of
+        span_tol = _SPAN_RTOL**2
+        fl = [0.0] * N
+        alphas = [1.0] * len(self._dirs)
+        for k, d in enumerate(scalar.directions(tau)):
+            dd = 0.0
+            for x in d:
+                dd += x * x
+            if dd == 0.0:
+                continue
+            done, free = 0.0, self._bits
+            for _ in range(self._n_free):
+                if not free:
+                    break
+                rows, rank = self._free_rows(free)
+                step = matvec(rows, d)
+                if rank < self._full:
+                    rr = 0.0
+                    for a, b in zip(achieved_of(step), d, strict=True):
+                        rr += (a - b) * (a - b)
+                    if 1e-3 * span_tol * dd < rr <= 1e3 * span_tol * dd:
+                        return self._allocate_in_numpy(tau)
+                    if rr > span_tol * dd:
+                        break
+                fl, du, j, second = ratio_move(fl, step, 1.0 - done)
+                if second - du <= _TIE_ATOL or (du != 0.0 and -_TIE_ATOL <= du <= _TIE_ATOL):
+                    return self._allocate_in_numpy(tau)
+                if du > 0.0:
+                    done += du
+                if j < 0:
+                    done = 1.0
+                    break
+                fl[j] = hi[j] if step[j] > 0.0 else lo[j]
+                free &= ~(1 << j)
+            alphas[k] = min(done, 1.0)
+        forces = [lo_i if fi < lo_i else hi_i if fi > hi_i else fi for fi, lo_i, hi_i in zip(fl, lo, hi, strict=True)]
+        achieved = achieved_of(forces)
+        unallocated = [t - a for t, a in zip(tau, achieved, strict=True)]
+        saturated = [ok and (fi >= hi_i or fi <= lo_i)
+                     for fi, lo_i, hi_i, ok in zip(forces, lo, hi, self._healthy_l, strict=True)]
+        return AllocationResult.of_lists(forces, achieved, unallocated, saturated, alphas), forces, unallocated
+
+    def _allocate_in_numpy(self, tau: list[float]) -> tuple[AllocationResult, list[float], list[float]]:
+        """`allocate`'s own arithmetic, for a wrench whose scalar allocation met a near-tie."""
+        result, forces = self._allocate(array_of(tau))
         return result, forces, result.wrench_unallocated.tolist()
 
     def _allocate(self, tau: Array) -> tuple[AllocationResult, list[float]]:
@@ -391,6 +521,40 @@ class ThrusterAllocator(_HealthMixin):
         return AllocationResult(f, achieved, tau - achieved, saturated, np.array(alphas)), forces
 
 
+class _ScalarForm:
+    """`ThrusterAllocator`'s products for one vehicle as compiled straight-line code with the matrices'
+    nonzero entries as literals: the fast path (f = P tau, the strict in-bounds test, B f and
+    tau - B f in one call), the groups' directions R tau_k, B f, and a product of any (N, n) rows with
+    an n-vector for the free-set pseudo-inverses of the greedy passes."""
+
+    __slots__ = ("achieved_of", "directions", "in_bounds", "matvec", "ratio_move")
+
+    def __init__(self, g: _Geometry, mid: list[float], half: list[float], lo: list[float],
+                 hi: list[float]) -> None:
+        n, N = g.B.shape
+        t, f, a = [f"t{i}" for i in range(n)], [f"f{i}" for i in range(N)], [f"a{i}" for i in range(n)]
+        forces = [f"{f[i]} = {sum_of_products(row)}" for i, row in enumerate(linear_terms(g.P, t))]
+        achieved = [f"{a[i]} = {sum_of_products(row)}" for i, row in enumerate(linear_terms(g.B, f))]
+        tests = [f"abs({x} - {m!r}) < {h!r}" if isfinite(h) else f"abs({x} - {m!r}) < 1e999"
+                 for x, m, h in zip(f, mid, half, strict=True)]
+        self.in_bounds: Callable[[list[float]], tuple[list[float], list[float], list[float]] | None] = \
+            compile_function("in_bounds", ["tau"], [
+                unpack(t, "tau"), *forces, f"if not ({' and '.join(tests)}):", "    return None", *achieved,
+                f"return [{', '.join(f)}], [{', '.join(a)}], [{', '.join(map('{} - {}'.format, t, a))}]"])
+        self.achieved_of: Callable[[list[float]], list[float]] = compile_function(
+            "achieved_of", ["f"], [unpack(f, "f"), *achieved, f"return [{', '.join(a)}]"])
+        directions = [f"[{', '.join(sum_of_products(row) for row in linear_terms(g.R * m, t))}]" for m in g.members]
+        self.directions: Callable[[list[float]], list[list[float]]] = compile_function(
+            "directions", ["tau"], [unpack(t, "tau"), f"return [{', '.join(directions)}]"])
+        x = [f"x{j}" for j in range(n)]
+        p = [[f"p{i}_{j}" for j in range(n)] for i in range(N)]
+        rows = ", ".join(f"({', '.join(r)}{',' if n == 1 else ''})" for r in p)
+        products = ", ".join(" + ".join(f"{r[j]} * {x[j]}" for j in range(n)) for r in p)
+        self.matvec: Callable[[list[list[float]], list[float]], list[float]] = compile_function(
+            "matvec", ["rows", "x"], [unpack(x, "x"), f"{rows}{',' if N == 1 else ''} = rows", f"return [{products}]"])
+        self.ratio_move = _ratio_move_with_runner_up(lo, hi)
+
+
 def _strictly_inside(mid: list[float], half: list[float]) -> Callable[[list[float]], bool]:
     """``f -> all(|f_i - mid_i| < half_i)`` as compiled straight-line code with the bounds as literals
     (the same comparisons; an unbounded (failed) thruster's half-width is inf, written 1e999)."""
@@ -419,6 +583,26 @@ def _ratio_move(lo: list[float], hi: list[float]) -> Callable[[list[float], list
              "return f, du, j"]
     move: Callable[[list[float], list[float], float], tuple[list[float], float, int]] = compile_function(
         "ratio_move", ["f", "step", "du"], body)
+    return move
+
+
+def _ratio_move_with_runner_up(lo: list[float], hi: list[float]) -> Callable[
+        [list[float], list[float], float], tuple[list[float], float, int, float]]:
+    """`_ratio_move` that also returns the runner-up: the smallest other nonzero candidate of the ratio
+    test (the given du among them; 1e999 when there is none), to detect a near-tie."""
+    n = len(lo)
+    f, s = [f"f{i}" for i in range(n)], [f"s{i}" for i in range(n)]
+    body = [unpack(f, "f"), unpack(s, "step"), "j = -1", "second = 1e999"]
+    for i in range(n):
+        for k, (test, bound) in enumerate(((f"{s[i]} > 0.0", hi[i]), (f"{s[i]} < 0.0", lo[i]))):
+            body += [f"{'elif' if k else 'if'} {test}:", f"    r = ({bound!r} - {f[i]}) / {s[i]}",
+                     "    if r < du:", "        if du != 0.0:", "            second = du", "        du = r",
+                     f"        j = {i}", "    elif r < second and r != 0.0:", "        second = r"]
+    body += ["if du > 0.0:",
+             f"    return [{', '.join(f'{a} + du * {b}' for a, b in zip(f, s, strict=True))}], du, j, second",
+             "return f, du, j, second"]
+    move: Callable[[list[float], list[float], float], tuple[list[float], float, int, float]] = compile_function(
+        "ratio_move_with_runner_up", ["f", "step", "du"], body)
     return move
 
 

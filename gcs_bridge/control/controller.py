@@ -22,6 +22,7 @@ first-order filter of `rate_filter`, D(s) = s/(1 + s/ω_c), ω_c = 2π·cut-off,
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,7 +30,7 @@ from numpy.typing import NDArray
 
 from gcs_bridge.control.law import LawOutput, VelocityLaw
 from gcs_bridge.control.rate_filter import first_order_gain
-from gcs_bridge.model.straight_line import array_of
+from gcs_bridge.model.straight_line import array_of, compile_function, unpack
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -86,6 +87,7 @@ class VelocityController:
         self.anti_windup = anti_windup
         self.unallocated_tolerance = unallocated_tolerance
         self._masks: dict[tuple[int, ...], BoolArray] = {}
+        self._mask_code: tuple[float, Callable[..., list[bool] | None]] | None = None
 
     @property
     def n_dof(self) -> int:
@@ -189,12 +191,10 @@ class VelocityController:
             return None
         push_of = self.law.scalar_integral_push
         assert push_of is not None
-        tol = self.unallocated_tolerance
-        short = [abs(u) > tol * (1.0 + abs(t)) for u, t in zip(unallocated, tau, strict=True)]
-        if not any(short):
-            return None
-        push = push_of(nu, nu_error)
-        return [not (sh and _same_sign(u, p)) for sh, u, p in zip(short, unallocated, push, strict=True)]
+        code, tol = self._mask_code, self.unallocated_tolerance
+        if code is None or code[0] != tol:
+            code = self._mask_code = (tol, _straight_line_mask(len(tau), tol))
+        return code[1](unallocated, tau, nu, nu_error, push_of)
 
     def all_integrating(self, n: int) -> BoolArray:
         """The shared read-only mask of a state whose every DOF integrates."""
@@ -219,6 +219,19 @@ class VelocityController:
         return ControllerState.of(z, integrating, step.setpoint_filtered, step.nu_d_dot)
 
 
-def _same_sign(a: float, b: float) -> bool:
-    """np.sign(a) == np.sign(b) for floats (NaN equals nothing)."""
-    return a == a and b == b and (a > 0) - (a < 0) == (b > 0) - (b < 0)
+def _straight_line_mask(n: int, tol: float) -> Callable[..., list[bool] | None]:
+    """`VelocityController.mask_lists` as compiled straight-line code, ``f(unallocated, τ, ν, ν̃, push)``
+    with the tolerance as a literal: the same comparisons, np.sign(a) == np.sign(b) written out for
+    floats (NaN equals nothing), ``push`` (the law's scalar integral push) called only when a DOF falls
+    short."""
+    u, t, sh, p = ([f"{x}{i}" for i in range(n)] for x in ("u", "t", "sh", "p"))
+    one = "," if n == 1 else ""
+    body = [unpack(u, "unallocated"), unpack(t, "tau")]
+    body += [f"{sh[i]} = abs({u[i]}) > {tol!r} * (1.0 + abs({t[i]}))" for i in range(n)]
+    body += [f"if not ({' or '.join(sh)}):", "    return None", f"{', '.join(p)}{one} = push(nu, nu_error)"]
+    same = [f"({u[i]} == {u[i]} and {p[i]} == {p[i]} and ({u[i]} > 0) - ({u[i]} < 0) == ({p[i]} > 0) - ({p[i]} < 0))"
+            for i in range(n)]
+    body.append(f"return [{', '.join(f'not ({sh[i]} and {same[i]})' for i in range(n))}]")
+    mask: Callable[..., list[bool] | None] = compile_function(
+        "integration_mask", ["unallocated", "tau", "nu", "nu_error", "push"], body)
+    return mask

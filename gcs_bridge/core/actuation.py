@@ -211,7 +211,7 @@ class ActuationChain:
         tau = packed[:n]
         allocator = self.actuation.allocator
         assert isinstance(allocator, ThrusterAllocator)
-        result, forces, unallocated = allocator.allocate_lists(tau, tau_l)
+        result, forces, unallocated = allocator.allocate_lists(tau_l)
         mask = controller.mask_lists(nu_l, nu_error, tau_l, unallocated)
         new_state = ControllerState.of(packed[n:2 * n],
                                        controller.all_integrating(n) if mask is None else np.array(mask),
