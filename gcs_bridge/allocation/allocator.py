@@ -401,7 +401,7 @@ class ThrusterAllocator(_HealthMixin):
         scalar = self._scalar
         if scalar is None:
             scalar = self._scalar = _ScalarForm(self._g, self._mid_l, [h - _BOUND_ATOL_N for h in self._half_l],
-                                                self._lo_l, self._hi_l)
+                                                self._lo_l, self._hi_l, self._healthy_l)
         inside = scalar.in_bounds(tau)
         if inside is not None:
             forces, achieved, unallocated = inside
@@ -421,14 +421,11 @@ class ThrusterAllocator(_HealthMixin):
                                   tau: list[float]) -> tuple[AllocationResult, list[float], list[float]]:
         """The saturated path of `_allocate` on lists (the same passes, the same ratio test)."""
         lo, hi, N = self._lo_l, self._hi_l, len(self._lo_l)
-        ratio_move, matvec, achieved_of = scalar.ratio_move, scalar.matvec, scalar.achieved_of
+        ratio_move, matvec, span_residual = scalar.ratio_move, scalar.matvec, scalar.span_residual
         span_tol = _SPAN_RTOL**2
         fl = [0.0] * N
         alphas = [1.0] * len(self._dirs)
-        for k, d in enumerate(scalar.directions(tau)):
-            dd = 0.0
-            for x in d:
-                dd += x * x
+        for k, (d, dd) in enumerate(scalar.directions(tau)):
             if dd == 0.0:
                 continue
             done, free = 0.0, self._bits
@@ -438,9 +435,7 @@ class ThrusterAllocator(_HealthMixin):
                 rows, rank = self._free_rows(free)
                 step = matvec(rows, d)
                 if rank < self._full:
-                    rr = 0.0
-                    for a, b in zip(achieved_of(step), d, strict=True):
-                        rr += (a - b) * (a - b)
+                    rr = span_residual(step, d)
                     if 1e-3 * span_tol * dd < rr <= 1e3 * span_tol * dd:
                         return self._allocate_in_numpy(tau)
                     if rr > span_tol * dd:
@@ -456,11 +451,7 @@ class ThrusterAllocator(_HealthMixin):
                 fl[j] = hi[j] if step[j] > 0.0 else lo[j]
                 free &= ~(1 << j)
             alphas[k] = min(done, 1.0)
-        forces = [lo_i if fi < lo_i else hi_i if fi > hi_i else fi for fi, lo_i, hi_i in zip(fl, lo, hi, strict=True)]
-        achieved = achieved_of(forces)
-        unallocated = [t - a for t, a in zip(tau, achieved, strict=True)]
-        saturated = [ok and (fi >= hi_i or fi <= lo_i)
-                     for fi, lo_i, hi_i, ok in zip(forces, lo, hi, self._healthy_l, strict=True)]
+        forces, achieved, unallocated, saturated = scalar.finish(fl, tau)
         return AllocationResult.of_lists(forces, achieved, unallocated, saturated, alphas), forces, unallocated
 
     def _allocate_in_numpy(self, tau: list[float]) -> tuple[AllocationResult, list[float], list[float]]:
@@ -527,10 +518,10 @@ class _ScalarForm:
     tau - B f in one call), the groups' directions R tau_k, B f, and a product of any (N, n) rows with
     an n-vector for the free-set pseudo-inverses of the greedy passes."""
 
-    __slots__ = ("achieved_of", "directions", "in_bounds", "matvec", "ratio_move")
+    __slots__ = ("directions", "finish", "in_bounds", "matvec", "ratio_move", "span_residual")
 
     def __init__(self, g: _Geometry, mid: list[float], half: list[float], lo: list[float],
-                 hi: list[float]) -> None:
+                 hi: list[float], healthy: list[bool]) -> None:
         n, N = g.B.shape
         t, f, a = [f"t{i}" for i in range(n)], [f"f{i}" for i in range(N)], [f"a{i}" for i in range(n)]
         forces = [f"{f[i]} = {sum_of_products(row)}" for i, row in enumerate(linear_terms(g.P, t))]
@@ -541,11 +532,32 @@ class _ScalarForm:
             compile_function("in_bounds", ["tau"], [
                 unpack(t, "tau"), *forces, f"if not ({' and '.join(tests)}):", "    return None", *achieved,
                 f"return [{', '.join(f)}], [{', '.join(a)}], [{', '.join(map('{} - {}'.format, t, a))}]"])
-        self.achieved_of: Callable[[list[float]], list[float]] = compile_function(
-            "achieved_of", ["f"], [unpack(f, "f"), *achieved, f"return [{', '.join(a)}]"])
-        directions = [f"[{', '.join(sum_of_products(row) for row in linear_terms(g.R * m, t))}]" for m in g.members]
-        self.directions: Callable[[list[float]], list[list[float]]] = compile_function(
-            "directions", ["tau"], [unpack(t, "tau"), f"return [{', '.join(directions)}]"])
+        # the groups' directions d_k = R tau_k with d_k·d_k
+        directions = [[sum_of_products(row) for row in linear_terms(g.R * m, t)] for m in g.members]
+        body = [unpack(t, "tau")]
+        pairs = []
+        for k, rows in enumerate(directions):
+            names = [f"d{k}_{i}" for i in range(n)]
+            body += [f"{x} = {row}" for x, row in zip(names, rows, strict=True)]
+            pairs.append(f"([{', '.join(names)}], {' + '.join(f'{x} * {x}' for x in names)})")
+        body.append(f"return [{', '.join(pairs)}]")
+        self.directions: Callable[[list[float]], list[tuple[list[float], float]]] = compile_function(
+            "directions", ["tau"], body)
+        # |B step - d|² (the span check of a rank-deficient free set)
+        d = [f"d{i}" for i in range(n)]
+        self.span_residual: Callable[[list[float], list[float]], float] = compile_function(
+            "span_residual", ["f", "d"], [unpack(f, "f"), unpack(d, "d"), *achieved,
+                                          *(f"r{i} = {a[i]} - {d[i]}" for i in range(n)),
+                                          f"return {' + '.join(f'r{i} * r{i}' for i in range(n))}"])
+        # clamp (np.minimum(np.maximum(f, lo), hi) for finite f), B f, tau - B f, the saturated thrusters
+        clamp = [f"{f[i]} = {lo[i]!r} if {f[i]} < {lo[i]!r} else {hi[i]!r} if {f[i]} > {hi[i]!r} else {f[i]}"
+                 for i in range(N)]
+        saturated = [f"({f[i]} >= {hi[i]!r} or {f[i]} <= {lo[i]!r})" if healthy[i] else "False" for i in range(N)]
+        self.finish: Callable[[list[float], list[float]], tuple[list[float], list[float], list[float], list[bool]]] = \
+            compile_function("finish", ["f", "tau"], [
+                unpack(f, "f"), unpack(t, "tau"), *clamp, *achieved,
+                f"return [{', '.join(f)}], [{', '.join(a)}], [{', '.join(map('{} - {}'.format, t, a))}], "
+                f"[{', '.join(saturated)}]"])
         x = [f"x{j}" for j in range(n)]
         p = [[f"p{i}_{j}" for j in range(n)] for i in range(N)]
         rows = ", ".join(f"({', '.join(r)}{',' if n == 1 else ''})" for r in p)

@@ -11,6 +11,7 @@ commands as esc.RawCommand).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from math import isfinite
@@ -22,6 +23,7 @@ from numpy.typing import NDArray
 from gcs_bridge.allocation.allocator import AllocationResult, ThrusterAllocator
 from gcs_bridge.control import VelocityController
 from gcs_bridge.control.controller import ControllerState
+from gcs_bridge.control.rate_filter import first_order_gain
 from gcs_bridge.core.assembly import Actuation
 from gcs_bridge.core.telemetry import TelemetrySample
 from gcs_bridge.model import VehicleParams
@@ -44,8 +46,8 @@ OUTPUTS = ("hil", "do_set_actuator", "dronecan")
 ZERO_CHANNELS = np.zeros(HIL_CHANNELS)
 ZERO_CHANNELS.flags.writeable = False
 
-#: a controller state and its fields as lists: z, integrating, setpoint_filtered, setpoint_rate
-_StateLists = tuple[ControllerState, list[float], list[bool], list[float] | None, list[float]]
+#: a controller state's fields as lists: z, integrating (None: every DOF), setpoint_filtered, setpoint_rate
+_StateLists = tuple[list[float], list[bool] | None, list[float] | None, list[float]]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -61,6 +63,15 @@ class ActuatorCommand:
     def zero(cls, time_usec: int) -> ActuatorCommand:
         return cls(time_usec, ZERO_CHANNELS, False)
 
+    @classmethod
+    def of(cls, time_usec: int, channels: Array, armed: bool) -> ActuatorCommand:
+        """The constructor's object without a frozen __init__'s per-field object.__setattr__ (hot path)."""
+        out = object.__new__(cls)
+        _SET_TIME(out, time_usec)
+        _SET_CHANNELS(out, channels)
+        _SET_ARMED(out, armed)
+        return out
+
 
 @dataclass(frozen=True, slots=True, eq=False)
 class ControlResult:
@@ -70,6 +81,23 @@ class ControlResult:
     allocation: AllocationResult
     command: ActuatorCommand
     non_finite: bool           # the command was not finite and zero was sent instead
+
+    @classmethod
+    def of(cls, tau_cmd: Array, allocation: AllocationResult, command: ActuatorCommand,
+           non_finite: bool) -> ControlResult:
+        """The constructor's object without a frozen __init__'s per-field object.__setattr__ (hot path)."""
+        out = object.__new__(cls)
+        _SET_TAU(out, tau_cmd)
+        _SET_ALLOCATION(out, allocation)
+        _SET_COMMAND(out, command)
+        _SET_NON_FINITE(out, non_finite)
+        return out
+
+
+# the slots' own setters, which a frozen dataclass's __setattr__ does not block
+_SET_TIME, _SET_CHANNELS, _SET_ARMED = (vars(ActuatorCommand)[f].__set__ for f in ("time_usec", "channels", "armed"))
+_SET_TAU, _SET_ALLOCATION, _SET_COMMAND, _SET_NON_FINITE = (
+    vars(ControlResult)[f].__set__ for f in ("tau_cmd", "allocation", "command", "non_finite"))
 
 
 class ActuatorEncoder(Protocol):
@@ -152,16 +180,36 @@ class ActuationChain:
         self.fused = fused
         self.actuation = actuation
         self.healthy: BoolArray = np.ones(actuation.n_thrusters, dtype=bool)
-        self.controller_state: ControllerState = controller.initial_state()
         self._esc_index = np.array([t.esc_index for t in params.thrusters], dtype=int)
         self._direction = np.array([t.direction for t in params.thrusters], dtype=float)
         self._esc_index_l: list[int] = self._esc_index.tolist()
         self._direction_l: list[float] = self._direction.tolist()
-        # the controller state of the last fused step and its fields as lists, so the next step need not
-        # read them back out of numpy
+        # The controller state is kept either as a ControllerState or, after a fused step, as its fields'
+        # lists (the next step reads those; the arrays are made only when someone asks for the state).
+        self._state: ControllerState | None = controller.initial_state()
         self._state_lists: _StateLists | None = None
+        self._all_integrating: BoolArray | None = None
+        self._fused_with: VelocityController | None = None   # the controller `fusable` last accepted
+        self._filter_gain: tuple[float, float, float] = (math.nan, math.nan, 0.0)  # cut-off, dt, α
         self._channels_of = None if actuation.curves is None else _straight_line_channels(
             actuation.curves, self._esc_index_l, self._direction_l)
+
+    @property
+    def controller_state(self) -> ControllerState:
+        state = self._state
+        if state is None:
+            assert self._state_lists is not None and self._all_integrating is not None
+            z, integrating, filtered, rate = self._state_lists
+            n = len(z)
+            packed = array_of(z + rate) if filtered is None else array_of(z + rate + filtered)
+            state = self._state = ControllerState.of(
+                packed[:n], self._all_integrating if integrating is None else np.array(integrating),
+                None if filtered is None else packed[2 * n:], packed[n:2 * n])
+        return state
+
+    @controller_state.setter
+    def controller_state(self, state: ControllerState) -> None:
+        self._state, self._state_lists = state, None
 
     def reset(self, controller: VelocityController) -> None:
         """Forget the integral state (arming, a failsafe, another law)."""
@@ -170,11 +218,14 @@ class ActuationChain:
     def step(self, controller: VelocityController, sample: TelemetrySample, nu_d: Array, nu_d_dot: Array,
              dt: float) -> ControlResult:
         """One control period, armed: τ from the law, allocated, turned into channels."""
-        if self.fused and self.fusable(controller) and sample.nu.ndim == 1 and np.ndim(nu_d) == 1:
+        if self.fused and (controller is self._fused_with or self.fusable(controller)) and sample.nu.ndim == 1 \
+                and nu_d.ndim == 1 and (self._state_lists is not None or self.controller_state.z.ndim == 1):
+            self._fused_with = controller
             return self._step_one(controller, sample, nu_d, nu_d_dot, dt)
-        step = controller.compute(self.controller_state, sample.nu, sample.R_NB, nu_d, nu_d_dot, dt)
+        state = self.controller_state
+        step = controller.compute(state, sample.nu, sample.R_NB, nu_d, nu_d_dot, dt)
         result = self.actuation.allocator.allocate(step.law.tau)
-        self.controller_state = controller.advance(self.controller_state, step, result.wrench_unallocated, dt)
+        self.controller_state = controller.advance(state, step, result.wrench_unallocated, dt)
         channels = self._channels(result)
         finite = bool(np.all(np.isfinite(channels)))
         channels = np.clip(channels, -1.0, 1.0) if finite else ZERO_CHANNELS
@@ -185,39 +236,45 @@ class ActuationChain:
         """Whether `step` can run as one fused scalar step: one vehicle with straight-line law code,
         thruster geometry with curves and the thruster allocator."""
         law = controller.law
-        return (law.scalar_wrench is not None and law.scalar_integral_push is not None
+        return (law.scalar_period is not None and law.scalar_integral_push is not None
                 and self.actuation.curves is not None and isinstance(self.actuation.allocator, ThrusterAllocator)
                 and self.controller_state.z.ndim == 1)
 
     def _step_one(self, controller: VelocityController, sample: TelemetrySample, nu_d: Array,
                   nu_d_dot: Array | None, dt: float) -> ControlResult:
         """`step` for one vehicle fused: `compute` → `allocate` → `advance` → thrust curves on Python
-        floats, the same operations in the same order as the separate calls; arrays only for what leaves
-        the step (τ, the allocation, the channels, the controller state)."""
-        state = self.controller_state
+        floats, the same operations in the same order as the separate calls (the allocator's products to
+        rounding); arrays only for what leaves the step (τ and the channels; the allocation's and the
+        controller state's on access)."""
         lists = self._state_lists
-        if lists is None or lists[0] is not state:
+        if lists is None:
+            state = self.controller_state
             filtered = state.setpoint_filtered
-            lists = (state, state.z.tolist(), state.integrating.tolist(),
+            lists = (state.z.tolist(), None if state.integrating.all() else state.integrating.tolist(),
                      None if filtered is None else filtered.tolist(), state.setpoint_rate.tolist())
-        _, z, integrating, filtered_l, last_rate = lists
+        z, integrating, filtered_l, last_rate = lists
         nu_l = sample.nu.tolist()
-        flat = controller.compute_lists(nu_l, nu_d.tolist(), None if nu_d_dot is None else nu_d_dot.tolist(), z,
-                                        integrating, filtered_l, last_rate, sample.R_NB[2].tolist(), dt)
         n = len(nu_l)
+        period = controller.law.scalar_period
+        assert period is not None
+        if nu_d_dot is None and filtered_l is not None and dt > 0:
+            cutoff, gain_dt, alpha = self._filter_gain
+            if cutoff != controller.derivative_cutoff_hz or gain_dt != dt:
+                alpha = first_order_gain(controller.derivative_cutoff_hz, dt)
+                self._filter_gain = (controller.derivative_cutoff_hz, dt, alpha)
+        else:
+            alpha = 0.0
+        flat = period(nu_l, nu_d.tolist(), None if nu_d_dot is None else nu_d_dot.tolist(), filtered_l, last_rate,
+                      alpha, dt, z, [True] * n if integrating is None else integrating, sample.R_NB[2].tolist(),
+                      max(dt, 0.0))
         tau_l, nu_error = flat[:n], flat[n:2 * n]
-        rate, new_filtered, new_z = flat[5 * n:6 * n], flat[6 * n:7 * n], flat[7 * n:]
-        packed = array_of(tau_l + new_z + new_filtered + rate)
-        tau = packed[:n]
         allocator = self.actuation.allocator
         assert isinstance(allocator, ThrusterAllocator)
         result, forces, unallocated = allocator.allocate_lists(tau_l)
         mask = controller.mask_lists(nu_l, nu_error, tau_l, unallocated)
-        new_state = ControllerState.of(packed[n:2 * n],
-                                       controller.all_integrating(n) if mask is None else np.array(mask),
-                                       packed[2 * n:3 * n], packed[3 * n:])
-        self.controller_state = new_state
-        self._state_lists = (new_state, new_z, [True] * n if mask is None else mask, new_filtered, rate)
+        if self._all_integrating is None:
+            self._all_integrating = controller.all_integrating(n)
+        self._state, self._state_lists = None, (flat[7 * n:], mask, flat[6 * n:7 * n], flat[5 * n:6 * n])
 
         if not isfinite(sum(forces)):
             assert self.actuation.curves is not None
@@ -226,7 +283,7 @@ class ActuationChain:
         channels = self._channels_of(forces)
         finite = isfinite(sum(channels))   # a sum of commands in [-1, 1] is finite iff each one is
         out = array_of(channels) if finite else ZERO_CHANNELS
-        return ControlResult(tau, result, ActuatorCommand(sample.time_usec, out, True), non_finite=not finite)
+        return ControlResult.of(array_of(tau_l), result, ActuatorCommand.of(sample.time_usec, out, True), not finite)
 
     def _channels(self, result: AllocationResult) -> Array:
         channels = np.zeros(HIL_CHANNELS)
