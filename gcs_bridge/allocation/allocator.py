@@ -35,6 +35,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from math import isfinite
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -44,6 +45,7 @@ from gcs_bridge.model.straight_line import array_of, compile_function, linear_te
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 PriorityGroups = Sequence[Sequence[int]]
+_FastPath = tuple[list[float], list[float], list[float]]  # forces, achieved wrench, unallocated wrench
 
 __all__ = [
     "RANGE_ATOL",
@@ -393,20 +395,18 @@ class ThrusterAllocator(_HealthMixin):
         hot path). The same algorithm as `allocate` with the matrix-vector products written out, so the
         numbers agree with it to rounding (the order of the additions differs from BLAS's). Raises
         ValueError for a non-finite tau as `allocate` does."""
-        square = 0.0
-        for t in tau:
-            square += t * t
-        if not isfinite(square):
-            raise ValueError(f"tau must be finite (and |tau| < 1e150); got {tau!r}.")
         scalar = self._scalar
         if scalar is None:
             scalar = self._scalar = _ScalarForm(self._g, self._mid_l, [h - _BOUND_ATOL_N for h in self._half_l],
                                                 self._lo_l, self._hi_l, self._healthy_l)
         inside = scalar.in_bounds(tau)
-        if inside is not None:
+        if inside:
             forces, achieved, unallocated = inside
-            return (AllocationResult.of_lists(forces, achieved, unallocated, [False] * len(forces),
-                                              [1.0] * len(self._dirs)), forces, unallocated)
+            # the unsaturated flags and unit scales: shared lists, never mutated (each array is made anew)
+            return AllocationResult.of_lists(forces, achieved, unallocated, scalar.none_saturated,
+                                             scalar.whole_groups), forces, unallocated
+        if inside is False:
+            raise ValueError(f"tau must be finite (and |tau| < 1e150); got {tau!r}.")
         return self._allocate_saturated_lists(scalar, tau)
 
     def _free_rows(self, bits: int) -> tuple[list[list[float]], int]:
@@ -518,7 +518,8 @@ class _ScalarForm:
     tau - B f in one call), the groups' directions R tau_k, B f, and a product of any (N, n) rows with
     an n-vector for the free-set pseudo-inverses of the greedy passes."""
 
-    __slots__ = ("directions", "finish", "in_bounds", "matvec", "ratio_move", "span_residual")
+    __slots__ = ("directions", "finish", "in_bounds", "matvec", "none_saturated", "ratio_move", "span_residual",
+                 "whole_groups")
 
     def __init__(self, g: _Geometry, mid: list[float], half: list[float], lo: list[float],
                  hi: list[float], healthy: list[bool]) -> None:
@@ -528,9 +529,13 @@ class _ScalarForm:
         achieved = [f"{a[i]} = {sum_of_products(row)}" for i, row in enumerate(linear_terms(g.B, f))]
         tests = [f"abs({x} - {m!r}) < {h!r}" if isfinite(h) else f"abs({x} - {m!r}) < 1e999"
                  for x, m, h in zip(f, mid, half, strict=True)]
-        self.in_bounds: Callable[[list[float]], tuple[list[float], list[float], list[float]] | None] = \
-            compile_function("in_bounds", ["tau"], [
-                unpack(t, "tau"), *forces, f"if not ({' and '.join(tests)}):", "    return None", *achieved,
+        self.none_saturated, self.whole_groups = [False] * N, [1.0] * len(g.groups)
+        # None: not strictly inside; False: tau·tau not finite (the square summed as `allocate`'s check)
+        self.in_bounds: Callable[[list[float]], _FastPath | Literal[False] | None] = compile_function(
+            "in_bounds", ["tau"], [
+                unpack(t, "tau"), f"square = {' + '.join(f'{x} * {x}' for x in t)}",
+                "if square - square != 0.0:", "    return False", *forces,
+                f"if not ({' and '.join(tests)}):", "    return None", *achieved,
                 f"return [{', '.join(f)}], [{', '.join(a)}], [{', '.join(map('{} - {}'.format, t, a))}]"])
         # the groups' directions d_k = R tau_k with d_k·d_k
         directions = [[sum_of_products(row) for row in linear_terms(g.R * m, t)] for m in g.members]
@@ -560,10 +565,11 @@ class _ScalarForm:
                 f"[{', '.join(saturated)}]"])
         x = [f"x{j}" for j in range(n)]
         p = [[f"p{i}_{j}" for j in range(n)] for i in range(N)]
-        rows = ", ".join(f"({', '.join(r)}{',' if n == 1 else ''})" for r in p)
+        targets = ", ".join(f"({', '.join(r)}{',' if n == 1 else ''})" for r in p)
         products = ", ".join(" + ".join(f"{r[j]} * {x[j]}" for j in range(n)) for r in p)
         self.matvec: Callable[[list[list[float]], list[float]], list[float]] = compile_function(
-            "matvec", ["rows", "x"], [unpack(x, "x"), f"{rows}{',' if N == 1 else ''} = rows", f"return [{products}]"])
+            "matvec", ["rows", "x"],
+            [unpack(x, "x"), f"{targets}{',' if N == 1 else ''} = rows", f"return [{products}]"])
         self.ratio_move = _ratio_move_with_runner_up(lo, hi)
 
 
