@@ -68,6 +68,7 @@ def measure(repeats: int = 20000, rounds: int = 5) -> list[dict]:
     ours = ThrusterAllocator(B, F_MIN, F_MAX, priority_groups=GROUPS)
     base = PseudoInverseAllocator(B, F_MIN, F_MAX)
     fast, sat = _inputs(ours, False), _inputs(ours, True)
+    fast_l, sat_l = [t.tolist() for t in fast], [t.tolist() for t in sat]
     P = np.linalg.pinv(B)
     curves = ThrustCurveSet([T200] * 8)
     mixed = [T200, ThrustCurve.from_table([-1, 0, 1], [-30.0, 0, 30.0])] * 4
@@ -80,6 +81,8 @@ def measure(repeats: int = 20000, rounds: int = 5) -> list[dict]:
     cases = [
         ("6x8 fast path (in bounds)", ours.allocate, fast, repeats),
         ("6x8 saturated, 2 priority groups", ours.allocate, sat, repeats),
+        ("6x8 fast path, scalar (allocate_lists)", ours.allocate_lists, fast_l, repeats),
+        ("6x8 saturated, scalar (allocate_lists)", ours.allocate_lists, sat_l, repeats),
         ("pinv + clip baseline (saturated)", base.allocate, sat, repeats),
         ("lsq_linear reference (saturated)",
          lambda t: lsq_linear(B, t, bounds=(F_MIN, F_MAX), method="bvls"), sat, max(50, repeats // 100)),

@@ -9,7 +9,9 @@ row alike) and that round's 90th percentile. The floor is a bare numpy P-control
 shape: τ = M K_p e + C ν, f = B⁺τ, clamp, finite check. "in bounds" needs no thruster at a bound;
 "saturated" sends a request the thrusters cannot make (two priority groups, greedy redistribution).
 ``--instructions N`` adds instructions per call counted by callgrind over N calls
-(tools/callgrind_segments.py), which the load of a shared machine does not move.
+(tools/callgrind_segments.py), which the load of a shared machine does not move. The issue's targets
+(TARGET lines, tools/bench_targets.py) are judged on the instruction ratios when they are counted, on the
+medians otherwise.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
 import callgrind_segments  # noqa: E402
+from bench_targets import report_target  # noqa: E402
 
 from gcs_bridge.core.actuation import ActuationChain  # noqa: E402
 from gcs_bridge.core.assembly import build_vehicle  # noqa: E402
@@ -113,9 +116,14 @@ def cases() -> tuple[dict[str, Callable[[], object]], list[str]]:
             chain.controller_state = state      # the same state every call (read back out of numpy each time)
             chain.step(ctl, sample, nu_d, None, DT_S)
 
+        forces = fused.step(ctl, sample, nu_d, None, DT_S).allocation.forces_N.tolist()
+        channels_of = fused._channels_of  # noqa: SLF001  (the curves and channels inside the fused step)
+        assert channels_of is not None
         parts: dict[str, Callable[[], object]] = {
             f"control step, {label}, fused (ActuationChain.step: law + allocation + curves + channels)":
                 lambda chain=fused, step=chain_step: step(chain),
+            f"  {label}: thrust curves + channels inside the fused step":
+                lambda f=forces, channels_of=channels_of: channels_of(f),
             f"control step, {label}, separate calls (ActuationChain fused=False)":
                 lambda chain=separate, step=chain_step: step(chain),
             f"control step, {label} (law + allocation)": full,
@@ -145,10 +153,37 @@ def main() -> None:
     report(timed, order, args.calls, args.rounds, args.instructions)
 
 
+TARGETS = (  # issue 12's rows: (row, the case measured, the target ratio to the floor)
+    ("control step, in bounds (ActuationChain.step)",
+     "control step, in bounds, fused (ActuationChain.step: law + allocation + curves + channels)", 3.0),
+    ("control step, saturated (ActuationChain.step)",
+     "control step, saturated, fused (ActuationChain.step: law + allocation + curves + channels)", 6.0),
+)
+CURVES_TARGET_US = 3.0
+CURVES_CASE = "  in bounds: thrust curves + channels inside the fused step"
+
+
+def report_targets(stats: dict[str, tuple[float, float]], counts: dict[str, float] | None, floor_name: str) -> None:
+    """One TARGET line per row of the issue's table this bench measures."""
+    for row, case, target in TARGETS:
+        if counts is not None:
+            ratio = counts[case] / counts[floor_name]
+            measured = f"{ratio:.1f}× ({counts[case] / 1e3:.0f} k instr)"
+            floor = f"{counts[floor_name] / 1e3:.0f} k instr"
+        else:
+            ratio = stats[case][0] / stats[floor_name][0]
+            measured, floor = f"{ratio:.1f}× median ({stats[case][0]:.1f} µs)", f"{stats[floor_name][0]:.1f} µs"
+        report_target(row, measured, floor, f"≤ {target:.0f}×", met=ratio <= target)
+    curves_us = stats[CURVES_CASE][0]
+    measured = f"+{curves_us:.1f} µs median" + (f" ({counts[CURVES_CASE] / 1e3:.0f} k instr)" if counts else "")
+    report_target("thrust curves, extra cost", measured, f"step {stats[TARGETS[0][1]][0]:.1f} µs median",
+                  f"≤ +{CURVES_TARGET_US:.0f} µs", met=curves_us <= CURVES_TARGET_US)
+
+
 def report(timed: dict[str, Callable[[], object]], order: list[str], calls: int, rounds: int,
            instruction_calls: int) -> None:
     """Print the markdown table: medians, p90, ratio to the floor (the first case), and with
-    ``instruction_calls`` the callgrind counts and their ratio."""
+    ``instruction_calls`` the callgrind counts and their ratio; then the TARGET lines."""
     counts = callgrind_segments.instructions_per_call(timed, instruction_calls) if instruction_calls else None
     stats = best_medians(timed, calls, rounds)
     floor_name = next(iter(timed))
@@ -165,6 +200,8 @@ def report(timed: dict[str, Callable[[], object]], order: list[str], calls: int,
         print(row)
     if instruction_calls and counts is None:
         print("\n(valgrind is not installed: no instruction counts)")
+    print()
+    report_targets(stats, counts, floor_name)
 
 
 if __name__ == "__main__":

@@ -189,7 +189,8 @@ class ActuationChain:
         self._state: ControllerState | None = controller.initial_state()
         self._state_lists: _StateLists | None = None
         self._all_integrating: BoolArray | None = None
-        self._fused_with: VelocityController | None = None   # the controller `fusable` last accepted
+        # the controller and actuation `fusable` last accepted
+        self._fused_with: tuple[VelocityController | None, Actuation | None] = (None, None)
         self._filter_gain: tuple[float, float, float] = (math.nan, math.nan, 0.0)  # cut-off, dt, α
         self._channels_of = None if actuation.curves is None else _straight_line_channels(
             actuation.curves, self._esc_index_l, self._direction_l)
@@ -218,9 +219,11 @@ class ActuationChain:
     def step(self, controller: VelocityController, sample: TelemetrySample, nu_d: Array, nu_d_dot: Array,
              dt: float) -> ControlResult:
         """One control period, armed: τ from the law, allocated, turned into channels."""
-        if self.fused and (controller is self._fused_with or self.fusable(controller)) and sample.nu.ndim == 1 \
-                and nu_d.ndim == 1 and (self._state_lists is not None or self.controller_state.z.ndim == 1):
-            self._fused_with = controller
+        fused_controller, fused_actuation = self._fused_with
+        if self.fused and sample.nu.ndim == 1 and nu_d.ndim == 1 and (
+                self._state_lists is not None or self.controller_state.z.ndim == 1) and (
+                (controller is fused_controller and self.actuation is fused_actuation) or self.fusable(controller)):
+            self._fused_with = (controller, self.actuation)
             return self._step_one(controller, sample, nu_d, nu_d_dot, dt)
         state = self.controller_state
         step = controller.compute(state, sample.nu, sample.R_NB, nu_d, nu_d_dot, dt)
