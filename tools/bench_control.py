@@ -160,6 +160,9 @@ TARGETS = (  # issue 12's rows: (row, the case measured, the target ratio to the
      "control step, saturated, fused (ActuationChain.step: law + allocation + curves + channels)", 6.0),
 )
 CURVES_TARGET_US = 3.0
+#: the floor's median on the quiet machine of issue 12's table, against which its +3 µs was set: on a
+#: loaded machine the curves' cost is judged as the same fraction of the floor measured in the run
+ISSUE_FLOOR_US = 4.7
 CURVES_CASE = "  in bounds: thrust curves + channels inside the fused step"
 
 
@@ -174,10 +177,13 @@ def report_targets(stats: dict[str, tuple[float, float]], counts: dict[str, floa
             ratio = stats[case][0] / stats[floor_name][0]
             measured, floor = f"{ratio:.1f}× median ({stats[case][0]:.1f} µs)", f"{stats[floor_name][0]:.1f} µs"
         report_target(row, measured, floor, f"≤ {target:.0f}×", met=ratio <= target)
-    curves_us = stats[CURVES_CASE][0]
-    measured = f"+{curves_us:.1f} µs median" + (f" ({counts[CURVES_CASE] / 1e3:.0f} k instr)" if counts else "")
-    report_target("thrust curves, extra cost", measured, f"step {stats[TARGETS[0][1]][0]:.1f} µs median",
-                  f"≤ +{CURVES_TARGET_US:.0f} µs", met=curves_us <= CURVES_TARGET_US)
+    curves_us, floor_us = stats[CURVES_CASE][0], stats[floor_name][0]
+    measured = f"+{curves_us:.1f} µs median = {curves_us / floor_us:.2f}× floor" + (
+        f" ({counts[CURVES_CASE] / 1e3:.0f} k instr)" if counts else "")
+    limit = CURVES_TARGET_US / ISSUE_FLOOR_US
+    report_target("thrust curves, extra cost", measured, f"{floor_us:.1f} µs median (issue: {ISSUE_FLOOR_US} µs)",
+                  f"≤ +{CURVES_TARGET_US:.0f} µs = {limit:.2f}× floor", met=curves_us <= CURVES_TARGET_US
+                  or curves_us / floor_us <= limit)
 
 
 def report(timed: dict[str, Callable[[], object]], order: list[str], calls: int, rounds: int,
