@@ -164,14 +164,16 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
     gcs_pending: list[list[bytes]] = [[] for _ in config.gcs_links]
 
     def emit(out: Outputs, now: float) -> None:
-        for data in (vehicle_codec.encode(event) for event in out.to_vehicle):
+        for event in out.to_vehicle:
+            data = vehicle_codec.encode(event)
             for link in vehicle_links:
                 link.send(data)
-        for command in out.actuator_commands:
-            if can_link is not None:
-                can_link.send_commands(command.channels.tolist(), command.armed, now)
-            if log is not None:
-                log.write(now, core, command)
+        if can_link is not None or log is not None:
+            for command in out.actuator_commands:
+                if can_link is not None:
+                    can_link.send_commands(command.channels.tolist(), command.armed, now)
+                if log is not None:
+                    log.write(now, core, command)
         for event in out.to_gcs:
             if isinstance(event, ev.SysStatus) and signing is not None:
                 # each link's own refusals, in the autopilot-specific error counters
@@ -261,13 +263,19 @@ async def run_service(params: VehicleParams, config: ServiceConfig, *, ready: as
         slower than the telemetry would otherwise answer each sample a full receive buffer late
         (~170 datagrams: 0.3 s at 500 Hz), which no feedback gain survives (docs/tuning.md)."""
         now = loop.time()
-        events = [e for d in (data, *vehicle_links[0].read_waiting()) for e in vehicle_codec.feed(d, now)]
-        newest = max((i for i, e in enumerate(events) if isinstance(e, ev.Odometry)), default=-1)
-        for i, event in enumerate(events):
-            if isinstance(event, ev.Odometry) and i != newest:
-                superseded[0] += 1
-                continue
-            feed_vehicle(event, now)
+        waiting = vehicle_links[0].read_waiting()
+        events = vehicle_codec.feed(data, now)
+        for queued in waiting:
+            events += vehicle_codec.feed(queued, now)
+        if len(events) == 1:                             # the datagram of one sample: the usual case
+            feed_vehicle(events[0], now)
+        else:
+            newest = max((i for i, e in enumerate(events) if isinstance(e, ev.Odometry)), default=-1)
+            for i, event in enumerate(events):
+                if isinstance(event, ev.Odometry) and i != newest:
+                    superseded[0] += 1
+                    continue
+                feed_vehicle(event, now)
         after_event()                                    # ... then what goes to the GCS
 
     def feed_vehicle(event: ev.MavlinkEvent, now: float) -> None:

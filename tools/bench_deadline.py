@@ -9,6 +9,10 @@ collector as it comes and once with ``gc.freeze()`` once started (start-up's obj
 sent at each rate from a busy-waiting sender; a reply that comes after the next sample is late. A bare
 asyncio UDP echo, paced the same way in the same run, counts the stalls that are the machine's, not the
 bridge's. 127.0.0.1 only.
+
+The machine's stalls are counted apart: the bridge's late replies *in excess of* the echo's stalls in the
+same run, at the same pacing, are its own (``max(0, late - echo stalls)``); the target rows are the
+collector-as-it-comes rows (what `gcs-bridge run` does). The bridge runs disarmed (no GCS arms it).
 """
 
 from __future__ import annotations
@@ -25,7 +29,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
-from bench_latency import ECHO_SERVER, free_port, odometry_probe, round_trips  # noqa: E402
+from bench_latency import ECHO_SERVER, free_port, odometry_probe, probe_socket, round_trips  # noqa: E402
+from bench_targets import report_target  # noqa: E402
 
 BRIDGE = """
 import asyncio, gc, sys, time
@@ -72,6 +77,8 @@ def main() -> int:
 
     echo_port = free_port()
     echo = subprocess.Popen([sys.executable, "-c", ECHO_SERVER, str(echo_port)])
+    echo_sock = probe_socket()
+    targets: dict[int, tuple[int, int]] = {}
     print("| bridge | rate | late replies (after the next sample) | p50 / p99 / max µs | echo floor stalls "
           "(same pacing) | GC runs gen0/1/2 | longest GC pause gen0/1/2 µs |\n|---|---|---|---|---|---|---|")
     try:
@@ -84,11 +91,15 @@ def main() -> int:
                                       stderr=subprocess.DEVNULL, text=True)
             time.sleep(2.5)
             rows = []
+            bridge_sock = probe_socket()     # one vehicle address, as a real vehicle has
             for rate in rates:
-                round_trips(vehicle_port, payloads[:200], 1.0 / rate, is_answer)          # warm-up
-                lat, late = round_trips(vehicle_port, payloads, 1.0 / rate, is_answer)
-                _, echo_late = round_trips(echo_port, payloads, 1.0 / rate, lambda d, k: True)
+                round_trips(vehicle_port, payloads[:200], 1.0 / rate, is_answer, sock=bridge_sock)   # warm-up
+                lat, late = round_trips(vehicle_port, payloads, 1.0 / rate, is_answer, sock=bridge_sock)
+                _, echo_late = round_trips(echo_port, payloads, 1.0 / rate, lambda d, k: True, sock=echo_sock)
                 rows.append((rate, late, lat, echo_late))
+                if not freeze:
+                    targets[rate] = (late, echo_late)
+            bridge_sock.close()
             out, _ = bridge.communicate(timeout=duration + 30)
             gc_counts = out.split()
             for rate, late, lat, echo_late in rows:
@@ -97,8 +108,16 @@ def main() -> int:
                       f"{lat.max() if len(lat) else float('nan'):.0f} | {echo_late} of {n} | "
                       f"{'/'.join(gc_counts[:3])} | {'/'.join(gc_counts[3:6])} |", flush=True)
     finally:
+        echo_sock.close()
         echo.terminate()
         echo.wait(5)
+    for rate, allowed, target in ((1000, 0, "0 (echo stalls counted apart)"), (2000, n // 100, "≤ 1 %")):
+        if rate not in targets:
+            continue
+        late, echo_late = targets[rate]
+        own = max(0, late - echo_late)
+        report_target(f"sustained {rate // 1000} kHz, late replies", f"{late} of {n} ({own} beyond the echo's)",
+                      f"echo floor {echo_late} stalls, same pacing", target, met=own <= allowed)
     return 0
 
 

@@ -1,6 +1,8 @@
 """Loopback latency of the bridge: one telemetry datagram (ODOMETRY) in -> the actuator datagram
 (HIL_ACTUATOR_CONTROLS) answering it out, against a bare asyncio UDP echo measured in the same run,
 and the highest telemetry rate the bridge answers with no missed deadline (reply before the next sample).
+The bridge runs disarmed (no GCS arms it): the reply is the zero command, so this measures the datagram
+path without the control step (tools/bench_datagram.py and bench_control.py measure that).
 
     python tools/bench_latency.py [--samples 2000]
 """
@@ -19,10 +21,14 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tools"))
+
+from bench_targets import report_target  # noqa: E402
 
 from protocols.mavlink import events as ev  # noqa: E402
 from protocols.mavlink.codec import MavlinkCodec  # noqa: E402
 
+BRIDGE_ROW = "bridge: ODOMETRY in -> HIL_ACTUATOR_CONTROLS out"
 ECHO_SERVER = """
 import asyncio, sys
 class Echo(asyncio.DatagramProtocol):
@@ -48,11 +54,22 @@ def _odometry(codec: MavlinkCodec, k: int) -> bytes:
                                     angular_velocity_rad_s=(0, 0, 0)))
 
 
-def round_trips(port: int, payloads: list[bytes], period_s: float, answer, timeout_s: float = 0.05):
-    """Send each payload at ``period_s`` and time the reply that ``answer(data, k)`` accepts. Returns
-    (latencies in µs, missed deadlines)."""
+def probe_socket() -> socket.socket:
+    """The prober's socket. One for every round against a process: a vehicle has one address, and the
+    bridge's ``udpin`` sends to every peer seen within 5 s (a new socket per round would double its sends)."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
+    return sock
+
+
+def round_trips(port: int, payloads: list[bytes], period_s: float, answer, timeout_s: float = 0.05,
+                sock: socket.socket | None = None):
+    """Send each payload at ``period_s`` and time the reply that ``answer(data, k)`` accepts (timed when it
+    arrives, before ``answer`` looks at it, as the echo's replies are). Returns (latencies in µs, missed
+    deadlines)."""
+    own = sock is None
+    if sock is None:
+        sock = probe_socket()
     sock.settimeout(timeout_s)
     latencies, missed = [], 0
     next_t = time.perf_counter()
@@ -68,16 +85,31 @@ def round_trips(port: int, payloads: list[bytes], period_s: float, answer, timeo
                 reply = sock.recv(65536)
             except TimeoutError:
                 break
+            t1 = time.perf_counter_ns()
             if answer(reply, k):
-                t1 = time.perf_counter_ns()
                 latencies.append((t1 - t0) / 1e3)
                 missed += t1 > deadline
                 got = True
         if not got:
             missed += 1
         next_t += period_s
-    sock.close()
+    if own:
+        sock.close()
+    else:
+        _drain(sock)
     return np.array(latencies), missed
+
+
+def _drain(sock: socket.socket) -> None:
+    """Drop replies that came after their round's timeout, so that the next round starts clean."""
+    sock.setblocking(False)
+    try:
+        while True:
+            sock.recv(65536)
+    except (BlockingIOError, InterruptedError):
+        pass
+    finally:
+        sock.setblocking(True)
 
 
 def odometry_probe(n: int) -> tuple[list[bytes], Callable[[bytes, int], bool]]:
@@ -105,6 +137,7 @@ def main() -> None:
                                "configs/vehicles/bluerov2_heavy.toml", "--vehicle-link",
                                f"udpin:127.0.0.1:{vehicle_port}", "--gcs", f"udpout:127.0.0.1:{gcs_port}"],
                               cwd=ROOT, stderr=subprocess.DEVNULL)]
+    socks: dict[str, socket.socket] = {}
     try:
         time.sleep(2.0)
         payloads, is_answer = odometry_probe(n)
@@ -112,19 +145,28 @@ def main() -> None:
         print("| path | p50 µs | p99 µs | max µs |\n|---|---|---|---|")
         results = {}
         for name, port, answer in (("bare asyncio UDP echo", echo_port, lambda d, k: True),
-                                   ("bridge: ODOMETRY in -> HIL_ACTUATOR_CONTROLS out", vehicle_port, is_answer)):
-            round_trips(port, payloads[:200], 0.002, answer)          # warm-up
-            lat, _ = round_trips(port, payloads, 0.002, answer)
+                                   (BRIDGE_ROW, vehicle_port, is_answer)):
+            sock = socks[name] = probe_socket()
+            round_trips(port, payloads[:200], 0.002, answer, sock=sock)          # warm-up
+            lat, _ = round_trips(port, payloads, 0.002, answer, sock=sock)
             results[name] = lat
             print(f"| {name} | {np.percentile(lat, 50):.0f} | {np.percentile(lat, 99):.0f} | {lat.max():.0f} |")
-        echo, bridge = results["bare asyncio UDP echo"], results["bridge: ODOMETRY in -> HIL_ACTUATOR_CONTROLS out"]
-        print(f"\nratio to the echo floor: p50 {np.percentile(bridge, 50) / np.percentile(echo, 50):.1f}x, "
-              f"p99 {np.percentile(bridge, 99) / np.percentile(echo, 99):.1f}x")
+        echo_p50, echo_p99 = np.percentile(results["bare asyncio UDP echo"], [50, 99])
+        bridge_p50, bridge_p99 = np.percentile(results[BRIDGE_ROW], [50, 99])
+        print(f"\nratio to the echo floor: p50 {bridge_p50 / echo_p50:.1f}x, p99 {bridge_p99 / echo_p99:.1f}x")
         print("\n| telemetry rate | answered | missed deadlines (reply after the next sample) |\n|---|---|---|")
         for rate in (200, 400, 1000, 2000):
-            lat, missed = round_trips(vehicle_port, payloads[: min(n, rate * 3)], 1.0 / rate, is_answer)
+            lat, missed = round_trips(vehicle_port, payloads[: min(n, rate * 3)], 1.0 / rate, is_answer,
+                                      sock=socks[BRIDGE_ROW])
             print(f"| {rate} Hz | {len(lat)} | {missed} |")
+        for stat, bridge_us, echo_us, factor in (("p50", bridge_p50, echo_p50, 1.5),
+                                                 ("p99", bridge_p99, echo_p99, 2.0)):
+            report_target(f"loopback ODOMETRY → HIL_ACTUATOR_CONTROLS, {stat}",
+                          f"{bridge_us / echo_us:.1f}× ({bridge_us:.0f} µs)", f"{echo_us:.0f} µs echo {stat}",
+                          f"≤ {factor:g}×", met=bool(bridge_us <= factor * echo_us))
     finally:
+        for sock in socks.values():
+            sock.close()
         for p in procs:
             p.terminate()
             p.wait(5)

@@ -156,7 +156,7 @@ class BridgeCore:
         self.actuation = ActuationChain(params, setup.actuation, self.parameters.controller)
         self._encoder = encoder_for(self.config.output, channels_used(params, self.n_dof))
         self._setpoints = SetpointStreamData(model.reduce, params.derivative_cutoff_hz)
-        self._telemetry_reader = TelemetryReader(model.reduce)
+        self._telemetry_reader = TelemetryReader(model.reduce, all_dofs=tuple(model.dof_indices) == tuple(range(6)))
         self._statustexts = StatusTexts(self.config.statustext_min_interval_s)
         self._streams = MessageStreams(StreamDefaults(
             telemetry_period_s=self.config.forward_period_s, sys_status_period_s=self.config.heartbeat_period_s,

@@ -77,8 +77,8 @@ class Intake:
 class SetpointStreamData:
     """The numbers of the setpoint stream; the caller says which `SetpointStream` state it is in."""
 
-    __slots__ = ("_derivative_cutoff_hz", "_reduce", "feed_forward", "lost_at_s", "rate_clock", "rate_intervals_s",
-                 "rate_stamps_s", "received_s", "twist", "twist_at_loss", "twist_rate")
+    __slots__ = ("_derivative_cutoff_hz", "_reduce", "_reduced", "feed_forward", "lost_at_s", "rate_clock",
+                 "rate_intervals_s", "rate_stamps_s", "received_s", "twist", "twist_at_loss", "twist_rate")
 
     def __init__(self, reduce: Reduce, derivative_cutoff_hz: float) -> None:
         self._reduce = reduce
@@ -92,6 +92,9 @@ class SetpointStreamData:
         self.rate_intervals_s = np.full(6, np.nan)   # per component: the interval its rate was last taken over
         self.lost_at_s: float | None = None       # when the stream was declared lost
         self.twist_at_loss: Array = _ZERO6
+        # the last (6-DOF vector, its controlled DOFs) per held vector: the twist and its rate change at the
+        # setpoint rate, but are read at every control step
+        self._reduced: dict[str, tuple[Array, Array]] = {}
 
     def accept(self, cmd: TwistCommand | RatesCommand | ManualTwist, limit: Array, stream: SetpointStream,
                now: float, vehicle_clock_s: float | None = None) -> Intake:
@@ -187,7 +190,7 @@ class SetpointStreamData:
         """ν_d for the controlled DOFs: the latest setpoint, held between setpoints (extrapolating along
         ν̇_d would overshoot every step command), ramped to zero after a loss."""
         if stream is SetpointStream.LIVE:
-            return self._reduce(self.twist)
+            return self._held_reduced("twist", self.twist)
         if stream is SetpointStream.RAMPING:
             return self._reduce(self.twist_at_loss * self.ramp_factor(now, ramp_s))
         return self._reduce(_ZERO6)
@@ -195,10 +198,20 @@ class SetpointStreamData:
     def nu_d_dot(self, stream: SetpointStream, ramp_s: float) -> Array:
         """ν̇_d for the controlled DOFs: the GCS's feed-forward when it sent one, else the stream's rate."""
         if stream is SetpointStream.LIVE:
-            return self.feed_forward if self.feed_forward is not None else self._reduce(self.twist_rate)
+            return self.feed_forward if self.feed_forward is not None else self._held_reduced("rate", self.twist_rate)
         if stream is SetpointStream.RAMPING and ramp_s > 0:
             return self._reduce(-self.twist_at_loss / ramp_s)
         return self._reduce(_ZERO6)
+
+    def _held_reduced(self, name: str, full: Array) -> Array:
+        """``reduce(full)`` for a held vector, computed once per vector (read-only: it is handed out again)."""
+        cached = self._reduced.get(name)
+        if cached is not None and cached[0] is full:
+            return cached[1]
+        reduced = self._reduce(full)
+        reduced.flags.writeable = False
+        self._reduced[name] = (full, reduced)
+        return reduced
 
 
 __all__ = ["MIN_RATE_INTERVAL_S", "RATE_COMPONENTS", "STALE_RATE_INTERVALS", "TWIST_COMPONENTS", "Intake",

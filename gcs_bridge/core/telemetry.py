@@ -46,9 +46,10 @@ class TelemetrySample:
 def rotation_from_unit_quaternion(n: float, e1: float, e2: float, e3: float) -> Array:
     """`gcs_bridge.model.kinematics.rotation_from_quaternion` for one quaternion, in scalar arithmetic:
     the same operations in the same order (equal to the last bit), without numpy's per-element cost."""
-    return np.array([[1 - 2 * (e2 * e2 + e3 * e3), 2 * (e1 * e2 - e3 * n), 2 * (e1 * e3 + e2 * n)],
-                     [2 * (e1 * e2 + e3 * n), 1 - 2 * (e1 * e1 + e3 * e3), 2 * (e2 * e3 - e1 * n)],
-                     [2 * (e1 * e3 - e2 * n), 2 * (e2 * e3 + e1 * n), 1 - 2 * (e1 * e1 + e2 * e2)]])
+    # one flat list reshaped: numpy builds it faster than from nested lists
+    return np.array([1 - 2 * (e2 * e2 + e3 * e3), 2 * (e1 * e2 - e3 * n), 2 * (e1 * e3 + e2 * n),
+                     2 * (e1 * e2 + e3 * n), 1 - 2 * (e1 * e1 + e3 * e3), 2 * (e2 * e3 - e1 * n),
+                     2 * (e1 * e3 - e2 * n), 2 * (e2 * e3 + e1 * n), 1 - 2 * (e1 * e1 + e2 * e2)]).reshape(3, 3)
 
 
 def rotation_from_euler_zyx(phi: float, theta: float, psi: float) -> Array:
@@ -76,10 +77,12 @@ class Rejected(Enum):
 class TelemetryReader:
     """Turns telemetry events into samples; remembers the last attitude for the fallback."""
 
-    __slots__ = ("_attitude", "_odometry_seen", "_reduce")
+    __slots__ = ("_attitude", "_all_dofs", "_odometry_seen", "_reduce")
 
-    def __init__(self, reduce: Reduce) -> None:
+    def __init__(self, reduce: Reduce, *, all_dofs: bool = False) -> None:
+        """``all_dofs``: ``reduce`` keeps all six DOFs in order (a copy), so a fresh 6-vector is used as it is."""
         self._reduce = reduce
+        self._all_dofs = all_dofs
         self._attitude: tuple[Array, Array] | None = None   # (R_NB, body rates) of the last ATTITUDE*
         self._odometry_seen = False
 
@@ -112,8 +115,9 @@ class TelemetryReader:
 
     def _odometry(self, event: ev.Odometry, now: float) -> TelemetrySample | Rejected:
         # the codec already drops events with non-finite fields; this guards in-process callers
-        if not (math.isfinite(sum(event.q)) and math.isfinite(sum(event.velocity_m_s))
-                and math.isfinite(sum(event.angular_velocity_rad_s))):
+        isfinite = math.isfinite
+        velocity, rates = event.velocity_m_s, event.angular_velocity_rad_s
+        if not (isfinite(sum(event.q)) and isfinite(sum(velocity)) and isfinite(sum(rates))):
             return Rejected.INVALID
         q = np.asarray(event.q, dtype=float)
         norm = _norm(q)
@@ -122,15 +126,15 @@ class TelemetryReader:
         n, e1, e2, e3 = q.tolist()
         R = rotation_from_unit_quaternion(n / norm, e1 / norm, e2 / norm, e3 / norm)
         if event.child_frame_id in _BODY_FRAMES:
-            nu_full = np.array((*event.velocity_m_s, *event.angular_velocity_rad_s), dtype=float)
+            nu_full = np.array((*velocity, *rates), dtype=float)
             v_N = R @ nu_full[:3]
         else:
-            v_N = np.asarray(event.velocity_m_s, dtype=float)
-            nu_full = np.concatenate([R.T @ v_N, np.asarray(event.angular_velocity_rad_s, dtype=float)])
+            v_N = np.asarray(velocity, dtype=float)
+            nu_full = np.concatenate([R.T @ v_N, np.asarray(rates, dtype=float)])
         self._odometry_seen = True
         p = event.position_m
-        p_N = np.asarray(p, dtype=float) if event.frame_id == MavFrame.LOCAL_NED and math.isfinite(sum(p)) else None
-        return TelemetrySample(event.time_usec, self._reduce(nu_full), R, now, v_N, p_N)
+        p_N = np.asarray(p, dtype=float) if event.frame_id == MavFrame.LOCAL_NED and isfinite(sum(p)) else None
+        return TelemetrySample(event.time_usec, nu_full if self._all_dofs else self._reduce(nu_full), R, now, v_N, p_N)
 
 
 __all__ = ["Rejected", "TelemetryReader", "TelemetrySample"]

@@ -14,6 +14,7 @@ to those names (reset the integrator, zero the thrusters, tell the GCS) and to n
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -222,6 +223,7 @@ class Step:
         return name in self.fired
 
 
+@functools.cache   # pure and over a finite domain (96 states x 16 triggers); every telemetry sample fires one
 def apply(state: VehicleState, trigger: Trigger) -> Step:
     """Fire ``trigger``: at most one row per part (guards are judged on the state *before* the trigger)."""
     arming, mode, telemetry, setpoint = state.arming, state.mode, state.telemetry, state.setpoint
