@@ -1,13 +1,15 @@
 """Where one telemetry datagram's time goes in the bridge, part by part (µs, median of single calls), and
 what one SET_POSITION_TARGET_LOCAL_NED costs; beside them a plain-CPython floor of the same work shape.
 
-    python tools/bench_datagram.py [--n 5000]
+    python tools/bench_datagram.py [--n 5000] [--instructions 300]
 
 The core is armed in OFFBOARD with a live velocity setpoint (the law runs), BlueROV2 Heavy (6 DOF x 8
 thrusters). Parts: decode (the codec's ``feed`` of the ODOMETRY datagram, and inside it pymavlink's parser
 or the fast path, event building, the non-finite check), ``on_vehicle`` (telemetry read, the control step of
 `ActuationChain.step`: law + allocation + advance + channels, the encoder), the reply encode, and the whole
 datagram. The shell's own work (socket wake-up, ``sendto``) is measured by tools/bench_latency.py.
+``--instructions N`` adds callgrind instruction counts per call over N calls (tools/callgrind_segments.py:
+steady under load, where the medians are not), with the bridge's work outside the control step.
 """
 
 from __future__ import annotations
@@ -24,11 +26,14 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tools"))
+
+import callgrind_segments  # noqa: E402
 
 from gcs_bridge.core.actuation import HilEncoder  # noqa: E402
 from gcs_bridge.core.assembly import build_vehicle  # noqa: E402
 from gcs_bridge.core.bridge import BridgeCore  # noqa: E402
-from gcs_bridge.core.telemetry import TelemetryReader  # noqa: E402
+from gcs_bridge.core.telemetry import Rejected, TelemetryReader  # noqa: E402
 from gcs_bridge.testing import vehicle_params  # noqa: E402
 from protocols.mavlink import events as ev  # noqa: E402
 from protocols.mavlink import fast_path  # noqa: E402
@@ -102,7 +107,12 @@ def floor_datagram(datagram: bytes) -> Callable[[], object]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=5000)
+    parser.add_argument("--instructions", type=int, default=0, metavar="CALLS",
+                        help="only count instructions per call under callgrind over CALLS calls")
     args = parser.parse_args()
+    if args.instructions:
+        instruction_counts(args.instructions)
+        return
     n = args.n
     sim = MavlinkCodec(1, 1)
     datagrams = [sim.encode(odometry(k)) for k in range(n * 4)]
@@ -202,6 +212,62 @@ def main() -> None:
     print("| part | median µs |\n|---|---|")
     for name, us in rows:
         print(f"| {name} | {us:.1f} |")
+
+
+def instruction_counts(calls: int) -> None:
+    """Instructions per call of the parts of one ODOMETRY datagram through the bridge (armed, the law in
+    the loop, and disarmed) and what the bridge does outside the control step."""
+    sim = MavlinkCodec(1, 1)
+    datagrams = [sim.encode(odometry(k)) for k in range(calls + 100)]
+    events = [odometry(k) for k in range(calls + 100)]
+    core, gcs, setpoint = armed_core()
+    disarmed = BridgeCore(vehicle_params("bluerov2_heavy"))
+    sp_frame = gcs.encode(setpoint)
+    state = {"k": 0, "now": 0.0, "disarmed_k": 0}
+
+    def on_vehicle_armed() -> object:
+        state["k"] += 1
+        state["now"] += 0.001           # 1 kHz telemetry: the setpoint (1 s timeout) stays live for 500 calls
+        if state["k"] % 500 == 0:
+            for received in MavlinkCodec(1, 1).feed(sp_frame, state["now"]):
+                core.on_gcs(received, state["now"])
+        return core.on_vehicle(events[state["k"] % len(events)], state["now"])
+
+    def on_vehicle_disarmed() -> object:
+        state["disarmed_k"] += 1
+        return disarmed.on_vehicle(events[state["disarmed_k"] % len(events)], state["disarmed_k"] * 0.001)
+
+    decode_codec, reply_codec = MavlinkCodec(1, 1), MavlinkCodec(1, 1)
+    sample = TelemetryReader(build_vehicle(core.params).model.reduce).read(events[0], 0.0)
+    assert not isinstance(sample, Rejected) and sample is not None
+    chain, controller = core.actuation, core.parameters.controller
+    nu_d = np.array([0.3, 0.1, 0.0, 0.0, 0.0, 0.1])
+    nu_d_dot = np.zeros(6)
+    saved = chain.controller_state
+
+    def control_step() -> object:
+        result = chain.step(controller, sample, nu_d, nu_d_dot, 0.01)
+        chain.controller_state = saved
+        return result
+
+    [reply] = HilEncoder().encode(control_step().command)
+    cases: dict[str, Callable[[], object]] = {
+        "decode: codec.feed of the ODOMETRY datagram": lambda: decode_codec.feed(datagrams[3], 0.0),
+        "on_vehicle, armed (law in the loop)": on_vehicle_armed,
+        "  ActuationChain.step (the control step)": control_step,
+        "on_vehicle, disarmed": on_vehicle_disarmed,
+        "reply encode (HIL_ACTUATOR_CONTROLS -> bytes)": lambda: reply_codec.encode(reply),
+        "next_tick_s (asked after every datagram)": core.next_tick_s,
+    }
+    counts = callgrind_segments.instructions_per_call(cases, calls)
+    if counts is None:
+        print("valgrind is not installed: no instruction counts")
+        return
+    print("| part | instructions per call |\n|---|---|")
+    for name, count in counts.items():
+        print(f"| {name} | {count / 1e3:.1f} k |")
+    outside = counts["on_vehicle, armed (law in the loop)"] - counts["  ActuationChain.step (the control step)"]
+    print(f"| on_vehicle, armed, outside the control step | {outside / 1e3:.1f} k |")
 
 
 if __name__ == "__main__":

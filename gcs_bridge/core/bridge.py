@@ -93,7 +93,7 @@ def _first_reading(since: float, span_s: float, strict: bool) -> float:
     return now
 
 
-@dataclass
+@dataclass(slots=True)
 class Outputs:
     """What one call produced: events for the GCS and the vehicle links, the actuator commands decided
     (also when the output back-end is not MAVLink), and whether a setpoint was accepted."""
@@ -168,6 +168,7 @@ class BridgeCore:
         self._last_command: ActuatorCommand | None = None    # what was last sent, and when
         self._last_command_s: float | None = None
         self._last_heartbeat_s: float | None = None
+        self._floor_span_s = 1.0 / self.config.floor_rate_hz - CLOCK_EPS_S   # the command floor's re-send period
         self._max_twist_full = self._full_limits()
         self.operator = OperatorControl(self.config.system_id, self.config.gcs_loss_timeout_s)
         self._gcs_lost_s: float | None = None       # when the owner's link was lost (GCS-loss failsafe running)
@@ -678,27 +679,41 @@ class BridgeCore:
         event and tick, sends every heartbeat, status message, failsafe and command-floor re-send when it is
         due, without ticking in between; a tick before this time finds nothing to do."""
         state, s = self.state, self.settings
+        # each deadline is the first reading at or after ``since + span`` (`_first_reading`), so a candidate
+        # whose plain sum is not earlier than the earliest so far cannot win and is not refined; the floor,
+        # usually the earliest, goes first
         due = math.inf
-        received = self._setpoints.received_s
-        if state.setpoint is vs.SetpointStream.LIVE and received is not None:    # `expired`: strictly later
-            due = _first_reading(received, self._stream_timeout_s(), True)
         tel, last = self._telemetry, self._last_command
         if tel is not None:
             live = state.telemetry_live
+            since = self._last_command_s
+            if last is not None and since is not None and (not state.armed or not live or last.armed):
+                due = _first_reading(since, self._floor_span_s, False)
             if live:
-                due = min(due, _first_reading(tel.received_s, s.telemetry_timeout_s, True))
-            if last is not None and self._last_command_s is not None and (not state.armed or not live or last.armed):
-                due = min(due, _first_reading(self._last_command_s, 1.0 / self.config.floor_rate_hz - CLOCK_EPS_S,
-                                              False))
-        if self._last_heartbeat_s is None:
+                since, span = tel.received_s, s.telemetry_timeout_s
+                if since + span < due:
+                    due = min(due, _first_reading(since, span, True))
+        received = self._setpoints.received_s
+        if state.setpoint is vs.SetpointStream.LIVE and received is not None:    # `expired`: strictly later
+            span = self._stream_timeout_s()
+            if received + span < due:
+                due = min(due, _first_reading(received, span, True))
+        since = self._last_heartbeat_s
+        if since is None:
             return -math.inf
-        due = min(due, _first_reading(self._last_heartbeat_s, self.config.heartbeat_period_s - CLOCK_EPS_S, False))
+        span = self.config.heartbeat_period_s - CLOCK_EPS_S
+        if since + span < due:
+            due = min(due, _first_reading(since, span, False))
         due = min(due, self._streams.earliest_due_s(self._TICK_STREAMS))
         owner = self.operator.owner
         if owner is not None:
-            due = min(due, _first_reading(owner.heard_s, self.operator.loss_timeout_s, True))
+            since, span = owner.heard_s, self.operator.loss_timeout_s
+            if since + span < due:
+                due = min(due, _first_reading(since, span, True))
         elif self._gcs_lost_s is not None:
-            due = min(due, _first_reading(self._gcs_lost_s, self.config.gcs_loss_disarm_s, False))
+            since, span = self._gcs_lost_s, self.config.gcs_loss_disarm_s
+            if since + span < due:
+                due = min(due, _first_reading(since, span, False))
         return due
 
     def _check_gcs_loss(self, now: float, out: Outputs) -> None:

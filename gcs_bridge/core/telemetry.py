@@ -77,7 +77,7 @@ class Rejected(Enum):
 class TelemetryReader:
     """Turns telemetry events into samples; remembers the last attitude for the fallback."""
 
-    __slots__ = ("_attitude", "_all_dofs", "_odometry_seen", "_reduce")
+    __slots__ = ("_all_dofs", "_attitude", "_odometry_seen", "_reduce")
 
     def __init__(self, reduce: Reduce, *, all_dofs: bool = False) -> None:
         """``all_dofs``: ``reduce`` keeps all six DOFs in order (a copy), so a fresh 6-vector is used as it is."""
