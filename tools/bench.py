@@ -57,7 +57,7 @@ BENCH_SCRIPTS: list[tuple[str, str, list[str], list[str]]] = [
 ]
 BENCH_SCRIPTS += WIRE_BENCHES
 INSTRUCTION_CALLS = {"bench_control.py": "300", "bench_simulator.py": "300", "bench_pair.py": "20",
-                     "bench_startup.py": "1"}
+                     "bench_startup.py": "1", "bench_datagram.py": "300"}
 
 
 def run_script(title: str, script: str, args: list[str]) -> list[tuple[str, ...]]:
