@@ -19,6 +19,7 @@ from scipy.signal import savgol_filter
 from gcs_bridge.identification.estimator import ActuatorModel, actuator_response, segments_of
 from gcs_bridge.identification.flight_log import FlightLog
 from gcs_bridge.model import VehicleModel
+from gcs_bridge.model.batch_plant import BatchPlant
 
 Array = NDArray[np.float64]
 
@@ -43,13 +44,18 @@ class SimulatedStretch:
         return out
 
 
+def _start_velocity(nu_measured: Array) -> Array:
+    """ν̂₀: the measured ν at the start, smoothed (a quadratic Savitzky–Golay fit over up to 11 samples)."""
+    window = min(len(nu_measured) - (1 - len(nu_measured) % 2), 11)
+    start = savgol_filter(nu_measured[:window], window, 2, axis=0)[0] if window >= 5 else nu_measured[0]
+    return np.array(start, dtype=float)
+
+
 def simulate_velocity(model: VehicleModel, stretch_t: Array, nu_measured: Array, R_NB: Array, tau: Array) -> Array:
     """ν̂ (T, n) from ν̂₀ = the smoothed measured ν at the start, τ (T, n) held over each sample."""
     dt = float(np.median(np.diff(stretch_t)))
-    window = min(len(nu_measured) - (1 - len(nu_measured) % 2), 11)
-    start = savgol_filter(nu_measured[:window], window, 2, axis=0)[0] if window >= 5 else nu_measured[0]
     out = np.empty_like(nu_measured)
-    nu = np.array(start, dtype=float)
+    nu = _start_velocity(nu_measured)
     for k in range(len(stretch_t)):
         out[k] = nu
         R, u = R_NB[k], tau[k]
@@ -68,15 +74,59 @@ def simulate_velocity(model: VehicleModel, stretch_t: Array, nu_measured: Array,
     return out
 
 
+def simulate_velocities(model: VehicleModel, stretches: Sequence[tuple[Array, Array, Array, Array]]) -> list[Array]:
+    """`simulate_velocity` of every stretch (t_s, ν measured, R_NB, τ), all integrated together as the
+    members of one `BatchPlant` (padded to the longest). A member past its end, or gone non-finite, is no
+    longer advanced (its ν is reset to zero each step and not recorded); its output is NaN after the
+    break, as there."""
+    b = len(stretches)
+    if b == 0:
+        return []
+    n = model.n_dof
+    lengths = np.array([len(t) for t, _, _, _ in stretches])
+    steps = int(lengths.max())
+    dt = np.array([float(np.median(np.diff(t))) for t, _, _, _ in stretches])
+    tau = np.zeros((steps, n, b))
+    down = np.zeros((steps, 3, b))
+    down[:, 2, :] = 1.0
+    for m, (_, _, R_NB, tau_m) in enumerate(stretches):
+        tau[:len(tau_m), :, m] = tau_m
+        down[:len(R_NB), :, m] = R_NB[:, 2, :]
+    nu = np.stack([_start_velocity(nu_m) for _, nu_m, _, _ in stretches], axis=1)
+    predicted = np.empty((steps, n, b))
+    broken_after = lengths.copy()            # the first sample that is NaN
+    live = np.ones(b, dtype=bool)
+    last_steps = {int(length) - 1 for length in lengths}
+    all_live = True
+    plant = BatchPlant.copies(model, b)
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k in range(steps):
+            predicted[k] = nu
+            plant.velocity_step(nu, down[k], tau[k], dt, out=nu)
+            if not np.isfinite(nu).all():
+                broke = live & ~np.all(np.isfinite(nu), axis=0)
+                broken_after[broke] = k + 1
+                live &= ~broke
+                all_live = False
+            if k in last_steps:
+                live &= k + 1 < lengths
+                all_live = False
+            if not all_live:
+                nu[:, ~live] = 0.0
+    out = []
+    for m, (_, nu_m, _, _) in enumerate(stretches):
+        member = np.array(predicted[:lengths[m], :, m], dtype=nu_m.dtype)
+        member[broken_after[m]:] = np.nan
+        out.append(member)
+    return out
+
+
 def validate(model: VehicleModel, logs: Sequence[FlightLog], actuator: ActuatorModel,
              min_length_s: float = 4.0) -> list[SimulatedStretch]:
     segments, dt = segments_of(logs, min_length_s)
-    out = []
-    for seg in segments:
-        tau = actuator_response(seg.tau, dt, actuator)
-        out.append(SimulatedStretch(seg.log, seg.t_s, seg.nu, simulate_velocity(model, seg.t_s, seg.nu, seg.R_NB,
-                                                                               tau)))
-    return out
+    stretches = [(seg.t_s, seg.nu, seg.R_NB, actuator_response(seg.tau, dt, actuator)) for seg in segments]
+    predicted = simulate_velocities(model, stretches)
+    return [SimulatedStretch(seg.log, seg.t_s, seg.nu, nu_hat) for seg, nu_hat in zip(segments, predicted, strict=True)]
 
 
 def fit_summary(stretches: Sequence[SimulatedStretch]) -> tuple[Array, Array]:
@@ -98,4 +148,4 @@ def split_holdout(log: FlightLog, fraction: float) -> tuple[FlightLog, FlightLog
     return log.window(0, k), log.window(k, len(log), f"{log.name} (held out)")
 
 
-__all__ = ["SimulatedStretch", "fit_summary", "simulate_velocity", "split_holdout", "validate"]
+__all__ = ["SimulatedStretch", "fit_summary", "simulate_velocities", "simulate_velocity", "split_holdout", "validate"]
