@@ -135,7 +135,6 @@ class _Work:
         self.stage = np.zeros((STATE_SIZE, b))   # its p_N rows are never read
         self.k = [np.empty((STATE_SIZE, b)) for _ in range(4)]
         self.norm = np.empty(b)
-        self.velocity_stage = np.empty((n, b))
         self.velocity_k = [np.empty((n, b)) for _ in range(4)]
 
 
@@ -244,18 +243,21 @@ class BatchPlant:
         down axis (3, B) and τ (n, B) held over the step; ``out`` may be ``nu``."""
         work = self._work_for(nu.shape[1])
         k1, k2, k3, k4 = work.velocity_k
-        stage = work.velocity_stage
+        stage = work.nu                      # each stage is formed where `_nu_dot` reads ν
+        work.rotation[:6] = 0.0
+        work.rotation[6:] = down             # held over the step: set once for the four stages
         half = 0.5 * np.asarray(dt, dtype=float)
-        self.acceleration(nu, down, tau, k1)
+        stage[...] = nu
+        self._nu_dot(work, tau, k1)
         np.multiply(half, k1, out=stage)
         stage += nu
-        self.acceleration(stage, down, tau, k2)
+        self._nu_dot(work, tau, k2)
         np.multiply(half, k2, out=stage)
         stage += nu
-        self.acceleration(stage, down, tau, k3)
+        self._nu_dot(work, tau, k3)
         np.multiply(dt, k3, out=stage)
         stage += nu
-        self.acceleration(stage, down, tau, k4)
+        self._nu_dot(work, tau, k4)
         # nu + dt/6 (k1 + 2 k2 + 2 k3 + k4), summed in that order
         k2 *= 2.0
         k2 += k1
