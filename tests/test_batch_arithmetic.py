@@ -12,9 +12,9 @@ import pytest
 from gcs_bridge.allocation import ThrustCurve
 from gcs_bridge.core.actuation import THRUST_RESOLUTION_N
 from gcs_bridge.model import load_vehicle
+from gcs_bridge.model.batch_plant import BandedStack, row_product_runs
 from gcs_bridge.model.plant import initial_state, step_plant
 from gcs_bridge.tuning.batch_curves import BatchThrustCurve
-from gcs_bridge.tuning.batch_plant import BandedStack, row_product_runs
 from gcs_bridge.tuning.sampled_loop import PlantCase, truth_plants
 from tests.conftest import ROOT
 

@@ -37,7 +37,7 @@ sys.path.insert(0, str(ROOT))
 import gcs_bridge.tuning.sampled_loop as sampled_loop  # noqa: E402
 from gcs_bridge.control import VelocityController  # noqa: E402
 from gcs_bridge.model import VehicleModel, VehicleParams, load_vehicle  # noqa: E402
-from gcs_bridge.tuning.batch_plant import BatchPlant  # noqa: E402
+from gcs_bridge.model.batch_plant import BatchPlant  # noqa: E402
 from gcs_bridge.tuning.sampled_loop import (  # noqa: E402
     LoopTiming,
     PlantCase,

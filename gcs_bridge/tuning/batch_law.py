@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs_bridge.control.law import LawOutput, VelocityLaw, reference_terms
-from gcs_bridge.tuning.batch_plant import BandedStack, RowProducts, coriolis_weights, drag_weights, row_product_runs
+from gcs_bridge.model.batch_plant import BandedStack, RowProducts, coriolis_weights, drag_weights, row_product_runs
 
 Array = NDArray[np.float64]
 IndexArray = NDArray[np.intp]

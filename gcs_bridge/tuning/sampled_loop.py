@@ -42,11 +42,11 @@ from gcs_bridge.control.rate_filter import first_order_gain
 from gcs_bridge.core.actuation import THRUST_RESOLUTION_N
 from gcs_bridge.core.assembly import make_controller
 from gcs_bridge.model import VehicleModel, VehicleParams
+from gcs_bridge.model.batch_plant import BatchPlant
 from gcs_bridge.model.effectiveness import effectiveness_matrix
 from gcs_bridge.model.plant import NU, Q_NB, STATE_SIZE, attitude_matrix, step_plant
 from gcs_bridge.tuning.batch_curves import BatchThrustCurve
 from gcs_bridge.tuning.batch_law import BatchLaw
-from gcs_bridge.tuning.batch_plant import BatchPlant
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -100,7 +100,7 @@ NOMINAL = PlantCase("nominal")
 class _PlantBatch(VehicleModel):
     """A batch of truth plants that differ from ``nominal`` only by the scales of `PlantCase`.
 
-    ν̇ and the RK4 steps are `BatchPlant`'s (gcs_bridge/tuning/batch_plant.py): shared products with the
+    ν̇ and the RK4 steps are `BatchPlant`'s (gcs_bridge/model/batch_plant.py): shared products with the
     nominal model's terms, each scaled per member, and M⁻¹ per member. The base class holds the batched
     M; tests check `acceleration` against `VehicleModel.acceleration` and `BatchPlant.step` against
     `step_plant` of each case."""
