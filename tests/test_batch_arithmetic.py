@@ -1,10 +1,8 @@
 """The batched loop's arithmetic pieces against the forms they replace: banded per-member products
 against einsum, the pair runs against the pair list, the curves' sent commands against the composed
-rounding and inverse, and the state-major RK4 of a vehicle with a dense inverse inertia (AS500)."""
+rounding and inverse, and that a vehicle with a dense inverse inertia (AS500) takes the einsum path."""
 
 from __future__ import annotations
-
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,7 +11,6 @@ from gcs_bridge.allocation import ThrustCurve
 from gcs_bridge.core.actuation import THRUST_RESOLUTION_N
 from gcs_bridge.model import load_vehicle
 from gcs_bridge.model.batch_plant import BandedStack, row_product_runs
-from gcs_bridge.model.plant import initial_state, step_plant
 from gcs_bridge.tuning.batch_curves import BatchThrustCurve
 from gcs_bridge.tuning.sampled_loop import PlantCase, truth_plants
 from tests.conftest import ROOT
@@ -72,21 +69,9 @@ def test_commands_sent_are_the_rounded_forces_through_the_inverse(command, force
     assert np.array_equal(batch.commands_sent(forces, resolution), want)
 
 
-def test_state_major_steps_with_a_dense_inverse_inertia():
-    """AS500's M⁻¹ couples more DOFs than `BandedStack` takes by diagonals: the einsum path."""
+def test_as500_takes_the_dense_inverse_inertia_path():
+    """AS500's M⁻¹ couples more DOFs than `BandedStack` takes by diagonals: its plants step through the
+    einsum path, which tests/test_tuning.py checks against `step_plant` member by member."""
     params = load_vehicle(VEHICLES / "as500.toml")
-    model = params.model()
     cases = [PlantCase("nominal"), PlantCase("all", 1.2, 0.7, 0.8), PlantCase("heavy", 0.9, 1.3, 1.4)]
-    plants = truth_plants(model, cases)
-    assert plants.state_major.inverse_inertia.dense is not None
-    rng = np.random.default_rng(8)
-    x = np.stack([initial_state(euler_rad=rng.normal(0, 0.5, 3), nu=rng.normal(0, 0.8, 6)) for _ in cases])
-    tau = rng.normal(0, 30, (len(cases), 6))
-    stepped = plants.state_major.step(np.ascontiguousarray(x.T), np.ascontiguousarray(tau.T), 0.005).T
-    for j, c in enumerate(cases):
-        s = c.damping_scale
-        truth = replace(model, M_RB_full=model.M_RB_full * c.rigid_body_scale,
-                        M_A_full=model.M_A_full * c.added_mass_scale, D_L_full=model.D_L_full * s,
-                        D_quadratic_full=model.D_quadratic_full * s, D_cubic_full=model.D_cubic_full * s)
-        ref = step_plant(truth, x[j], tau[j], 0.005)
-        assert np.abs(stepped[j] - ref).max() <= 1e-12 * np.abs(ref).max(), c.name
+    assert truth_plants(params.model(), cases).state_major.inverse_inertia.dense is not None

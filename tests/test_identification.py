@@ -100,6 +100,18 @@ TEST_PLAN = ExcitationPlan(amplitude=0.9, levels=(0.4, 0.7, 1.0), hold_s=1.2, ch
                            validation_s=8.0, seed=1)
 
 
+def reference_flight(base: VehicleParams, truth: VehicleParams) -> FlightLog:
+    """The flight these tests identify from (also the batched validation's tests and its bench)."""
+    return fly(base, truth, TEST_PLAN, rate_hz=25.0, seed=7)
+
+
+def held_out_part(flight: FlightLog) -> tuple[FlightLog, FlightLog]:
+    """(estimation part, held-out part) of `reference_flight`: its last 11 %."""
+    estimation, held = split_holdout(flight, 0.11)
+    assert held is not None
+    return estimation, held
+
+
 @pytest.fixture(scope="module")
 def base() -> VehicleParams:
     return load_vehicle(BLUEROV)
@@ -112,14 +124,12 @@ def truth(base: VehicleParams) -> VehicleParams:
 
 @pytest.fixture(scope="module")
 def flight(base: VehicleParams, truth: VehicleParams) -> FlightLog:
-    return fly(base, truth, TEST_PLAN, rate_hz=25.0, seed=7)
+    return reference_flight(base, truth)
 
 
 @pytest.fixture(scope="module")
 def held_out_split(flight: FlightLog) -> tuple[FlightLog, FlightLog]:
-    estimation, held = split_holdout(flight, 0.11)
-    assert held is not None
-    return estimation, held
+    return held_out_part(flight)
 
 
 @pytest.fixture(scope="module")

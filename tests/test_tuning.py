@@ -170,7 +170,7 @@ def test_a_delay_of_d_samples_applies_each_command_d_periods_later(heavy):
     assert np.abs(run[3].nu[4, 0] - step_plant(model, coast, np.zeros(6), 0.01)[NU]).max() > 1e-3
 
 
-@pytest.mark.parametrize("name", ["bluerov2_heavy", "cybership2"])
+@pytest.mark.parametrize("name", ["bluerov2_heavy", "cybership2", "as500"])   # AS500: a dense M⁻¹ (einsum path)
 def test_state_major_steps_are_step_plant_member_by_member(name):
     """The tuning loop's RK4 (`BatchPlant`, state-major) against `step_plant` of each scaled truth model."""
     params = load_vehicle(VEHICLES / f"{name}.toml")

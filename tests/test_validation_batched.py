@@ -9,14 +9,12 @@ import tomllib
 import numpy as np
 import pytest
 
-from gcs_bridge.identification.estimator import Identification, actuator_response, identify, segments_of
+from gcs_bridge.identification.estimator import Identification, identify
 from gcs_bridge.identification.flight_log import FlightLog
 from gcs_bridge.identification.validation import (
-    SimulatedStretch,
     fit_summary,
     simulate_velocities,
     simulate_velocity,
-    split_holdout,
     validate,
 )
 from gcs_bridge.identification.vehicle_toml import identified_vehicle_text
@@ -24,7 +22,7 @@ from gcs_bridge.model import VehicleModel, VehicleParams, load_vehicle
 from gcs_bridge.model.batch_plant import BatchPlant
 from gcs_bridge.model.kinematics import rotation_zyx
 from gcs_bridge.model.vehicle_file import parse_vehicle
-from tests.test_identification import BLUEROV, TEST_PLAN, fly, perturbed_truth
+from tests.test_identification import BLUEROV, held_out_part, perturbed_truth, reference_flight
 
 Array = np.ndarray
 RELATIVE = 1e-12
@@ -41,16 +39,6 @@ def assert_same_prediction(batched: Array, reference: Array) -> None:
     assert np.all(error <= RELATIVE * scale), f"largest error / scale {np.max(error / np.maximum(scale, 1e-300)):.3g}"
 
 
-def reference_stretches(model: VehicleModel, logs: list[FlightLog], identification: Identification,
-                        min_length_s: float) -> list[SimulatedStretch]:
-    """`validate` as it was before the batched path: one `simulate_velocity` per stretch."""
-    segments, dt = segments_of(logs, min_length_s)
-    return [SimulatedStretch(seg.log, seg.t_s, seg.nu,
-                             simulate_velocity(model, seg.t_s, seg.nu, seg.R_NB,
-                                               actuator_response(seg.tau, dt, identification.actuator)))
-            for seg in segments]
-
-
 @pytest.fixture(scope="module")
 def base() -> VehicleParams:
     return load_vehicle(BLUEROV)
@@ -58,14 +46,12 @@ def base() -> VehicleParams:
 
 @pytest.fixture(scope="module")
 def flight(base: VehicleParams) -> FlightLog:
-    return fly(base, load_vehicle(BLUEROV, perturbed_truth(base)), TEST_PLAN, rate_hz=25.0, seed=7)
+    return reference_flight(base, load_vehicle(BLUEROV, perturbed_truth(base)))
 
 
 @pytest.fixture(scope="module")
 def split(flight: FlightLog) -> tuple[FlightLog, FlightLog]:
-    estimation, held = split_holdout(flight, 0.11)
-    assert held is not None
-    return estimation, held
+    return held_out_part(flight)
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +69,7 @@ def models(base: VehicleParams, identification: Identification) -> dict[str, Veh
 def test_validate_on_the_held_out_flight_equals_the_per_stretch_simulation(which, models, split, identification):
     model, held = models[which], split[1]
     batched = validate(model, [held], identification.actuator, 2.0)
-    reference = reference_stretches(model, [held], identification, 2.0)
+    reference = validate(model, [held], identification.actuator, 2.0, batched=False)
     assert len(batched) == len(reference) >= 1
     for got, want in zip(batched, reference, strict=True):
         assert got.log == want.log
@@ -93,15 +79,14 @@ def test_validate_on_the_held_out_flight_equals_the_per_stretch_simulation(which
         np.testing.assert_allclose(got_summary, want_summary, rtol=RELATIVE, atol=RELATIVE)
 
 
-def test_unequal_windows_of_the_flight_run_as_one_batch(models, flight, identification):
+def test_unequal_windows_of_the_flight_run_as_one_batch(models, flight, split, identification):
     """Windows of 3.1 s to the whole held-out part, as separate logs: members end at different steps."""
-    _, held = split_holdout(flight, 0.11)
-    assert held is not None
+    held = split[1]
     starts_and_ends = [(0, 80), (150, 400), (400, 478), (700, 1100)]
     logs = [flight.window(a, b, f"window {a}-{b}") for a, b in starts_and_ends if b <= len(flight)] + [held]
     model = models["identified"]
     batched = validate(model, logs, identification.actuator, 2.0)
-    reference = reference_stretches(model, logs, identification, 2.0)
+    reference = validate(model, logs, identification.actuator, 2.0, batched=False)
     assert len({len(s.t_s) for s in reference}) >= 3
     for got, want in zip(batched, reference, strict=True):
         assert_same_prediction(got.predicted, want.predicted)

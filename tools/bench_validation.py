@@ -24,31 +24,18 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gcs_bridge.identification.estimator import ActuatorModel, actuator_response, identify, segments_of  # noqa: E402
+from gcs_bridge.identification.estimator import identify, segments_of  # noqa: E402
 from gcs_bridge.identification.flight_log import FlightLog  # noqa: E402
 from gcs_bridge.identification.validation import (  # noqa: E402
-    SimulatedStretch,
-    simulate_velocity,
-    split_holdout,
     validate,
 )
 from gcs_bridge.identification.vehicle_toml import identified_vehicle_text  # noqa: E402
 from gcs_bridge.model import VehicleModel, load_vehicle  # noqa: E402
 from gcs_bridge.model.vehicle_file import parse_vehicle  # noqa: E402
-from tests.test_identification import BLUEROV, TEST_PLAN, fly, perturbed_truth  # noqa: E402
+from tests.test_identification import BLUEROV, held_out_part, perturbed_truth, reference_flight  # noqa: E402
 
 MIN_LENGTH_S = 2.0                      # as `gcs-bridge identify` validates
 WINDOWS = [(0, 80), (80, 230), (230, 330), (330, 530), (530, 610), (610, 860), (860, 1000)]
-
-
-def per_stretch(model: VehicleModel, logs: list[FlightLog], actuator: ActuatorModel,
-                min_length_s: float) -> list[SimulatedStretch]:
-    """`validate` before the batched path: one `simulate_velocity` per stretch."""
-    segments, dt = segments_of(logs, min_length_s)
-    return [SimulatedStretch(seg.log, seg.t_s, seg.nu,
-                             simulate_velocity(model, seg.t_s, seg.nu, seg.R_NB,
-                                               actuator_response(seg.tau, dt, actuator)))
-            for seg in segments]
 
 
 def timed(fn: Callable[[], object], rounds: int, other: Callable[[], object]) -> tuple[list[float], list[float],
@@ -69,9 +56,8 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=15)
     args = parser.parse_args()
     base = load_vehicle(BLUEROV)
-    flight = fly(base, load_vehicle(BLUEROV, perturbed_truth(base)), TEST_PLAN, rate_hz=25.0, seed=7)
-    estimation, held = split_holdout(flight, 0.11)
-    assert held is not None
+    flight = reference_flight(base, load_vehicle(BLUEROV, perturbed_truth(base)))
+    estimation, held = held_out_part(flight)
     result = identify(base, [estimation])
     identified = parse_vehicle(tomllib.loads(identified_vehicle_text(BLUEROV.read_text(), result, ["memory.csv"])))
     models = {"base file": base.model(), "identified": identified.model()}
@@ -89,7 +75,7 @@ def main() -> None:
         shape = f"{len(lengths)} ({sum(lengths)}: {min(lengths)}–{max(lengths)})"
         for name, model in models.items():
             def before(model: VehicleModel = model, logs: list[FlightLog] = logs) -> object:
-                return per_stretch(model, logs, result.actuator, MIN_LENGTH_S)
+                return validate(model, logs, result.actuator, MIN_LENGTH_S, batched=False)
 
             def after(model: VehicleModel = model, logs: list[FlightLog] = logs) -> object:
                 return validate(model, logs, result.actuator, MIN_LENGTH_S)

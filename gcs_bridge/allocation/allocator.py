@@ -35,7 +35,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from math import isfinite
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -110,40 +110,42 @@ class AllocationResult:
         out._saturated, out._scale = saturated, group_scale
         return out
 
+    def _on_read(self, slot: str, make: Callable[[Any], Any]) -> Any:
+        """The slot's array, made from its list on the first read and kept."""
+        v = getattr(self, slot)
+        if isinstance(v, list):
+            v = make(v)
+            setattr(self, slot, v)
+        return v
+
     @property
     def forces_N(self) -> Array:
-        v = self._forces
-        if isinstance(v, list):
-            v = self._forces = array_of(v)
-        return v
+        out: Array = self._on_read("_forces", array_of)
+        return out
 
     @property
     def wrench_achieved(self) -> Array:
-        v = self._achieved
-        if isinstance(v, list):
-            v = self._achieved = array_of(v)
-        return v
+        out: Array = self._on_read("_achieved", array_of)
+        return out
 
     @property
     def wrench_unallocated(self) -> Array:
-        v = self._unallocated
-        if isinstance(v, list):
-            v = self._unallocated = array_of(v)
-        return v
+        out: Array = self._on_read("_unallocated", array_of)
+        return out
 
     @property
     def saturated(self) -> BoolArray:
-        v = self._saturated
-        if isinstance(v, list):
-            v = self._saturated = np.array(v, dtype=bool)
-        return v
+        out: BoolArray = self._on_read("_saturated", _bool_array)
+        return out
 
     @property
     def group_scale(self) -> Array:
-        v = self._scale
-        if isinstance(v, list):
-            v = self._scale = array_of(v)
-        return v
+        out: Array = self._on_read("_scale", array_of)
+        return out
+
+
+def _bool_array(values: list[bool]) -> BoolArray:
+    return np.array(values, dtype=bool)
 
 
 def _as_vector(x: ArrayLike, size: int, name: str) -> Array:

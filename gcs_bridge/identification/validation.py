@@ -122,10 +122,12 @@ def simulate_velocities(model: VehicleModel, stretches: Sequence[tuple[Array, Ar
 
 
 def validate(model: VehicleModel, logs: Sequence[FlightLog], actuator: ActuatorModel,
-             min_length_s: float = 4.0) -> list[SimulatedStretch]:
+             min_length_s: float = 4.0, *, batched: bool = True) -> list[SimulatedStretch]:
+    """Every stretch of ``logs`` simulated: as one batch, or (``batched=False``, the reference) one
+    `simulate_velocity` per stretch."""
     segments, dt = segments_of(logs, min_length_s)
     stretches = [(seg.t_s, seg.nu, seg.R_NB, actuator_response(seg.tau, dt, actuator)) for seg in segments]
-    predicted = simulate_velocities(model, stretches)
+    predicted = simulate_velocities(model, stretches) if batched else [simulate_velocity(model, *s) for s in stretches]
     return [SimulatedStretch(seg.log, seg.t_s, seg.nu, nu_hat) for seg, nu_hat in zip(segments, predicted, strict=True)]
 
 
