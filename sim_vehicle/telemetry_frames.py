@@ -2,8 +2,8 @@
 
 What `MavlinkCodec.encode` makes of the events of `sim_vehicle.telemetry` (HEARTBEAT, ODOMETRY, ATTITUDE,
 LOCAL_POSITION_NED), byte for byte, without building the events: each message's payload is packed
-with the dialect's own `struct` layout and CRC extra, the header with this encoder's ids and sequence
-number, MAVLink 2's trailing zero bytes trimmed as pymavlink trims them. ODOMETRY's covariances and
+with the dialect's own `struct` layout and CRC extra, framed by `protocols.mavlink.fast_path.frame_of`
+with this encoder's ids and sequence number. ODOMETRY's covariances and
 trailing fields do not change within a run, so their bytes are packed once.
 tests/test_telemetry_frames.py checks every frame against pymavlink's own encoder.
 """
@@ -14,31 +14,24 @@ import struct
 from collections.abc import Sequence
 from typing import Any
 
-from fastcrc.crc16 import mcrf4xx
-
 from protocols.mavlink.enums import MavAutopilot, MavEstimatorType, MavFrame, MavModeFlag, MavState
+from protocols.mavlink.fast_path import frame_of
 from protocols.mavlink.generated import development as _dialect
 from sim_vehicle.config import SensorNoise
 from sim_vehicle.telemetry import body_to_ned_of, covariances, euler_zyx_of
 
-_STX_V2 = 0xFD
-_HEADER = "<BBBBBBBHB"          # STX, length, incompat, compat, seq, system, component, msg id (24 bit)
-_HEADER_SIZE = struct.calcsize(_HEADER)
-_crc = struct.Struct("<H")
 _MAVLINK_VERSION = 3
 
 
 class _Message:
-    """One message's layout: the header and payload in one `struct`, the CRC extra byte."""
+    """One message's payload layout, id and CRC extra byte."""
 
-    __slots__ = ("crc_extra", "id_high", "id_low", "layout", "payload_size")
+    __slots__ = ("crc_extra", "layout", "msg_id")
 
     def __init__(self, message_class: Any, payload_format: str | None = None) -> None:
-        fmt = message_class.unpacker.format if payload_format is None else payload_format
-        self.layout = struct.Struct(_HEADER + fmt.lstrip("<"))
-        self.payload_size = self.layout.size - _HEADER_SIZE
+        self.layout = message_class.unpacker if payload_format is None else struct.Struct(payload_format)
         self.crc_extra = bytes([message_class.crc_extra])
-        self.id_low, self.id_high = message_class.id & 0xFFFF, message_class.id >> 16
+        self.msg_id = message_class.id
 
 
 _ODOMETRY = _dialect.MAVLink_odometry_message
@@ -78,48 +71,32 @@ class TelemetryEncoder:
         """Sequence number the next frame will carry."""
         return self._seq
 
-    def _finish(self, message: _Message, frame: bytes, payload_length: int) -> bytes:
-        """Trim the payload's trailing zeros (pymavlink keeps at least one byte), then length and CRC."""
-        body_end = _HEADER_SIZE + payload_length
-        if not frame[body_end - 1]:
-            trimmed = len(frame[_HEADER_SIZE:body_end].rstrip(b"\0")) or 1
-            frame = frame[:1] + bytes((trimmed,)) + frame[2:_HEADER_SIZE + trimmed]
-        return self._seal(message, frame)
-
-    def _seal(self, message: _Message, frame: bytes) -> bytes:
+    def _frame(self, message: _Message, payload: bytes) -> bytes:
+        frame = frame_of(message.msg_id, message.crc_extra, payload, self._seq, self.system_id, self.component_id)
         self._seq = (self._seq + 1) & 0xFF
         self.frames_encoded += 1
-        return frame + _crc.pack(mcrf4xx(message.crc_extra, mcrf4xx(memoryview(frame)[1:])))
+        return frame
 
     def heartbeat(self, mav_type: int, armed: bool) -> bytes:
         """HEARTBEAT of `sim_vehicle.telemetry.heartbeat`."""
         m = self._heartbeat
-        frame = m.layout.pack(_STX_V2, m.payload_size, 0, 0, self._seq, self.system_id, self.component_id,
-                              m.id_low, m.id_high, 0, mav_type, MavAutopilot.GENERIC,
-                              MavModeFlag.SAFETY_ARMED if armed else 0,
-                              MavState.ACTIVE if armed else MavState.STANDBY, _MAVLINK_VERSION)
-        return self._finish(m, frame, m.payload_size)
+        return self._frame(m, m.layout.pack(0, mav_type, MavAutopilot.GENERIC,
+                                            MavModeFlag.SAFETY_ARMED if armed else 0,
+                                            MavState.ACTIVE if armed else MavState.STANDBY, _MAVLINK_VERSION))
 
     def odometry(self, values: Sequence[float], time_usec: int) -> bytes:
         """ODOMETRY of `sim_vehicle.telemetry.odometry_of`."""
-        m, tail = self._odometry, self._odometry_tail
-        frame = m.layout.pack(_STX_V2, m.payload_size + len(tail), 0, 0, self._seq, self.system_id,
-                              self.component_id, m.id_low, m.id_high, time_usec, *values) + tail
-        return self._seal(m, frame)
+        m = self._odometry
+        return self._frame(m, m.layout.pack(time_usec, *values) + self._odometry_tail)
 
     def attitude(self, values: Sequence[float], time_boot_ms: int) -> bytes:
         """ATTITUDE of `sim_vehicle.telemetry.attitude_of`."""
-        m = self._attitude
         roll, pitch, yaw = euler_zyx_of(values[3], values[4], values[5], values[6])
-        frame = m.layout.pack(_STX_V2, m.payload_size, 0, 0, self._seq, self.system_id, self.component_id,
-                              m.id_low, m.id_high, time_boot_ms, roll, pitch, yaw, values[10], values[11],
-                              values[12])
-        return self._finish(m, frame, m.payload_size)
+        m = self._attitude
+        return self._frame(m, m.layout.pack(time_boot_ms, roll, pitch, yaw, values[10], values[11], values[12]))
 
     def local_position_ned(self, values: Sequence[float], time_boot_ms: int) -> bytes:
         """LOCAL_POSITION_NED of `sim_vehicle.telemetry.local_position_ned_of`."""
-        m = self._local_position
         vn, ve, vd = body_to_ned_of(values[3], values[4], values[5], values[6], values[7], values[8], values[9])
-        frame = m.layout.pack(_STX_V2, m.payload_size, 0, 0, self._seq, self.system_id, self.component_id,
-                              m.id_low, m.id_high, time_boot_ms, values[0], values[1], values[2], vn, ve, vd)
-        return self._finish(m, frame, m.payload_size)
+        m = self._local_position
+        return self._frame(m, m.layout.pack(time_boot_ms, values[0], values[1], values[2], vn, ve, vd))

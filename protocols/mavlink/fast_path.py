@@ -203,7 +203,8 @@ def surely_finite(event: MavlinkEvent) -> bool:
 
 # --- encoders: event -> frame bytes --------------------------------------------------------------
 
-def _frame(msg_id: int, crc_extra: bytes, payload: bytes, seq: int, system: int, component: int) -> bytes:
+def frame_of(msg_id: int, crc_extra: bytes, payload: bytes, seq: int, system: int, component: int) -> bytes:
+    """An unsigned MAVLink 2 frame of a packed payload, its trailing zero bytes trimmed as pymavlink does."""
     body = payload.rstrip(b"\0") or payload[:1]   # pymavlink keeps at least one payload byte
     frame = _header.pack(_STX_V2, len(body), 0, 0, seq, system, component, msg_id & 0xFFFF, msg_id >> 16) + body
     return frame + _crc.pack(mcrf4xx(crc_extra, mcrf4xx(memoryview(frame)[1:])))
@@ -229,7 +230,7 @@ def _encoder(message_class: Any, wire_values: Callable[[Any], tuple[Any, ...] | 
             payload = pack(*values)
         except (struct.error, TypeError, OverflowError):
             return None
-        return _frame(msg_id, crc_extra, payload, seq, system, component)
+        return frame_of(msg_id, crc_extra, payload, seq, system, component)
 
     return encode
 
