@@ -69,6 +69,8 @@ def run_script(title: str, script: str, args: list[str]) -> list[tuple[str, ...]
                          text=True, timeout=3600)
     text = "\n".join(line for line in out.stdout.splitlines() if not line.startswith(bench_targets.PREFIX))
     print(text.strip() or out.stderr.strip()[-800:])
+    if out.returncode != 0 and text.strip():
+        print(f"\n{script} exited with status {out.returncode}:\n\n```\n{out.stderr.strip()[-800:]}\n```")
     return bench_targets.collect_targets(out.stdout)
 
 

@@ -150,7 +150,7 @@ def main() -> None:
                         help="also count instructions per call under callgrind over CALLS calls")
     args = parser.parse_args()
     timed, order = cases()
-    report(timed, order, args.calls, args.rounds, args.instructions)
+    report_targets(*report(timed, order, args.calls, args.rounds, args.instructions))
 
 
 TARGETS = (  # issue 12's rows: (row, the case measured, the target ratio to the floor)
@@ -187,9 +187,9 @@ def report_targets(stats: dict[str, tuple[float, float]], counts: dict[str, floa
 
 
 def report(timed: dict[str, Callable[[], object]], order: list[str], calls: int, rounds: int,
-           instruction_calls: int) -> None:
+           instruction_calls: int) -> tuple[dict[str, tuple[float, float]], dict[str, float] | None, str]:
     """Print the markdown table: medians, p90, ratio to the floor (the first case), and with
-    ``instruction_calls`` the callgrind counts and their ratio; then the TARGET lines."""
+    ``instruction_calls`` the callgrind counts and their ratio. Returns (medians, counts, floor case)."""
     counts = callgrind_segments.instructions_per_call(timed, instruction_calls) if instruction_calls else None
     stats = best_medians(timed, calls, rounds)
     floor_name = next(iter(timed))
@@ -207,7 +207,7 @@ def report(timed: dict[str, Callable[[], object]], order: list[str], calls: int,
     if instruction_calls and counts is None:
         print("\n(valgrind is not installed: no instruction counts)")
     print()
-    report_targets(stats, counts, floor_name)
+    return stats, counts, floor_name
 
 
 if __name__ == "__main__":
